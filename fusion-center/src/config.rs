@@ -1,0 +1,317 @@
+//! Filter configuration (`fusion.toml`'s `[filter]` table). Every field has a named default, so
+//! an empty table is a complete, working configuration.
+
+use serde::{Deserialize, Serialize};
+
+/// Everything that tunes the augmented UKF.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct FilterConfig {
+    /// Prediction horizon τ (s) of the published prediction.
+    pub tau_s: f64,
+    /// Use the image roll/pitch observations. `false` is the paper's baseline.
+    pub use_tilt: bool,
+    /// Estimate a linear rotor-drag coefficient `k_d` (1/s) in the tilt model.
+    pub drag_state: bool,
+    /// Estimate a per-camera image roll/pitch bias (detector bias, "relative to first frame"
+    /// labels).
+    pub tilt_bias_states: bool,
+    /// Process noise.
+    pub process: ProcessNoiseConfig,
+    /// Initialisation and track loss.
+    pub init: InitConfig,
+    /// Mahalanobis gating.
+    pub gate: GateConfig,
+    /// Unscented transform scaling.
+    pub ukf: UkfConfig,
+    /// Most cameras (attitude-error blocks) the filter accepts; further cameras are rejected.
+    pub max_cameras: usize,
+}
+
+impl Default for FilterConfig {
+    fn default() -> Self {
+        Self {
+            tau_s: 0.5,
+            use_tilt: true,
+            drag_state: true,
+            tilt_bias_states: true,
+            process: ProcessNoiseConfig::default(),
+            init: InitConfig::default(),
+            gate: GateConfig::default(),
+            ukf: UkfConfig::default(),
+            max_cameras: 16,
+        }
+    }
+}
+
+impl FilterConfig {
+    /// The paper's baseline: the same filter with tilt observations disabled.
+    pub fn baseline(mut self) -> Self {
+        self.use_tilt = false;
+        self
+    }
+
+    /// Checks ranges that would make the filter meaningless; names the offending field.
+    pub fn validate(&self) -> Result<(), String> {
+        let positive = [
+            ("tau_s", self.tau_s >= 0.0 && self.tau_s < 60.0),
+            ("process.jerk_psd", self.process.jerk_psd > 0.0),
+            ("process.attitude_rw_deg_per_sqrt_s", self.process.attitude_rw_deg_per_sqrt_s >= 0.0),
+            ("process.bias_rw_deg_per_sqrt_s", self.process.bias_rw_deg_per_sqrt_s >= 0.0),
+            ("process.drag_rw_per_sqrt_s", self.process.drag_rw_per_sqrt_s >= 0.0),
+            ("init.sigma_velocity_mps", self.init.sigma_velocity_mps > 0.0),
+            ("init.sigma_acceleration_mps2", self.init.sigma_acceleration_mps2 > 0.0),
+            ("init.sigma_attitude_deg", self.init.sigma_attitude_deg > 0.0),
+            ("init.sigma_tilt_bias_deg", self.init.sigma_tilt_bias_deg > 0.0),
+            ("init.sigma_drag_per_s", self.init.sigma_drag_per_s > 0.0),
+            ("init.lost_after_s", self.init.lost_after_s > 0.0),
+            ("init.confirm_window_s", self.init.confirm_window_s > 0.0),
+            ("gate.soft_probability", (0.0..1.0).contains(&self.gate.soft_probability)),
+            (
+                "gate.hard_probability",
+                self.gate.hard_probability > self.gate.soft_probability
+                    && self.gate.hard_probability < 1.0,
+            ),
+            ("gate.soft_inflation", self.gate.soft_inflation >= 1.0),
+            ("gate.s_r", self.gate.s_r > 0.0),
+            ("gate.epsilon_r", self.gate.epsilon_r >= 0.0),
+            ("gate.kappa", self.gate.kappa >= 0.0),
+            ("gate.widen_cap_s", self.gate.widen_cap_s >= 0.0),
+            ("ukf.alpha", self.ukf.alpha > 0.0),
+            ("max_cameras", self.max_cameras >= 1),
+        ];
+        for (name, ok) in positive {
+            if !ok {
+                return Err(format!("filter config: `{name}` is out of range"));
+            }
+        }
+        Ok(())
+    }
+}
+
+/// Process noise of the motion and augmented states.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct ProcessNoiseConfig {
+    /// Power spectral density of the white jerk driving each axis (m²/s⁵).
+    pub jerk_psd: f64,
+    /// Random walk of each camera attitude-error angle (deg/√s).
+    pub attitude_rw_deg_per_sqrt_s: f64,
+    /// Random walk of each tilt bias (deg/√s).
+    pub bias_rw_deg_per_sqrt_s: f64,
+    /// Random walk of the drag coefficient (1/s/√s).
+    pub drag_rw_per_sqrt_s: f64,
+}
+
+impl Default for ProcessNoiseConfig {
+    fn default() -> Self {
+        Self {
+            jerk_psd: 60.0,
+            attitude_rw_deg_per_sqrt_s: 0.005,
+            bias_rw_deg_per_sqrt_s: 0.01,
+            drag_rw_per_sqrt_s: 0.001,
+        }
+    }
+}
+
+/// Initial covariance, track confirmation and loss.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct InitConfig {
+    /// Initial velocity standard deviation per axis (m/s); the initial velocity is zero.
+    pub sigma_velocity_mps: f64,
+    /// Initial acceleration standard deviation per axis (m/s²); the initial acceleration is zero.
+    pub sigma_acceleration_mps2: f64,
+    /// Prior standard deviation of each camera attitude-error angle (deg).
+    pub sigma_attitude_deg: f64,
+    /// Prior standard deviation of each tilt bias (deg).
+    pub sigma_tilt_bias_deg: f64,
+    /// Initial drag coefficient (1/s).
+    pub drag_initial_per_s: f64,
+    /// Prior standard deviation of the drag coefficient (1/s).
+    pub sigma_drag_per_s: f64,
+    /// A candidate from one detection must be confirmed by another within this time (s).
+    pub confirm_window_s: f64,
+    /// Require the confirming detection to come from a different camera once two cameras
+    /// have reported (protects the start against a persistent false detection).
+    pub require_second_camera: bool,
+    /// Largest target speed assumed while confirming a candidate (m/s).
+    pub max_speed_mps: f64,
+    /// Without an accepted update for this long (s), the track is dropped and re-initialised;
+    /// camera attitude, bias and drag states are kept.
+    pub lost_after_s: f64,
+}
+
+impl Default for InitConfig {
+    fn default() -> Self {
+        Self {
+            sigma_velocity_mps: 8.0,
+            sigma_acceleration_mps2: 4.0,
+            sigma_attitude_deg: 2.0,
+            sigma_tilt_bias_deg: 4.0,
+            drag_initial_per_s: 0.0,
+            sigma_drag_per_s: 0.3,
+            confirm_window_s: 1.0,
+            require_second_camera: true,
+            max_speed_mps: 30.0,
+            lost_after_s: 3.0,
+        }
+    }
+}
+
+/// Mahalanobis gating of the geometric sub-block (paper section 4.5, with defect 4 fixed).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct GateConfig {
+    /// χ² probability of the soft threshold γ_soft.
+    pub soft_probability: f64,
+    /// χ² probability of the hard threshold γ_hard.
+    pub hard_probability: f64,
+    /// Factor on the measurement covariance (geometric and tilt) of a soft-gated block.
+    pub soft_inflation: f64,
+    /// Scale `s_R` on the measurement covariance inside `R_eff`.
+    pub s_r: f64,
+    /// Regulariser `ε_R` added to the diagonal of `R_eff`.
+    pub epsilon_r: f64,
+    /// Gain κ of the time-since-last-valid position widening (paper eq. Ppos).
+    pub kappa: f64,
+    /// The time since the camera's last valid detection is capped at this value (s) in eq. Ppos.
+    pub widen_cap_s: f64,
+}
+
+impl Default for GateConfig {
+    fn default() -> Self {
+        Self {
+            soft_probability: 0.99,
+            hard_probability: 0.999,
+            soft_inflation: 10.0,
+            s_r: 1.0,
+            epsilon_r: 1e-12,
+            kappa: 1.0,
+            widen_cap_s: 0.5,
+        }
+    }
+}
+
+/// Scaled unscented transform parameters (α, β, κ).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct UkfConfig {
+    /// Spread α of the sigma points.
+    pub alpha: f64,
+    /// Prior-distribution parameter β (2 is optimal for Gaussians).
+    pub beta: f64,
+    /// Secondary scaling κ.
+    pub kappa: f64,
+}
+
+impl Default for UkfConfig {
+    fn default() -> Self {
+        Self {
+            alpha: 1.0,
+            beta: 2.0,
+            kappa: 0.0,
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn empty_toml_is_the_default_and_valid() {
+        let cfg: FilterConfig = toml::from_str("").unwrap();
+        assert_eq!(cfg, FilterConfig::default());
+        cfg.validate().unwrap();
+    }
+
+    #[test]
+    fn unknown_field_is_rejected() {
+        let err = toml::from_str::<FilterConfig>("tua_s = 0.4").unwrap_err();
+        assert!(err.to_string().contains("tua_s"), "{err}");
+    }
+
+    #[test]
+    fn out_of_range_is_named() {
+        let cfg: FilterConfig = toml::from_str("[gate]\nhard_probability = 0.5").unwrap();
+        assert!(cfg.validate().unwrap_err().contains("hard_probability"));
+    }
+}
+
+/// The whole `fusion.toml` of a fusion-center process.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct FusionConfig {
+    /// Site name (Zenoh key segment).
+    pub site: String,
+    /// Capture-time horizon of the reorder buffer (s): older observations are dropped, counted.
+    pub reorder_horizon_s: f64,
+    /// The filter.
+    pub filter: FilterConfig,
+}
+
+impl Default for FusionConfig {
+    fn default() -> Self {
+        Self {
+            site: "default".to_string(),
+            reorder_horizon_s: 2.0,
+            filter: FilterConfig::default(),
+        }
+    }
+}
+
+/// A configuration file that could not be used.
+#[derive(Debug, thiserror::Error)]
+pub enum ConfigError {
+    /// Unreadable file.
+    #[error("{path}: {source}")]
+    Io {
+        /// The file.
+        path: std::path::PathBuf,
+        /// The cause.
+        source: std::io::Error,
+    },
+    /// Not valid TOML or not matching the schema (the message names line and field).
+    #[error("{path}: {message}")]
+    Parse {
+        /// The file.
+        path: std::path::PathBuf,
+        /// Parser message.
+        message: String,
+    },
+    /// A value is out of range.
+    #[error("{path}: {message}")]
+    Invalid {
+        /// The file.
+        path: std::path::PathBuf,
+        /// What is wrong.
+        message: String,
+    },
+}
+
+impl FusionConfig {
+    /// Reads and validates a `fusion.toml`.
+    pub fn load(path: &std::path::Path) -> Result<Self, ConfigError> {
+        let text = std::fs::read_to_string(path).map_err(|source| ConfigError::Io {
+            path: path.to_path_buf(),
+            source,
+        })?;
+        let cfg: FusionConfig = toml::from_str(&text).map_err(|e| ConfigError::Parse {
+            path: path.to_path_buf(),
+            message: e.to_string(),
+        })?;
+        let invalid = |message: String| ConfigError::Invalid {
+            path: path.to_path_buf(),
+            message,
+        };
+        cfg.filter.validate().map_err(invalid)?;
+        if !(cfg.reorder_horizon_s >= 0.0 && cfg.reorder_horizon_s <= 60.0) {
+            return Err(invalid("`reorder_horizon_s` must be in [0, 60]".into()));
+        }
+        if !protocol::observation::is_valid_camera_id(&cfg.site) {
+            return Err(invalid("`site` must be 1..=64 characters of [A-Za-z0-9_-]".into()));
+        }
+        Ok(cfg)
+    }
+}

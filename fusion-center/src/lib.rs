@@ -1,0 +1,18 @@
+//! The tiltfuse fusion center: the augmented UKF with image-domain tilt observations
+//! (paper section 4), per-camera gating, reordering and replay of observation streams.
+
+pub mod config;
+pub mod filter;
+pub mod gate;
+mod init;
+pub mod layout;
+pub mod motion;
+pub mod observe;
+pub mod reorder;
+pub mod replay;
+pub mod selfcheck;
+pub mod ukf;
+
+pub use config::FilterConfig;
+pub use filter::{CameraCounters, StepError, StepOutcome, StepReport, Tracker};
+pub use gate::GateDecision;

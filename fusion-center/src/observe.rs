@@ -1,0 +1,172 @@
+//! Observation model of one camera block (paper sections 4.3–4.4): bearing, range and the
+//! image-domain tilt predicted from the acceleration, drag and bias states.
+
+use protocol::angle::{wrap_half_pi, wrap_pi};
+use protocol::geometry::{bearing_range, CameraPose};
+use protocol::tilt::{image_tilt, thrust_direction};
+use protocol::Detection;
+use nalgebra::Vector3;
+
+/// One measured component of a camera block.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+pub enum Component {
+    /// Azimuth (rad), 2π-periodic.
+    Az = 0,
+    /// Elevation (rad).
+    El = 1,
+    /// Range (m).
+    Range = 2,
+    /// Image roll (rad), π-periodic (an oriented box cannot tell roll from roll + π).
+    Roll = 3,
+    /// Image pitch (rad).
+    Pitch = 4,
+}
+
+impl Component {
+    /// Wraps a difference of two values of this component to its principal range.
+    pub fn wrap(self, d: f64) -> f64 {
+        match self {
+            Component::Az => wrap_pi(d),
+            Component::Roll => wrap_half_pi(d),
+            _ => d,
+        }
+    }
+    /// Whether the component belongs to the geometric sub-block `[az, el, range]`.
+    pub fn is_geometric(self) -> bool {
+        matches!(self, Component::Az | Component::El | Component::Range)
+    }
+    /// Whether the component is an angle (for the self-consistency metric).
+    pub fn is_angle(self) -> bool {
+        !matches!(self, Component::Range)
+    }
+}
+
+/// A measured component with its value and standard deviation.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ComponentMeasurement {
+    /// Which component.
+    pub component: Component,
+    /// Measured value.
+    pub value: f64,
+    /// Standard deviation.
+    pub sigma: f64,
+}
+
+/// The components of a detection that the filter uses, geometric ones first.
+pub fn components(det: &Detection, use_tilt: bool) -> Vec<ComponentMeasurement> {
+    let mut out = Vec::with_capacity(5);
+    let mut push = |component, m: Option<&protocol::Measured>| {
+        if let Some(m) = m {
+            out.push(ComponentMeasurement {
+                component,
+                value: m.value,
+                sigma: m.sigma,
+            });
+        }
+    };
+    push(Component::Az, Some(&det.az));
+    push(Component::El, Some(&det.el));
+    push(Component::Range, det.range.as_ref());
+    if use_tilt {
+        push(Component::Roll, det.roll.as_ref());
+        push(Component::Pitch, det.pitch.as_ref());
+    }
+    out
+}
+
+/// The part of the augmented state one camera's observation depends on.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct BlockState {
+    /// Target position (m).
+    pub p: Vector3<f64>,
+    /// Target velocity (m/s).
+    pub v: Vector3<f64>,
+    /// Target acceleration (m/s²).
+    pub a: Vector3<f64>,
+    /// Camera attitude error (roll, pitch, yaw; rad).
+    pub attitude_error: Vector3<f64>,
+    /// Drag coefficient (1/s); 0 without a drag state.
+    pub k_d: f64,
+    /// Tilt bias (roll, pitch; rad); 0 without bias states.
+    pub bias: [f64; 2],
+}
+
+impl BlockState {
+    /// Reads a block from a vector laid out as [`crate::layout::StateLayout::block_indices`].
+    pub fn from_slice(s: &[f64], has_drag: bool, has_bias: bool) -> Self {
+        let v3 = |i: usize| Vector3::new(s[i], s[i + 1], s[i + 2]);
+        let mut i = 12;
+        let k_d = if has_drag {
+            i += 1;
+            s[12]
+        } else {
+            0.0
+        };
+        let bias = if has_bias { [s[i], s[i + 1]] } else { [0.0; 2] };
+        Self {
+            p: v3(0),
+            v: v3(3),
+            a: v3(6),
+            attitude_error: v3(9),
+            k_d,
+            bias,
+        }
+    }
+}
+
+/// Predicted `[az, el, range, roll, pitch]` of a camera block.
+///
+/// The true camera pose is the nominal one with the attitude error applied
+/// ([`CameraPose::with_attitude_error`]); the tilt comes from the thrust direction of
+/// DESIGN.md (not the paper's eq. acc_tilt_simple, which holds only for a camera looking along
+/// +x — defect 5) through paper eq. (img_tilt), plus the camera's tilt bias.
+pub fn predict_block(nominal: &CameraPose, s: &BlockState, with_tilt: bool) -> [f64; 5] {
+    let pose = nominal.with_attitude_error(&s.attitude_error);
+    let p_cam = pose.cam_from_world(&s.p);
+    let b = bearing_range(&p_cam);
+    if !with_tilt {
+        return [b.az, b.el, b.range, 0.0, 0.0];
+    }
+    let n_cam = pose.dir_cam_from_world(&thrust_direction(&s.a, &s.v, s.k_d));
+    let t = image_tilt(&n_cam, &p_cam);
+    [b.az, b.el, b.range, t.roll + s.bias[0], t.pitch + s.bias[1]]
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use protocol::geometry::world_from_cam_from_ypr;
+
+    #[test]
+    fn block_state_reads_optional_states() {
+        let s: Vec<f64> = (0..15).map(|i| i as f64).collect();
+        let b = BlockState::from_slice(&s, true, true);
+        assert_eq!(b.k_d, 12.0);
+        assert_eq!(b.bias, [13.0, 14.0]);
+        let b = BlockState::from_slice(&s[..14], false, true);
+        assert_eq!(b.k_d, 0.0);
+        assert_eq!(b.bias, [12.0, 13.0]);
+        let b = BlockState::from_slice(&s[..12], false, false);
+        assert_eq!((b.k_d, b.bias), (0.0, [0.0, 0.0]));
+    }
+
+    #[test]
+    fn bias_adds_and_yaw_error_shifts_azimuth() {
+        let pose = CameraPose::new(Vector3::zeros(), world_from_cam_from_ypr(0.0, 0.0, 0.0));
+        let mut s = BlockState {
+            p: Vector3::new(100.0, 0.0, 0.0),
+            v: Vector3::zeros(),
+            a: Vector3::zeros(),
+            attitude_error: Vector3::zeros(),
+            k_d: 0.0,
+            bias: [0.01, -0.02],
+        };
+        let z = predict_block(&pose, &s, true);
+        assert!((z[3] - 0.01).abs() < 1e-12 && (z[4] + 0.02).abs() < 1e-12);
+        // The camera actually points 0.01 rad further east (yaw error): the target appears
+        // 0.01 rad to the left.
+        s.attitude_error = Vector3::new(0.0, 0.0, 0.01);
+        let z = predict_block(&pose, &s, true);
+        assert!((z[0] + 0.01).abs() < 1e-12, "{z:?}");
+    }
+}

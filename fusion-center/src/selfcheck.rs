@@ -1,0 +1,109 @@
+//! The paper's self-consistency metric (eq. self_consistency) for data without ground truth:
+//! the state estimated at `t − τ`, predicted to `t`, against the observation at `t`.
+
+use crate::layout::StateLayout;
+use crate::motion::MotionModel;
+use crate::observe::{components, predict_block, BlockState};
+use nalgebra::DVector;
+use protocol::{CaptureTime, Observation};
+use std::collections::VecDeque;
+
+/// Accumulates `e(t)` over a replay.
+#[derive(Debug, Clone)]
+pub struct SelfConsistency {
+    tau_s: f64,
+    history: VecDeque<(CaptureTime, DVector<f64>)>,
+    last_t: Option<CaptureTime>,
+    last_e: f64,
+    last_e_norm: f64,
+    /// Integral `E = ∫ e(t) dt` with residuals in SI units (rad, m).
+    pub integral: f64,
+    /// Integral of the σ-normalised variant (residual / σ; unitless·s).
+    pub integral_normalised: f64,
+    /// Number of observations evaluated.
+    pub samples: u64,
+}
+
+impl SelfConsistency {
+    /// A metric for horizon `tau_s`.
+    pub fn new(tau_s: f64) -> Self {
+        Self {
+            tau_s,
+            history: VecDeque::new(),
+            last_t: None,
+            last_e: 0.0,
+            last_e_norm: 0.0,
+            integral: 0.0,
+            integral_normalised: 0.0,
+            samples: 0,
+        }
+    }
+
+    /// Records the filter state after an update at `t`.
+    pub fn record_state(&mut self, t: CaptureTime, x: &DVector<f64>) {
+        self.history.push_back((t, x.clone()));
+        // Keep one entry at or before the oldest time still needed.
+        while self.history.len() > 2 && t.seconds_since(self.history[1].0) > self.tau_s + 1.0 {
+            self.history.pop_front();
+        }
+    }
+
+    /// Evaluates an observation of camera `camera` against the state from `τ` earlier.
+    /// Uses the detection nearest to the prediction; frames without detection are skipped.
+    pub fn evaluate(
+        &mut self,
+        obs: &Observation,
+        camera: usize,
+        layout: &StateLayout,
+        motion: &MotionModel,
+    ) {
+        if obs.detections.is_empty() {
+            return;
+        }
+        let t_ref = obs.t_capture.plus_seconds(-self.tau_s);
+        let Some((t_s, x)) = self.history.iter().rev().find(|(t, _)| *t <= t_ref) else {
+            return;
+        };
+        let dt = obs.t_capture.seconds_since(*t_s);
+        let tr = motion.for_dt(dt);
+        let target = tr.f * x.fixed_rows::<9>(0);
+        let mut block: Vec<f64> = target.iter().copied().collect();
+        let idx = layout.block_indices(camera);
+        for &i in &idx[9..] {
+            block.push(x.get(i).copied().unwrap_or(0.0));
+        }
+        let s = BlockState::from_slice(&block, layout.drag().is_some(), layout.has_bias());
+        let z = predict_block(&obs.nominal_pose(), &s, true);
+        let best = obs
+            .detections
+            .iter()
+            .map(|d| {
+                let comps = components(d, true);
+                let r: Vec<(f64, f64)> = comps
+                    .iter()
+                    .map(|m| {
+                        let r = m.component.wrap(z[m.component as usize] - m.value);
+                        (r, r / m.sigma)
+                    })
+                    .collect();
+                r
+            })
+            .min_by(|a, b| {
+                let geo = |r: &Vec<(f64, f64)>| r.iter().take(3).map(|x| x.1 * x.1).sum::<f64>();
+                geo(a).total_cmp(&geo(b))
+            });
+        let Some(r) = best else { return };
+        let k = r.len().max(1) as f64;
+        let e = (r.iter().map(|x| x.0 * x.0).sum::<f64>() / k).sqrt();
+        let e_norm = (r.iter().map(|x| x.1 * x.1).sum::<f64>() / k).sqrt();
+        if let Some(prev) = self.last_t {
+            let gap = obs.t_capture.seconds_since(prev).max(0.0);
+            self.integral += self.last_e * gap;
+            self.integral_normalised += self.last_e_norm * gap;
+        }
+        self.last_t = Some(obs.t_capture);
+        self.last_e = e;
+        self.last_e_norm = e_norm;
+        self.samples += 1;
+    }
+}

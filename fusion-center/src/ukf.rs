@@ -1,0 +1,151 @@
+//! Numerics of the unscented update: weights, a Cholesky that never panics, and the update of
+//! a full augmented state from sigma points drawn in a camera's sub-space.
+
+use crate::config::UkfConfig;
+use nalgebra::{Cholesky, DMatrix, DVector, Dyn, SymmetricEigen};
+
+/// Scaled unscented-transform weights for dimension n.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Weights {
+    /// Sigma-point spread `√(n + λ)`.
+    pub spread: f64,
+    /// Mean weight of the central point.
+    pub mean0: f64,
+    /// Covariance weight of the central point.
+    pub cov0: f64,
+    /// Weight of every other point (mean and covariance).
+    pub other: f64,
+}
+
+impl Weights {
+    /// Weights of the scaled unscented transform (Julier/Van der Merwe).
+    pub fn new(n: usize, cfg: &UkfConfig) -> Self {
+        let n = n as f64;
+        let lambda = cfg.alpha * cfg.alpha * (n + cfg.kappa) - n;
+        let c = n + lambda;
+        Self {
+            spread: c.sqrt(),
+            mean0: lambda / c,
+            cov0: lambda / c + (1.0 - cfg.alpha * cfg.alpha + cfg.beta),
+            other: 1.0 / (2.0 * c),
+        }
+    }
+}
+
+/// How a factorisation had to be obtained.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Factorisation {
+    /// Plain Cholesky succeeded.
+    Direct,
+    /// Needed diagonal jitter.
+    Jitter,
+    /// Needed eigenvalue clamping.
+    EigenClamp,
+}
+
+/// Cholesky of a symmetric matrix with fallbacks: diagonal jitter, then eigenvalue clamping.
+/// Returns `None` only for non-finite input.
+pub fn robust_cholesky(m: &DMatrix<f64>) -> Option<(Cholesky<f64, Dyn>, Factorisation)> {
+    if m.iter().any(|v| !v.is_finite()) {
+        return None;
+    }
+    if let Some(c) = Cholesky::new(m.clone()) {
+        return Some((c, Factorisation::Direct));
+    }
+    let n = m.nrows();
+    let scale = (m.trace().abs() / n.max(1) as f64).max(1e-300);
+    let mut jitter = scale * 1e-12;
+    for _ in 0..6 {
+        let mut j = m.clone();
+        for i in 0..n {
+            j[(i, i)] += jitter;
+        }
+        if let Some(c) = Cholesky::new(j) {
+            return Some((c, Factorisation::Jitter));
+        }
+        jitter *= 100.0;
+    }
+    let eig = SymmetricEigen::new(m.clone());
+    let floor = scale * 1e-12;
+    let clamped = eig.eigenvalues.map(|l| l.max(floor));
+    let rebuilt = &eig.eigenvectors * DMatrix::from_diagonal(&clamped) * eig.eigenvectors.transpose();
+    let rebuilt = (&rebuilt + rebuilt.transpose()) * 0.5;
+    Cholesky::new(rebuilt).map(|c| (c, Factorisation::EigenClamp))
+}
+
+/// Makes a matrix exactly symmetric.
+pub fn symmetrize(m: &mut DMatrix<f64>) {
+    let n = m.nrows();
+    for i in 0..n {
+        for j in (i + 1)..n {
+            let v = 0.5 * (m[(i, j)] + m[(j, i)]);
+            m[(i, j)] = v;
+            m[(j, i)] = v;
+        }
+    }
+}
+
+/// Sigma points `[x, x + s·L_j, x − s·L_j]` as columns for a mean and a Cholesky factor.
+pub fn sigma_points(mean: &DVector<f64>, chol_l: &DMatrix<f64>, spread: f64) -> DMatrix<f64> {
+    let n = mean.len();
+    let mut pts = DMatrix::<f64>::zeros(n, 2 * n + 1);
+    pts.set_column(0, mean);
+    for j in 0..n {
+        let d = chol_l.column(j) * spread;
+        pts.set_column(1 + j, &(mean + &d));
+        pts.set_column(1 + n + j, &(mean - &d));
+    }
+    pts
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn weights_sum_to_one() {
+        for cfg in [
+            UkfConfig::default(),
+            UkfConfig {
+                alpha: 0.5,
+                beta: 2.0,
+                kappa: 0.0,
+            },
+        ] {
+            let w = Weights::new(15, &cfg);
+            assert!((w.mean0 + 30.0 * w.other - 1.0).abs() < 1e-12);
+        }
+    }
+
+    #[test]
+    fn sigma_points_reproduce_mean_and_covariance() {
+        let p = DMatrix::from_row_slice(2, 2, &[4.0, 1.0, 1.0, 2.0]);
+        let mean = DVector::from_vec(vec![1.0, -1.0]);
+        let w = Weights::new(2, &UkfConfig::default());
+        let (c, _) = robust_cholesky(&p).unwrap();
+        let pts = sigma_points(&mean, &c.l(), w.spread);
+        let mut m = DVector::zeros(2);
+        for j in 0..5 {
+            m += pts.column(j) * if j == 0 { w.mean0 } else { w.other };
+        }
+        assert!((&m - &mean).norm() < 1e-12);
+        let mut cov = DMatrix::zeros(2, 2);
+        for j in 0..5 {
+            let d = pts.column(j) - &mean;
+            cov += &d * d.transpose() * if j == 0 { w.cov0 } else { w.other };
+        }
+        assert!((cov - p).norm() < 1e-12);
+    }
+
+    #[test]
+    fn indefinite_matrix_is_repaired_not_panicking() {
+        let m = DMatrix::from_row_slice(2, 2, &[1.0, 2.0, 2.0, 1.0]);
+        let (c, how) = robust_cholesky(&m).unwrap();
+        assert_eq!(how, Factorisation::EigenClamp);
+        assert!(c.l().iter().all(|v| v.is_finite()));
+        let singular = DMatrix::from_row_slice(2, 2, &[1.0, 1.0, 1.0, 1.0]);
+        assert!(robust_cholesky(&singular).is_some());
+        let nan = DMatrix::from_row_slice(1, 1, &[f64::NAN]);
+        assert!(robust_cholesky(&nan).is_none());
+    }
+}

@@ -1,0 +1,593 @@
+//! The stable file interface: observations, truth and estimates CSV files.
+//!
+//! These formats are exchanged with tools outside tiltfuse; their headers are fixed. Empty
+//! fields mean "not measured". Every malformed row is an error naming its line and column.
+
+use crate::ids::{CameraId, CaptureTime, Seq};
+use crate::observation::{Detection, Measured, Observation};
+use std::fs::File;
+use std::io::{BufWriter, Write};
+use std::path::{Path, PathBuf};
+use thiserror::Error;
+
+/// Header of the observations CSV (one row per detection, rows in arrival order).
+pub const OBSERVATION_HEADER: [&str; 22] = [
+    "t_capture_ns",
+    "t_arrival_ns",
+    "camera",
+    "seq",
+    "cam_x_m",
+    "cam_y_m",
+    "cam_z_m",
+    "cam_qw",
+    "cam_qx",
+    "cam_qy",
+    "cam_qz",
+    "az_rad",
+    "el_rad",
+    "range_m",
+    "roll_rad",
+    "pitch_rad",
+    "sigma_az_rad",
+    "sigma_el_rad",
+    "sigma_range_m",
+    "sigma_roll_rad",
+    "sigma_pitch_rad",
+    "confidence",
+];
+
+/// Header of the truth CSV.
+pub const TRUTH_HEADER: [&str; 10] = [
+    "t_ns", "x_m", "y_m", "z_m", "vx_mps", "vy_mps", "vz_mps", "ax_mps2", "ay_mps2", "az_mps2",
+];
+
+/// Header of the estimates CSV.
+pub const ESTIMATE_HEADER: [&str; 17] = [
+    "t_ns",
+    "x_m",
+    "y_m",
+    "z_m",
+    "vx_mps",
+    "vy_mps",
+    "vz_mps",
+    "ax_mps2",
+    "ay_mps2",
+    "az_mps2",
+    "pred_t_ns",
+    "pred_x_m",
+    "pred_y_m",
+    "pred_z_m",
+    "sigma_x_m",
+    "sigma_y_m",
+    "sigma_z_m",
+];
+
+/// Errors reading or writing the CSV files.
+#[derive(Debug, Error)]
+pub enum FileError {
+    /// The file could not be opened, read or written.
+    #[error("{path}: {source}")]
+    Io {
+        /// The file.
+        path: PathBuf,
+        /// The cause.
+        source: std::io::Error,
+    },
+    /// The header row differs from the specified one.
+    #[error("{path}: line 1: header must be `{expected}`, found `{found}`")]
+    Header {
+        /// The file.
+        path: PathBuf,
+        /// Expected header.
+        expected: String,
+        /// Header found.
+        found: String,
+    },
+    /// A row is malformed.
+    #[error("{path}: line {line}, column `{column}`: {message}")]
+    Row {
+        /// The file.
+        path: PathBuf,
+        /// 1-based line number.
+        line: u64,
+        /// Column name.
+        column: String,
+        /// What is wrong.
+        message: String,
+    },
+    /// The CSV layer failed (e.g. wrong number of fields).
+    #[error("{path}: {source}")]
+    Csv {
+        /// The file.
+        path: PathBuf,
+        /// The cause.
+        source: csv::Error,
+    },
+}
+
+/// An observation with the time it arrived (ns since the epoch).
+#[derive(Debug, Clone, PartialEq)]
+pub struct ObservationRecord {
+    /// Arrival time at the fusion center (diagnostic; ordering uses capture time).
+    pub t_arrival_ns: i64,
+    /// The observation.
+    pub observation: Observation,
+}
+
+/// One truth sample.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct TruthSample {
+    /// Time (ns).
+    pub t_ns: i64,
+    /// Position (m).
+    pub p: [f64; 3],
+    /// Velocity (m/s).
+    pub v: [f64; 3],
+    /// Acceleration (m/s²).
+    pub a: [f64; 3],
+}
+
+/// One row of an estimates file.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct EstimateRow {
+    /// Time of the estimate (ns).
+    pub t_ns: i64,
+    /// Position (m).
+    pub p: [f64; 3],
+    /// Velocity (m/s).
+    pub v: [f64; 3],
+    /// Acceleration (m/s²).
+    pub a: [f64; 3],
+    /// Time of the prediction (ns).
+    pub pred_t_ns: i64,
+    /// Predicted position (m).
+    pub pred_p: [f64; 3],
+    /// Standard deviation of the estimated position (m).
+    pub sigma_p: [f64; 3],
+}
+
+struct RowReader<'a> {
+    path: &'a Path,
+    line: u64,
+    record: &'a csv::StringRecord,
+    header: &'a [&'a str],
+}
+
+impl RowReader<'_> {
+    fn err(&self, col: usize, message: impl Into<String>) -> FileError {
+        FileError::Row {
+            path: self.path.to_path_buf(),
+            line: self.line,
+            column: self.header[col].to_string(),
+            message: message.into(),
+        }
+    }
+    fn raw(&self, col: usize) -> &str {
+        self.record.get(col).unwrap_or("").trim()
+    }
+    fn opt_f64(&self, col: usize) -> Result<Option<f64>, FileError> {
+        let s = self.raw(col);
+        if s.is_empty() {
+            return Ok(None);
+        }
+        let v: f64 = s
+            .parse()
+            .map_err(|_| self.err(col, format!("`{s}` is not a number")))?;
+        if !v.is_finite() {
+            return Err(self.err(col, format!("`{s}` is not finite")));
+        }
+        Ok(Some(v))
+    }
+    fn f64(&self, col: usize) -> Result<f64, FileError> {
+        self.opt_f64(col)?
+            .ok_or_else(|| self.err(col, "required value is empty"))
+    }
+    fn i64(&self, col: usize) -> Result<i64, FileError> {
+        let s = self.raw(col);
+        s.parse()
+            .map_err(|_| self.err(col, format!("`{s}` is not an integer")))
+    }
+    fn u64(&self, col: usize) -> Result<u64, FileError> {
+        let s = self.raw(col);
+        s.parse()
+            .map_err(|_| self.err(col, format!("`{s}` is not a non-negative integer")))
+    }
+    fn measured(&self, col: usize, sigma_col: usize) -> Result<Option<Measured>, FileError> {
+        match (self.opt_f64(col)?, self.opt_f64(sigma_col)?) {
+            (None, None) => Ok(None),
+            (Some(v), Some(s)) => Ok(Some(Measured::new(v, s))),
+            (Some(_), None) => Err(self.err(sigma_col, "value given without its sigma")),
+            (None, Some(_)) => Err(self.err(col, "sigma given without its value")),
+        }
+    }
+}
+
+fn open_reader(path: &Path, header: &[&str]) -> Result<csv::Reader<File>, FileError> {
+    let file = File::open(path).map_err(|source| FileError::Io {
+        path: path.to_path_buf(),
+        source,
+    })?;
+    let mut reader = csv::ReaderBuilder::new()
+        .has_headers(true)
+        .flexible(false)
+        .from_reader(file);
+    let found = reader
+        .headers()
+        .map_err(|source| FileError::Csv {
+            path: path.to_path_buf(),
+            source,
+        })?
+        .clone();
+    let found_fields: Vec<&str> = found.iter().map(str::trim).collect();
+    if found_fields != header {
+        return Err(FileError::Header {
+            path: path.to_path_buf(),
+            expected: header.join(","),
+            found: found_fields.join(","),
+        });
+    }
+    Ok(reader)
+}
+
+fn for_each_row(
+    path: &Path,
+    header: &[&str],
+    mut f: impl FnMut(&RowReader) -> Result<(), FileError>,
+) -> Result<(), FileError> {
+    let mut reader = open_reader(path, header)?;
+    let mut record = csv::StringRecord::new();
+    loop {
+        match reader.read_record(&mut record) {
+            Ok(false) => return Ok(()),
+            Ok(true) => {}
+            Err(source) => {
+                return Err(FileError::Csv {
+                    path: path.to_path_buf(),
+                    source,
+                })
+            }
+        }
+        let line = record.position().map_or(0, |p| p.line());
+        f(&RowReader {
+            path,
+            line,
+            record: &record,
+            header,
+        })?;
+    }
+}
+
+/// Reads an observations CSV; consecutive rows with the same `(t_capture_ns, camera, seq)` form
+/// one observation, in file (arrival) order. Rows are validated as observations.
+pub fn read_observations(path: &Path) -> Result<Vec<ObservationRecord>, FileError> {
+    let mut out: Vec<ObservationRecord> = Vec::new();
+    for_each_row(path, &OBSERVATION_HEADER, |r| {
+        let t_capture = CaptureTime(r.i64(0)?);
+        let t_arrival_ns = r.i64(1)?;
+        let camera = CameraId::new(r.raw(2));
+        let seq = Seq(r.u64(3)?);
+        let cam_position = [r.f64(4)?, r.f64(5)?, r.f64(6)?];
+        let world_from_cam = [r.f64(7)?, r.f64(8)?, r.f64(9)?, r.f64(10)?];
+        let az = r.measured(11, 16)?;
+        let el = r.measured(12, 17)?;
+        let range = r.measured(13, 18)?;
+        let roll = r.measured(14, 19)?;
+        let pitch = r.measured(15, 20)?;
+        let confidence = r.opt_f64(21)?;
+        let detection = match (az, el) {
+            (Some(az), Some(el)) => Some(Detection {
+                az,
+                el,
+                range,
+                roll,
+                pitch,
+                confidence: confidence.unwrap_or(1.0),
+            }),
+            (None, None) if range.is_none() && roll.is_none() && pitch.is_none() => None,
+            (None, _) => return Err(r.err(11, "a detection needs az and el")),
+            (Some(_), None) => return Err(r.err(12, "a detection needs az and el")),
+        };
+        let same_frame = out.last().is_some_and(|last| {
+            let o = &last.observation;
+            o.t_capture == t_capture && o.camera == camera && o.seq == seq
+        });
+        if same_frame {
+            if let Some(last) = out.last_mut() {
+                match detection {
+                    Some(d) => last.observation.detections.push(d),
+                    None => return Err(r.err(11, "an empty row repeats a frame that has rows")),
+                }
+            }
+        } else {
+            out.push(ObservationRecord {
+                t_arrival_ns,
+                observation: Observation {
+                    camera,
+                    seq,
+                    t_capture,
+                    cam_position,
+                    world_from_cam,
+                    detections: detection.into_iter().collect(),
+                },
+            });
+        }
+        if let Some(last) = out.last() {
+            last.observation
+                .validate()
+                .map_err(|e| r.err(0, format!("invalid observation: {e}")))?;
+        }
+        Ok(())
+    })?;
+    Ok(out)
+}
+
+fn create(path: &Path) -> Result<BufWriter<File>, FileError> {
+    File::create(path)
+        .map(BufWriter::new)
+        .map_err(|source| FileError::Io {
+            path: path.to_path_buf(),
+            source,
+        })
+}
+
+fn opt(v: Option<f64>) -> String {
+    v.map(|x| x.to_string()).unwrap_or_default()
+}
+
+/// Writes CSV rows to a file; values are printed in Rust's shortest round-trip form so that a
+/// re-read gives the same bits and identical runs give identical bytes.
+pub struct CsvWriter {
+    path: PathBuf,
+    out: BufWriter<File>,
+}
+
+impl CsvWriter {
+    fn create(path: &Path, header: &[&str]) -> Result<Self, FileError> {
+        let mut w = CsvWriter {
+            path: path.to_path_buf(),
+            out: create(path)?,
+        };
+        w.line(&header.join(","))?;
+        Ok(w)
+    }
+    fn line(&mut self, s: &str) -> Result<(), FileError> {
+        writeln!(self.out, "{s}").map_err(|source| FileError::Io {
+            path: self.path.clone(),
+            source,
+        })
+    }
+    /// Opens an observations CSV for writing.
+    pub fn observations(path: &Path) -> Result<Self, FileError> {
+        Self::create(path, &OBSERVATION_HEADER)
+    }
+    /// Opens a truth CSV for writing.
+    pub fn truth(path: &Path) -> Result<Self, FileError> {
+        Self::create(path, &TRUTH_HEADER)
+    }
+    /// Opens an estimates CSV for writing.
+    pub fn estimates(path: &Path) -> Result<Self, FileError> {
+        Self::create(path, &ESTIMATE_HEADER)
+    }
+    /// Appends one observation (one row per detection, one empty row when it has none).
+    pub fn write_observation(&mut self, rec: &ObservationRecord) -> Result<(), FileError> {
+        let o = &rec.observation;
+        let prefix = format!(
+            "{},{},{},{},{},{},{},{},{},{},{}",
+            o.t_capture.ns(),
+            rec.t_arrival_ns,
+            o.camera,
+            o.seq.0,
+            o.cam_position[0],
+            o.cam_position[1],
+            o.cam_position[2],
+            o.world_from_cam[0],
+            o.world_from_cam[1],
+            o.world_from_cam[2],
+            o.world_from_cam[3]
+        );
+        if o.detections.is_empty() {
+            return self.line(&format!("{prefix},,,,,,,,,,,"));
+        }
+        for d in &o.detections {
+            let v = |m: &Option<Measured>| opt(m.map(|m| m.value));
+            let s = |m: &Option<Measured>| opt(m.map(|m| m.sigma));
+            let row = format!(
+                "{prefix},{},{},{},{},{},{},{},{},{},{},{}",
+                d.az.value,
+                d.el.value,
+                v(&d.range),
+                v(&d.roll),
+                v(&d.pitch),
+                d.az.sigma,
+                d.el.sigma,
+                s(&d.range),
+                s(&d.roll),
+                s(&d.pitch),
+                d.confidence
+            );
+            self.line(&row)?;
+        }
+        Ok(())
+    }
+    /// Appends one truth sample.
+    pub fn write_truth(&mut self, t: &TruthSample) -> Result<(), FileError> {
+        self.line(&format!(
+            "{},{},{},{},{},{},{},{},{},{}",
+            t.t_ns, t.p[0], t.p[1], t.p[2], t.v[0], t.v[1], t.v[2], t.a[0], t.a[1], t.a[2]
+        ))
+    }
+    /// Appends one estimate row.
+    pub fn write_estimate(&mut self, e: &EstimateRow) -> Result<(), FileError> {
+        self.line(&format!(
+            "{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{}",
+            e.t_ns,
+            e.p[0],
+            e.p[1],
+            e.p[2],
+            e.v[0],
+            e.v[1],
+            e.v[2],
+            e.a[0],
+            e.a[1],
+            e.a[2],
+            e.pred_t_ns,
+            e.pred_p[0],
+            e.pred_p[1],
+            e.pred_p[2],
+            e.sigma_p[0],
+            e.sigma_p[1],
+            e.sigma_p[2]
+        ))
+    }
+    /// Flushes buffered rows to disk.
+    pub fn finish(mut self) -> Result<(), FileError> {
+        self.out.flush().map_err(|source| FileError::Io {
+            path: self.path.clone(),
+            source,
+        })
+    }
+}
+
+/// Writes a whole observations file.
+pub fn write_observations(path: &Path, records: &[ObservationRecord]) -> Result<(), FileError> {
+    let mut w = CsvWriter::observations(path)?;
+    records.iter().try_for_each(|r| w.write_observation(r))?;
+    w.finish()
+}
+
+/// Reads a truth CSV; times must increase strictly.
+pub fn read_truth(path: &Path) -> Result<Vec<TruthSample>, FileError> {
+    let mut out: Vec<TruthSample> = Vec::new();
+    for_each_row(path, &TRUTH_HEADER, |r| {
+        let s = TruthSample {
+            t_ns: r.i64(0)?,
+            p: [r.f64(1)?, r.f64(2)?, r.f64(3)?],
+            v: [r.f64(4)?, r.f64(5)?, r.f64(6)?],
+            a: [r.f64(7)?, r.f64(8)?, r.f64(9)?],
+        };
+        if out.last().is_some_and(|l| l.t_ns >= s.t_ns) {
+            return Err(r.err(0, "times must increase strictly"));
+        }
+        out.push(s);
+        Ok(())
+    })?;
+    Ok(out)
+}
+
+/// Reads an estimates CSV.
+pub fn read_estimates(path: &Path) -> Result<Vec<EstimateRow>, FileError> {
+    let mut out = Vec::new();
+    for_each_row(path, &ESTIMATE_HEADER, |r| {
+        out.push(EstimateRow {
+            t_ns: r.i64(0)?,
+            p: [r.f64(1)?, r.f64(2)?, r.f64(3)?],
+            v: [r.f64(4)?, r.f64(5)?, r.f64(6)?],
+            a: [r.f64(7)?, r.f64(8)?, r.f64(9)?],
+            pred_t_ns: r.i64(10)?,
+            pred_p: [r.f64(11)?, r.f64(12)?, r.f64(13)?],
+            sigma_p: [r.f64(14)?, r.f64(15)?, r.f64(16)?],
+        });
+        Ok(())
+    })?;
+    Ok(out)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn tmp(name: &str) -> PathBuf {
+        let dir = std::env::temp_dir().join(format!("tiltfuse-files-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        dir.join(name)
+    }
+
+    fn record(seq: u64, n_det: usize) -> ObservationRecord {
+        ObservationRecord {
+            t_arrival_ns: 1_000_000_500 + seq as i64,
+            observation: Observation {
+                camera: CameraId::new("cam1"),
+                seq: Seq(seq),
+                t_capture: CaptureTime(1_000_000_000 + seq as i64 * 33_333_333),
+                cam_position: [0.5, -1.0, -2.0],
+                world_from_cam: [0.7071067811865476, 0.0, 0.0, 0.7071067811865476],
+                detections: (0..n_det)
+                    .map(|i| Detection {
+                        az: Measured::new(0.1 * i as f64, 1e-3),
+                        el: Measured::new(-0.01, 1e-3),
+                        range: (i == 0).then(|| Measured::new(100.0, 2.0)),
+                        roll: Some(Measured::new(0.3, 0.03)),
+                        pitch: None,
+                        confidence: 0.75,
+                    })
+                    .collect(),
+            },
+        }
+    }
+
+    #[test]
+    fn observations_round_trip_exactly() {
+        let path = tmp("obs.csv");
+        let recs = vec![record(1, 1), record(2, 0), record(3, 2)];
+        write_observations(&path, &recs).unwrap();
+        assert_eq!(read_observations(&path).unwrap(), recs);
+    }
+
+    #[test]
+    fn malformed_row_names_line_and_column() {
+        let path = tmp("bad.csv");
+        write_observations(&path, &[record(1, 1)]).unwrap();
+        let text = std::fs::read_to_string(&path).unwrap();
+        let bad = text.replace(",0.75", ",abc");
+        std::fs::write(&path, bad).unwrap();
+        let err = read_observations(&path).unwrap_err().to_string();
+        assert!(err.contains("line 2") && err.contains("confidence"), "{err}");
+    }
+
+    #[test]
+    fn value_without_sigma_is_an_error() {
+        let path = tmp("nosigma.csv");
+        write_observations(&path, &[record(1, 1)]).unwrap();
+        let text = std::fs::read_to_string(&path).unwrap();
+        let bad = text.replace(",2,0.03,", ",,0.03,");
+        std::fs::write(&path, bad).unwrap();
+        let err = read_observations(&path).unwrap_err().to_string();
+        assert!(err.contains("sigma_range_m"), "{err}");
+    }
+
+    #[test]
+    fn wrong_header_is_an_error() {
+        let path = tmp("hdr.csv");
+        std::fs::write(&path, "a,b\n1,2\n").unwrap();
+        assert!(matches!(read_truth(&path), Err(FileError::Header { .. })));
+    }
+
+    #[test]
+    fn truth_and_estimates_round_trip() {
+        let path = tmp("truth.csv");
+        let t = TruthSample {
+            t_ns: 5,
+            p: [1.0, 2.0, 3.0],
+            v: [0.1, 0.2, 0.3],
+            a: [-1.0, 0.0, 1e-9],
+        };
+        let mut w = CsvWriter::truth(&path).unwrap();
+        w.write_truth(&t).unwrap();
+        w.finish().unwrap();
+        assert_eq!(read_truth(&path).unwrap(), vec![t]);
+        let path = tmp("est.csv");
+        let e = EstimateRow {
+            t_ns: 9,
+            p: [1.0; 3],
+            v: [2.0; 3],
+            a: [3.0; 3],
+            pred_t_ns: 500_000_009,
+            pred_p: [4.0; 3],
+            sigma_p: [0.5; 3],
+        };
+        let mut w = CsvWriter::estimates(&path).unwrap();
+        w.write_estimate(&e).unwrap();
+        w.finish().unwrap();
+        assert_eq!(read_estimates(&path).unwrap(), vec![e]);
+    }
+}

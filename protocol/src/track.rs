@@ -1,0 +1,20 @@
+//! The fused track the fusion center publishes after every update.
+
+use serde::{Deserialize, Serialize};
+
+/// Fused target state at `t`, its covariance, and the prediction `tau` seconds ahead.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct TrackEstimate {
+    /// Time of the estimate (capture time of the last applied observation, ns).
+    pub t_ns: i64,
+    /// Target state `[p, v, a]` in world NED (m, m/s, m/s²).
+    pub state: [f64; 9],
+    /// Covariance of `state`, row-major 9×9.
+    pub covariance: Vec<f64>,
+    /// Time the prediction refers to (`t_ns + tau`).
+    pub pred_t_ns: i64,
+    /// Predicted position at `pred_t_ns` (m).
+    pub pred_position: [f64; 3],
+    /// Covariance of the predicted position, row-major 3×3.
+    pub pred_covariance: [f64; 9],
+}

@@ -1,0 +1,136 @@
+//! Payload encoding: one schema-version byte followed by the postcard encoding of the value.
+//!
+//! Bumping rule: any change to a serialised struct's fields, their order or their types bumps
+//! [`SCHEMA_VERSION`]; a decoder rejects every version it was not built for.
+
+use crate::observation::{Observation, ValidationError};
+use crate::track::TrackEstimate;
+use serde::{de::DeserializeOwned, Serialize};
+use thiserror::Error;
+
+/// Current schema version of every tiltfuse payload.
+pub const SCHEMA_VERSION: u8 = 1;
+
+/// Why a payload could not be decoded.
+#[derive(Debug, Error)]
+pub enum DecodeError {
+    /// The payload is empty.
+    #[error("empty payload")]
+    Empty,
+    /// The leading version byte is not one this build understands.
+    #[error("unknown schema version {0} (this build reads {SCHEMA_VERSION})")]
+    UnknownVersion(u8),
+    /// The bytes are not a valid encoding.
+    #[error("malformed payload: {0}")]
+    Malformed(#[from] postcard::Error),
+    /// Trailing bytes after a complete value.
+    #[error("{0} trailing bytes after the payload")]
+    Trailing(usize),
+    /// The value decoded but failed validation.
+    #[error("invalid observation: {0}")]
+    Invalid(#[from] ValidationError),
+}
+
+/// Encodes any payload with the version byte in front.
+pub fn encode<T: Serialize>(value: &T) -> Vec<u8> {
+    let out = vec![SCHEMA_VERSION];
+    // Serialising into a Vec only fails for types serde cannot represent; ours are plain data.
+    match postcard::to_extend(value, out) {
+        Ok(v) => v,
+        Err(_) => vec![SCHEMA_VERSION],
+    }
+}
+
+/// Decodes a payload produced by [`encode`].
+pub fn decode<T: DeserializeOwned>(bytes: &[u8]) -> Result<T, DecodeError> {
+    let (&version, body) = bytes.split_first().ok_or(DecodeError::Empty)?;
+    if version != SCHEMA_VERSION {
+        return Err(DecodeError::UnknownVersion(version));
+    }
+    let (value, rest) = postcard::take_from_bytes(body)?;
+    if !rest.is_empty() {
+        return Err(DecodeError::Trailing(rest.len()));
+    }
+    Ok(value)
+}
+
+/// Decodes and validates an observation.
+pub fn decode_observation(bytes: &[u8]) -> Result<Observation, DecodeError> {
+    let obs: Observation = decode(bytes)?;
+    obs.validate()?;
+    Ok(obs)
+}
+
+/// Decodes a track estimate.
+pub fn decode_track(bytes: &[u8]) -> Result<TrackEstimate, DecodeError> {
+    decode(bytes)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::observation::{Detection, Measured};
+    use crate::{CameraId, CaptureTime, Seq};
+    use proptest::prelude::*;
+
+    fn sample() -> Observation {
+        Observation {
+            camera: CameraId::new("cam2"),
+            seq: Seq(42),
+            t_capture: CaptureTime(1_700_000_000_123_456_789),
+            cam_position: [10.0, -20.0, -2.0],
+            world_from_cam: [0.0, 0.0, 0.0, 1.0],
+            detections: vec![Detection {
+                az: Measured::new(0.1, 0.001),
+                el: Measured::new(0.02, 0.001),
+                range: Some(Measured::new(120.0, 3.0)),
+                roll: Some(Measured::new(-0.3, 0.035)),
+                pitch: Some(Measured::new(0.1, 0.035)),
+                confidence: 0.8,
+            }],
+        }
+    }
+
+    #[test]
+    fn observation_round_trip_and_size() {
+        let obs = sample();
+        let bytes = encode(&obs);
+        assert_eq!(bytes[0], SCHEMA_VERSION);
+        assert!(bytes.len() < 200, "one-detection observation is {} bytes", bytes.len());
+        assert_eq!(decode_observation(&bytes).unwrap(), obs);
+    }
+
+    #[test]
+    fn wrong_version_empty_and_trailing_are_rejected() {
+        let mut bytes = encode(&sample());
+        bytes[0] = 99;
+        assert!(matches!(decode_observation(&bytes), Err(DecodeError::UnknownVersion(99))));
+        assert!(matches!(decode_observation(&[]), Err(DecodeError::Empty)));
+        let mut bytes = encode(&sample());
+        bytes.push(0);
+        assert!(matches!(decode_observation(&bytes), Err(DecodeError::Trailing(1))));
+    }
+
+    #[test]
+    fn invalid_values_are_rejected_after_decoding() {
+        let mut obs = sample();
+        obs.detections[0].el.value = f64::NAN;
+        let bytes = encode(&obs);
+        assert!(matches!(decode_observation(&bytes), Err(DecodeError::Invalid(_))));
+    }
+
+    proptest! {
+        #[test]
+        fn random_bytes_never_panic(bytes in proptest::collection::vec(any::<u8>(), 0..300)) {
+            let _ = decode_observation(&bytes);
+            let _ = decode_track(&bytes);
+        }
+
+        #[test]
+        fn truncated_payloads_are_errors(cut in 0usize..60) {
+            let bytes = encode(&sample());
+            let cut = cut.min(bytes.len() - 1);
+            prop_assert!(decode_observation(&bytes[..cut]).is_err());
+        }
+    }
+}

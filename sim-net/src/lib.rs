@@ -1,0 +1,13 @@
+//! The tiltfuse harness: seeded scenarios, simulated cameras with Markov dropouts and false
+//! detections, scoring against truth, and the paper's figures. It runs the fusion center's own
+//! filter and replay code; it has no private copy of the geometry or the filter.
+
+pub mod figures;
+pub mod markov;
+pub mod plots;
+pub mod run;
+pub mod scenario;
+pub mod score;
+pub mod simulate;
+pub mod trajectory;
+pub mod truth;
