@@ -56,17 +56,41 @@ impl FilterConfig {
         let positive = [
             ("tau_s", self.tau_s >= 0.0 && self.tau_s < 60.0),
             ("process.jerk_psd", self.process.jerk_psd > 0.0),
-            ("process.attitude_rw_deg_per_sqrt_s", self.process.attitude_rw_deg_per_sqrt_s >= 0.0),
-            ("process.bias_rw_deg_per_sqrt_s", self.process.bias_rw_deg_per_sqrt_s >= 0.0),
-            ("process.drag_rw_per_sqrt_s", self.process.drag_rw_per_sqrt_s >= 0.0),
-            ("init.sigma_velocity_mps", self.init.sigma_velocity_mps > 0.0),
-            ("init.sigma_acceleration_mps2", self.init.sigma_acceleration_mps2 > 0.0),
-            ("init.sigma_attitude_deg", self.init.sigma_attitude_deg > 0.0),
-            ("init.sigma_tilt_bias_deg", self.init.sigma_tilt_bias_deg > 0.0),
+            (
+                "process.attitude_rw_deg_per_sqrt_s",
+                self.process.attitude_rw_deg_per_sqrt_s >= 0.0,
+            ),
+            (
+                "process.bias_rw_deg_per_sqrt_s",
+                self.process.bias_rw_deg_per_sqrt_s >= 0.0,
+            ),
+            (
+                "process.drag_rw_per_sqrt_s",
+                self.process.drag_rw_per_sqrt_s >= 0.0,
+            ),
+            (
+                "init.sigma_velocity_mps",
+                self.init.sigma_velocity_mps > 0.0,
+            ),
+            (
+                "init.sigma_acceleration_mps2",
+                self.init.sigma_acceleration_mps2 > 0.0,
+            ),
+            (
+                "init.sigma_attitude_deg",
+                self.init.sigma_attitude_deg > 0.0,
+            ),
+            (
+                "init.sigma_tilt_bias_deg",
+                self.init.sigma_tilt_bias_deg > 0.0,
+            ),
             ("init.sigma_drag_per_s", self.init.sigma_drag_per_s > 0.0),
             ("init.lost_after_s", self.init.lost_after_s > 0.0),
             ("init.confirm_window_s", self.init.confirm_window_s > 0.0),
-            ("gate.soft_probability", (0.0..1.0).contains(&self.gate.soft_probability)),
+            (
+                "gate.soft_probability",
+                (0.0..1.0).contains(&self.gate.soft_probability),
+            ),
             (
                 "gate.hard_probability",
                 self.gate.hard_probability > self.gate.soft_probability
@@ -106,7 +130,7 @@ pub struct ProcessNoiseConfig {
 impl Default for ProcessNoiseConfig {
     fn default() -> Self {
         Self {
-            jerk_psd: 60.0,
+            jerk_psd: 5.0,
             attitude_rw_deg_per_sqrt_s: 0.005,
             bias_rw_deg_per_sqrt_s: 0.01,
             drag_rw_per_sqrt_s: 0.001,
@@ -208,7 +232,7 @@ pub struct UkfConfig {
 impl Default for UkfConfig {
     fn default() -> Self {
         Self {
-            alpha: 1.0,
+            alpha: 0.5,
             beta: 2.0,
             kappa: 0.0,
         }
@@ -310,7 +334,9 @@ impl FusionConfig {
             return Err(invalid("`reorder_horizon_s` must be in [0, 60]".into()));
         }
         if !protocol::observation::is_valid_camera_id(&cfg.site) {
-            return Err(invalid("`site` must be 1..=64 characters of [A-Za-z0-9_-]".into()));
+            return Err(invalid(
+                "`site` must be 1..=64 characters of [A-Za-z0-9_-]".into(),
+            ));
         }
         Ok(cfg)
     }

@@ -277,7 +277,14 @@ impl Tracker {
             let dt = t.seconds_since(t0);
             if dt > 0.0 {
                 let tr = self.motion.for_dt(dt);
-                propagate(&mut self.x, &mut self.p, &tr, &self.layout, &self.rw_rate, dt);
+                propagate(
+                    &mut self.x,
+                    &mut self.p,
+                    &tr,
+                    &self.layout,
+                    &self.rw_rate,
+                    dt,
+                );
             }
         }
         self.t = Some(t);
@@ -331,7 +338,10 @@ impl Tracker {
                 Some(fix) => {
                     self.start_track(&fix);
                     let mut r = self.update(c, obs);
-                    if matches!(r.outcome, StepOutcome::Fused { .. } | StepOutcome::Rejected { .. }) {
+                    if matches!(
+                        r.outcome,
+                        StepOutcome::Fused { .. } | StepOutcome::Rejected { .. }
+                    ) {
                         r.outcome = StepOutcome::Initialised;
                     }
                     Ok(r)
@@ -390,7 +400,11 @@ impl Tracker {
         let z: Vec<[f64; 5]> = (0..n_pts)
             .map(|j| {
                 let col = pts.column(j);
-                predict_block(pose, &BlockState::from_slice(col.as_slice(), has_drag, has_bias), with_tilt)
+                predict_block(
+                    pose,
+                    &BlockState::from_slice(col.as_slice(), has_drag, has_bias),
+                    with_tilt,
+                )
             })
             .collect();
         let comps = [
@@ -404,7 +418,9 @@ impl Tracker {
         let weight_c = |j: usize| if j == 0 { w.cov0 } else { w.other };
         let mut zbar = z[0];
         for (k, comp) in comps.iter().enumerate() {
-            let shift: f64 = (1..n_pts).map(|j| weight_m(j) * comp.wrap(z[j][k] - z[0][k])).sum();
+            let shift: f64 = (1..n_pts)
+                .map(|j| weight_m(j) * comp.wrap(z[j][k] - z[0][k]))
+                .sum();
             zbar[k] = z[0][k] + shift;
         }
         let mut s = DMatrix::zeros(5, 5);
@@ -498,18 +514,33 @@ impl Tracker {
             self.cameras[c].counters.numeric_failures += 1;
             return report;
         };
-        let candidates: Vec<Vec<ComponentMeasurement>> =
-            obs.detections.iter().map(|d| components(d, use_tilt)).collect();
+        let candidates: Vec<Vec<ComponentMeasurement>> = obs
+            .detections
+            .iter()
+            .map(|d| components(d, use_tilt))
+            .collect();
         let (best, d2) = candidates
             .iter()
             .enumerate()
             .map(|(k, comps)| {
-                let geo: Vec<ComponentMeasurement> =
-                    comps.iter().copied().filter(|m| m.component.is_geometric()).collect();
-                (k, self.gate_statistic(c, &pose, &stats, &geo, obs.t_capture))
+                let geo: Vec<ComponentMeasurement> = comps
+                    .iter()
+                    .copied()
+                    .filter(|m| m.component.is_geometric())
+                    .collect();
+                (
+                    k,
+                    self.gate_statistic(c, &pose, &stats, &geo, obs.t_capture),
+                )
             })
-            .fold((0, f64::INFINITY), |acc, (k, d2)| if d2 < acc.1 { (k, d2) } else { acc });
-        let dof = candidates[best].iter().filter(|m| m.component.is_geometric()).count();
+            .fold(
+                (0, f64::INFINITY),
+                |acc, (k, d2)| if d2 < acc.1 { (k, d2) } else { acc },
+            );
+        let dof = candidates[best]
+            .iter()
+            .filter(|m| m.component.is_geometric())
+            .count();
         let decision = self.thresholds.decide(d2, dof);
         if decision == GateDecision::Reject {
             self.cameras[c].counters.rejected += 1;
@@ -522,7 +553,10 @@ impl Tracker {
             1.0
         };
         let comps = &candidates[best];
-        if self.apply_update(&stats, comps, inflation, &mut report).is_none() {
+        if self
+            .apply_update(&stats, comps, inflation, &mut report)
+            .is_none()
+        {
             self.cameras[c].counters.numeric_failures += 1;
             report.outcome = StepOutcome::NumericFailure;
             return report;

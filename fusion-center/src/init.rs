@@ -48,7 +48,10 @@ pub(crate) fn point_from_detection(
         (f(az, el + h, range) - f(az, el - h, range)) / (2.0 * h),
         (f(az, el, range + h) - f(az, el, range - h)) / (2.0 * h),
     ]);
-    (p, j * Matrix3::from_diagonal(&Vector3::from(var)) * j.transpose())
+    (
+        p,
+        j * Matrix3::from_diagonal(&Vector3::from(var)) * j.transpose(),
+    )
 }
 
 /// Pending candidates and the confirmation rule.
@@ -85,7 +88,13 @@ impl Initialiser {
                 let point = d.range.map(|r| {
                     let va = d.az.sigma.powi(2) + sigma_att.powi(2);
                     let ve = d.el.sigma.powi(2) + sigma_att.powi(2);
-                    point_from_detection(pose, d.az.value, d.el.value, r.value, [va, ve, r.sigma.powi(2)])
+                    point_from_detection(
+                        pose,
+                        d.az.value,
+                        d.el.value,
+                        r.value,
+                        [va, ve, r.sigma.powi(2)],
+                    )
                 });
                 Candidate {
                     camera,
@@ -129,7 +138,10 @@ fn confirm(cfg: &InitConfig, old: &Candidate, new: &Candidate) -> Option<Initial
         (Some((p_old, cov_old)), _) => {
             let p_cam = new.pose.cam_from_world(p_old);
             let b = bearing_range(&p_cam);
-            let ang = angle_between(&protocol::geometry::los_from_bearing(new.az, new.el), &(p_cam / b.range.max(1e-9)));
+            let ang = angle_between(
+                &protocol::geometry::los_from_bearing(new.az, new.el),
+                &(p_cam / b.range.max(1e-9)),
+            );
             let spread = (cov_old.trace() + motion * motion).sqrt() / b.range.max(1.0);
             if ang > 3.0 * new.sigma_angle + 3.0 * spread {
                 return None;
@@ -173,7 +185,11 @@ fn angle_between(a: &Vector3<f64>, b: &Vector3<f64>) -> f64 {
 }
 
 fn ray(pose: &CameraPose, az: f64, el: f64) -> (Vector3<f64>, Vector3<f64>) {
-    (pose.position, pose.world_from_cam.transform_vector(&los_from_bearing(az, el)))
+    (
+        pose.position,
+        pose.world_from_cam
+            .transform_vector(&los_from_bearing(az, el)),
+    )
 }
 
 fn ray_distance(pose: &CameraPose, az: f64, el: f64, p: &Vector3<f64>) -> f64 {
@@ -191,7 +207,13 @@ fn triangulate(a: &Candidate, b: &Candidate, motion: f64) -> Option<InitialFix> 
     let (o1, d1) = ray(&a.pose, a.az, a.el);
     let (o2, d2) = ray(&b.pose, b.az, b.el);
     let w0 = o1 - o2;
-    let (aa, bb, cc, dd, ee) = (d1.dot(&d1), d1.dot(&d2), d2.dot(&d2), d1.dot(&w0), d2.dot(&w0));
+    let (aa, bb, cc, dd, ee) = (
+        d1.dot(&d1),
+        d1.dot(&d2),
+        d2.dot(&d2),
+        d1.dot(&w0),
+        d2.dot(&w0),
+    );
     let denom = aa * cc - bb * bb;
     let sin_angle = denom.max(0.0).sqrt();
     if sin_angle < 0.05 {
@@ -240,23 +262,51 @@ mod tests {
         let cfg = InitConfig::default();
         let target = Vector3::new(80.0, 20.0, -30.0);
         let cam_a = CameraPose::new(Vector3::zeros(), world_from_cam_from_ypr(0.25, 0.3, 0.0));
-        let cam_b = CameraPose::new(Vector3::new(0.0, 100.0, 0.0), world_from_cam_from_ypr(-0.6, 0.3, 0.0));
+        let cam_b = CameraPose::new(
+            Vector3::new(0.0, 100.0, 0.0),
+            world_from_cam_from_ypr(-0.6, 0.3, 0.0),
+        );
         for with_range in [true, false] {
             let mut init = Initialiser::default();
             let t0 = CaptureTime(1_000_000_000);
             let t1 = CaptureTime(1_010_000_000);
             assert!(init
-                .offer(&cfg, 0, 1, t0, &cam_a, &[detection_of(&cam_a, &target, with_range)])
+                .offer(
+                    &cfg,
+                    0,
+                    1,
+                    t0,
+                    &cam_a,
+                    &[detection_of(&cam_a, &target, with_range)]
+                )
                 .is_none());
             // A distractor 40 m away in camera B does not confirm.
             let off = target + Vector3::new(0.0, -40.0, 10.0);
             assert!(init
-                .offer(&cfg, 1, 2, t1, &cam_b, &[detection_of(&cam_b, &off, with_range)])
+                .offer(
+                    &cfg,
+                    1,
+                    2,
+                    t1,
+                    &cam_b,
+                    &[detection_of(&cam_b, &off, with_range)]
+                )
                 .is_none());
             let fix = init
-                .offer(&cfg, 1, 2, t1, &cam_b, &[detection_of(&cam_b, &target, with_range)])
+                .offer(
+                    &cfg,
+                    1,
+                    2,
+                    t1,
+                    &cam_b,
+                    &[detection_of(&cam_b, &target, with_range)],
+                )
                 .expect("confirmed");
-            assert!((fix.p - target).norm() < 0.5, "{:?} range={with_range}", fix.p);
+            assert!(
+                (fix.p - target).norm() < 0.5,
+                "{:?} range={with_range}",
+                fix.p
+            );
             assert!(fix.cov.trace().is_finite() && fix.cov.trace() > 0.0);
         }
     }

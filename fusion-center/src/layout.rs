@@ -97,7 +97,10 @@ mod tests {
         assert_eq!(l.dim(), 9 + 1 + 3 * 5);
         assert_eq!(l.attitude(2), 20);
         assert_eq!(l.bias(2), Some(23));
-        assert_eq!(l.block_indices(1), vec![0, 1, 2, 3, 4, 5, 6, 7, 8, 15, 16, 17, 9, 18, 19]);
+        assert_eq!(
+            l.block_indices(1),
+            vec![0, 1, 2, 3, 4, 5, 6, 7, 8, 15, 16, 17, 9, 18, 19]
+        );
         let plain = StateLayout::new(false, false);
         assert_eq!(plain.dim(), 9);
         assert_eq!(plain.bias(0), None);

@@ -95,7 +95,10 @@ fn main() -> Result<()> {
     match cli.command {
         Command::Config { config } => {
             let cfg = load_config(config.as_deref())?;
-            print!("{}", toml::to_string_pretty(&cfg).context("serialising the config")?);
+            print!(
+                "{}",
+                toml::to_string_pretty(&cfg).context("serialising the config")?
+            );
         }
         Command::Replay {
             observations,
@@ -125,7 +128,11 @@ fn main() -> Result<()> {
                 w.write_estimate(&s.row)?;
             }
             w.finish()?;
-            let label = if cfg.filter.use_tilt { "tilt" } else { "baseline" };
+            let label = if cfg.filter.use_tilt {
+                "tilt"
+            } else {
+                "baseline"
+            };
             print_counters(label, &result);
             if self_consistency {
                 let mut other_cfg = cfg.filter.clone();
@@ -151,7 +158,10 @@ fn print_self_consistency(base: &ReplayOutput, tilt: &ReplayOutput) {
     };
     let red = |x: f64, y: f64| if x > 0.0 { 100.0 * (x - y) / x } else { 0.0 };
     println!("\nSelf-consistency (paper eq. self_consistency), E = ∫ e(t) dt");
-    println!("{:<34} {:>14} {:>14} {:>10}", "metric", "baseline", "roll/pitch", "reduction");
+    println!(
+        "{:<34} {:>14} {:>14} {:>10}",
+        "metric", "baseline", "roll/pitch", "reduction"
+    );
     println!(
         "{:<34} {:>14.4} {:>14.4} {:>9.2}%",
         "E, SI residuals (rad, m)",
@@ -166,5 +176,8 @@ fn print_self_consistency(base: &ReplayOutput, tilt: &ReplayOutput) {
         t.integral_normalised,
         red(b.integral_normalised, t.integral_normalised)
     );
-    println!("{:<34} {:>14} {:>14}", "observations evaluated", b.samples, t.samples);
+    println!(
+        "{:<34} {:>14} {:>14}",
+        "observations evaluated", b.samples, t.samples
+    );
 }

@@ -80,12 +80,15 @@ pub fn propagate(
 
     let a: Matrix9 = p.fixed_view::<TARGET_DIM, TARGET_DIM>(0, 0).into_owned();
     let a_new = tr.f * a * tr.f.transpose() + tr.q;
-    p.fixed_view_mut::<TARGET_DIM, TARGET_DIM>(0, 0).copy_from(&a_new);
+    p.fixed_view_mut::<TARGET_DIM, TARGET_DIM>(0, 0)
+        .copy_from(&a_new);
     if n > TARGET_DIM {
         let rest = n - TARGET_DIM;
         let b = tr.f * p.view((0, TARGET_DIM), (TARGET_DIM, rest));
-        p.view_mut((0, TARGET_DIM), (TARGET_DIM, rest)).copy_from(&b);
-        p.view_mut((TARGET_DIM, 0), (rest, TARGET_DIM)).copy_from(&b.transpose());
+        p.view_mut((0, TARGET_DIM), (TARGET_DIM, rest))
+            .copy_from(&b);
+        p.view_mut((TARGET_DIM, 0), (rest, TARGET_DIM))
+            .copy_from(&b.transpose());
         for i in TARGET_DIM..n {
             p[(i, i)] += rw_rate[i] * dt;
         }

@@ -1,11 +1,11 @@
 //! Observation model of one camera block (paper sections 4.3–4.4): bearing, range and the
 //! image-domain tilt predicted from the acceleration, drag and bias states.
 
+use nalgebra::Vector3;
 use protocol::angle::{wrap_half_pi, wrap_pi};
 use protocol::geometry::{bearing_range, CameraPose};
 use protocol::tilt::{image_tilt, thrust_direction};
 use protocol::Detection;
-use nalgebra::Vector3;
 
 /// One measured component of a camera block.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]

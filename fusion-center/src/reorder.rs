@@ -126,7 +126,9 @@ mod tests {
         // Older than the last released: too late.
         assert_eq!(b.push(obs(990, "c", 1)), Err(Refused::TooLate));
         assert_eq!(b.too_late(), 1);
-        let rest: Vec<i64> = std::iter::from_fn(|| b.pop_any()).map(|o| o.t_capture.ns()).collect();
+        let rest: Vec<i64> = std::iter::from_fn(|| b.pop_any())
+            .map(|o| o.t_capture.ns())
+            .collect();
         assert_eq!(rest, vec![1_081_000_000, 1_100_000_000]);
     }
 }

@@ -114,10 +114,15 @@ pub fn replay<'a>(
         refused: Vec::new(),
         drag: None,
         tilt_bias: Vec::new(),
-        self_consistency: opts.self_consistency.then(|| SelfConsistency::new(cfg.tau_s)),
+        self_consistency: opts
+            .self_consistency
+            .then(|| SelfConsistency::new(cfg.tau_s)),
     };
     let run = |obs: Observation, out: &mut ReplayOutput, tracker: &mut Tracker| {
-        if let (Some(sc), Some(c)) = (out.self_consistency.as_mut(), tracker.camera_index(&obs.camera)) {
+        if let (Some(sc), Some(c)) = (
+            out.self_consistency.as_mut(),
+            tracker.camera_index(&obs.camera),
+        ) {
             if tracker.has_track() {
                 sc.evaluate(&obs, c, tracker.layout(), &motion);
             }
@@ -151,6 +156,8 @@ pub fn replay<'a>(
         .collect();
     out.tracker_counters = tracker.counters();
     out.drag = tracker.drag();
-    out.tilt_bias = (0..out.camera_ids.len()).map(|c| tracker.tilt_bias(c)).collect();
+    out.tilt_bias = (0..out.camera_ids.len())
+        .map(|c| tracker.tilt_bias(c))
+        .collect();
     Ok(out)
 }

@@ -68,7 +68,8 @@ pub fn robust_cholesky(m: &DMatrix<f64>) -> Option<(Cholesky<f64, Dyn>, Factoris
     let eig = SymmetricEigen::new(m.clone());
     let floor = scale * 1e-12;
     let clamped = eig.eigenvalues.map(|l| l.max(floor));
-    let rebuilt = &eig.eigenvectors * DMatrix::from_diagonal(&clamped) * eig.eigenvectors.transpose();
+    let rebuilt =
+        &eig.eigenvectors * DMatrix::from_diagonal(&clamped) * eig.eigenvectors.transpose();
     let rebuilt = (&rebuilt + rebuilt.transpose()) * 0.5;
     Cholesky::new(rebuilt).map(|c| (c, Factorisation::EigenClamp))
 }

@@ -541,7 +541,10 @@ mod tests {
         let bad = text.replace(",0.75", ",abc");
         std::fs::write(&path, bad).unwrap();
         let err = read_observations(&path).unwrap_err().to_string();
-        assert!(err.contains("line 2") && err.contains("confidence"), "{err}");
+        assert!(
+            err.contains("line 2") && err.contains("confidence"),
+            "{err}"
+        );
     }
 
     #[test]

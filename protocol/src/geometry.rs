@@ -26,7 +26,8 @@ impl CameraPose {
 
     /// Paper eq. (pc): `p_cam = world_from_camᵀ (p_world − c_world)`.
     pub fn cam_from_world(&self, p_world: &Vector3<f64>) -> Vector3<f64> {
-        self.world_from_cam.inverse_transform_vector(&(p_world - self.position))
+        self.world_from_cam
+            .inverse_transform_vector(&(p_world - self.position))
     }
 
     /// Rotates a world-frame direction into the camera frame.
@@ -124,7 +125,10 @@ pub struct FovModel {
 impl FovModel {
     /// Angle subtended by one pixel horizontally and vertically (rad/px).
     pub fn rad_per_px(&self) -> (f64, f64) {
-        (self.fov_x_rad / self.width_px, self.fov_y_rad / self.height_px)
+        (
+            self.fov_x_rad / self.width_px,
+            self.fov_y_rad / self.height_px,
+        )
     }
 }
 
@@ -204,7 +208,11 @@ mod tests {
         let b = bearing_range(&p_cam);
         assert!(close(b.az, (10.0f64).atan2(100.0), 1e-12));
         assert!(b.el < 0.0, "above the axis is negative elevation");
-        assert!(close(b.range, (100.0f64 * 100.0 + 100.0 + 25.0).sqrt(), 1e-12));
+        assert!(close(
+            b.range,
+            (100.0f64 * 100.0 + 100.0 + 25.0).sqrt(),
+            1e-12
+        ));
     }
 
     #[test]
@@ -214,7 +222,9 @@ mod tests {
             world_from_cam_from_ypr(FRAC_PI_2, 0.0, 0.0),
         );
         let p_cam = pose.cam_from_world(&Vector3::new(1.0, 52.0, 3.0));
-        assert!(close(p_cam.x, 50.0, 1e-9) && close(p_cam.y, 0.0, 1e-9) && close(p_cam.z, 0.0, 1e-9));
+        assert!(
+            close(p_cam.x, 50.0, 1e-9) && close(p_cam.y, 0.0, 1e-9) && close(p_cam.z, 0.0, 1e-9)
+        );
         // Round trip.
         let back = pose.world_from_cam_point(&p_cam);
         assert!((back - Vector3::new(1.0, 52.0, 3.0)).norm() < 1e-9);

@@ -185,7 +185,12 @@ impl Observation {
         for (i, q) in self.world_from_cam.iter().enumerate() {
             check_finite(["cam_qw", "cam_qx", "cam_qy", "cam_qz"][i], *q)?;
         }
-        let norm = self.world_from_cam.iter().map(|q| q * q).sum::<f64>().sqrt();
+        let norm = self
+            .world_from_cam
+            .iter()
+            .map(|q| q * q)
+            .sum::<f64>()
+            .sqrt();
         if (norm - 1.0).abs() > QUATERNION_NORM_TOLERANCE {
             return Err(ValidationError::NonUnitQuaternion { norm });
         }
@@ -241,16 +246,28 @@ mod tests {
     fn nan_negative_sigma_and_bad_quaternion_are_rejected() {
         let mut o = sample();
         o.detections[0].az.value = f64::NAN;
-        assert_eq!(o.validate(), Err(ValidationError::NotFinite { field: "az" }));
+        assert_eq!(
+            o.validate(),
+            Err(ValidationError::NotFinite { field: "az" })
+        );
         let mut o = sample();
         o.detections[0].range = Some(Measured::new(80.0, -1.0));
-        assert!(matches!(o.validate(), Err(ValidationError::BadSigma { field: "range", .. })));
+        assert!(matches!(
+            o.validate(),
+            Err(ValidationError::BadSigma { field: "range", .. })
+        ));
         let mut o = sample();
         o.world_from_cam = [1.0, 0.1, 0.0, 0.0];
-        assert!(matches!(o.validate(), Err(ValidationError::NonUnitQuaternion { .. })));
+        assert!(matches!(
+            o.validate(),
+            Err(ValidationError::NonUnitQuaternion { .. })
+        ));
         let mut o = sample();
         o.cam_position[2] = f64::INFINITY;
-        assert_eq!(o.validate(), Err(ValidationError::NotFinite { field: "cam_z" }));
+        assert_eq!(
+            o.validate(),
+            Err(ValidationError::NotFinite { field: "cam_z" })
+        );
         let mut o = sample();
         o.camera = CameraId::new("cam/1");
         assert_eq!(o.validate(), Err(ValidationError::BadCameraId));

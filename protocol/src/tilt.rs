@@ -82,7 +82,10 @@ mod tests {
         let tilt = n.x.atan2(-n.z);
         assert!((tilt - (3.0f64 / GRAVITY).atan()).abs() < 1e-12);
         let literal = paper_literal_normal(&a);
-        assert!(literal.x < 0.0, "the literal paper formula has the wrong sign");
+        assert!(
+            literal.x < 0.0,
+            "the literal paper formula has the wrong sign"
+        );
         // East axis: both agree.
         let a_e = Vector3::new(0.0, 2.0, 0.0);
         let ours = thrust_direction(&a_e, &Vector3::zeros(), 0.0);

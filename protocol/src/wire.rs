@@ -96,7 +96,11 @@ mod tests {
         let obs = sample();
         let bytes = encode(&obs);
         assert_eq!(bytes[0], SCHEMA_VERSION);
-        assert!(bytes.len() < 200, "one-detection observation is {} bytes", bytes.len());
+        assert!(
+            bytes.len() < 200,
+            "one-detection observation is {} bytes",
+            bytes.len()
+        );
         assert_eq!(decode_observation(&bytes).unwrap(), obs);
     }
 
@@ -104,11 +108,17 @@ mod tests {
     fn wrong_version_empty_and_trailing_are_rejected() {
         let mut bytes = encode(&sample());
         bytes[0] = 99;
-        assert!(matches!(decode_observation(&bytes), Err(DecodeError::UnknownVersion(99))));
+        assert!(matches!(
+            decode_observation(&bytes),
+            Err(DecodeError::UnknownVersion(99))
+        ));
         assert!(matches!(decode_observation(&[]), Err(DecodeError::Empty)));
         let mut bytes = encode(&sample());
         bytes.push(0);
-        assert!(matches!(decode_observation(&bytes), Err(DecodeError::Trailing(1))));
+        assert!(matches!(
+            decode_observation(&bytes),
+            Err(DecodeError::Trailing(1))
+        ));
     }
 
     #[test]
@@ -116,7 +126,10 @@ mod tests {
         let mut obs = sample();
         obs.detections[0].el.value = f64::NAN;
         let bytes = encode(&obs);
-        assert!(matches!(decode_observation(&bytes), Err(DecodeError::Invalid(_))));
+        assert!(matches!(
+            decode_observation(&bytes),
+            Err(DecodeError::Invalid(_))
+        ));
     }
 
     proptest! {

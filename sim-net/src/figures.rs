@@ -8,14 +8,24 @@ use crate::simulate::SimOutput;
 use std::path::{Path, PathBuf};
 
 /// Writes trajectory, cumulative-error and attitude-error figures into `dir`.
-pub fn write(dir: &Path, sc: &Scenario, sim: &SimOutput, report: &RunReport, from_ns: i64) -> Result<Vec<PathBuf>, PlotError> {
+pub fn write(
+    dir: &Path,
+    sc: &Scenario,
+    sim: &SimOutput,
+    report: &RunReport,
+    from_ns: i64,
+) -> Result<Vec<PathBuf>, PlotError> {
     let t0 = sim.truth.span().map_or(0, |s| s.0);
     let secs = |t: i64| (t - t0) as f64 * 1e-9;
     let truth = SeriesXyz {
         t_s: sim.truth.samples().iter().map(|s| secs(s.t_ns)).collect(),
         p: sim.truth.samples().iter().map(|s| s.p).collect(),
     };
-    let cameras: Vec<(String, [f64; 3])> = sim.cameras.iter().map(|c| (c.id.clone(), c.position.into())).collect();
+    let cameras: Vec<(String, [f64; 3])> = sim
+        .cameras
+        .iter()
+        .map(|c| (c.id.clone(), c.position.into()))
+        .collect();
     let variants: Vec<VariantPlot> = report
         .variants
         .iter()

@@ -80,7 +80,9 @@ fn main() -> Result<()> {
             if let Some(s) = seed {
                 sc.seed = s;
             }
-            sc.validate().map_err(anyhow::Error::msg).context("after command-line overrides")?;
+            sc.validate()
+                .map_err(anyhow::Error::msg)
+                .context("after command-line overrides")?;
             let report = run_scenario(&sc, Some(&out), std::io::stderr().is_terminal())?;
             print!("{}", format_table(&report));
             println!("\nWrote observations.csv, truth.csv, estimates-*.csv, figures and results.txt to {}", out.display());
@@ -94,7 +96,10 @@ fn main() -> Result<()> {
             let truth = TruthSeries::new(read_truth(&truth)?);
             let rows = read_estimates(&estimates)?;
             let horizon_ns = (horizon * 1e9).round() as i64;
-            if let Some(bad) = rows.iter().find(|r| (r.pred_t_ns - r.t_ns - horizon_ns).abs() > 1_000) {
+            if let Some(bad) = rows
+                .iter()
+                .find(|r| (r.pred_t_ns - r.t_ns - horizon_ns).abs() > 1_000)
+            {
                 anyhow::bail!(
                     "estimates row at t_ns {} predicts {} s ahead, not the --horizon {horizon} s",
                     bad.t_ns,
@@ -112,7 +117,10 @@ fn main() -> Result<()> {
         }
         Command::Config { scenario } => {
             let sc = Scenario::load(&scenario)?;
-            print!("{}", toml::to_string_pretty(&sc).context("serialising the scenario")?);
+            print!(
+                "{}",
+                toml::to_string_pretty(&sc).context("serialising the scenario")?
+            );
         }
     }
     Ok(())

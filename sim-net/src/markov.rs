@@ -59,7 +59,10 @@ mod tests {
             }
             prev = s;
         }
-        (on as f64 / frames as f64, on as f64 / episodes.max(1) as f64)
+        (
+            on as f64 / frames as f64,
+            on as f64 / episodes.max(1) as f64,
+        )
     }
 
     #[test]

@@ -133,7 +133,11 @@ fn false_stats(sim: &SimOutput, out: &ReplayOutput) -> FalseDetectionStats {
 }
 
 /// Attitude-error estimation error per step and camera (deg), after `from_ns`.
-pub fn attitude_errors_deg(sim: &SimOutput, out: &ReplayOutput, from_ns: i64) -> Vec<(String, Vec<(f64, [f64; 3])>)> {
+pub fn attitude_errors_deg(
+    sim: &SimOutput,
+    out: &ReplayOutput,
+    from_ns: i64,
+) -> Vec<(String, Vec<(f64, [f64; 3])>)> {
     let t0 = sim.truth.span().map_or(0, |s| s.0);
     out.camera_ids
         .iter()
@@ -157,7 +161,11 @@ pub fn attitude_errors_deg(sim: &SimOutput, out: &ReplayOutput, from_ns: i64) ->
 
 /// Runs a scenario: simulation, every variant, scoring; writes files and figures to `out_dir`
 /// when given.
-pub fn run_scenario(sc: &Scenario, out_dir: Option<&Path>, show_progress: bool) -> Result<RunReport, RunError> {
+pub fn run_scenario(
+    sc: &Scenario,
+    out_dir: Option<&Path>,
+    show_progress: bool,
+) -> Result<RunReport, RunError> {
     let expected: u64 = sc
         .cameras
         .iter()
@@ -184,11 +192,15 @@ pub fn run_scenario(sc: &Scenario, out_dir: Option<&Path>, show_progress: bool) 
     for v in &sc.variants {
         pb.set_message(v.name.clone());
         let cfg = v.filter(&sc.filter);
-        let out = replay(sim.records.iter().map(|r| &r.observation), &cfg, ReplayOptions::default())
-            .map_err(|message| RunError::Filter {
-                variant: v.name.clone(),
-                message,
-            })?;
+        let out = replay(
+            sim.records.iter().map(|r| &r.observation),
+            &cfg,
+            ReplayOptions::default(),
+        )
+        .map_err(|message| RunError::Filter {
+            variant: v.name.clone(),
+            message,
+        })?;
         let rows: Vec<_> = out.steps.iter().map(|s| s.row).collect();
         if let Some(dir) = out_dir {
             let mut w = CsvWriter::estimates(&dir.join(format!("estimates-{}.csv", v.name)))?;
@@ -200,7 +212,10 @@ pub fn run_scenario(sc: &Scenario, out_dir: Option<&Path>, show_progress: bool) 
             .iter()
             .map(|(id, series)| {
                 let n = (series.len() * 3).max(1) as f64;
-                let ss: f64 = series.iter().map(|(_, e)| e.iter().map(|x| x * x).sum::<f64>()).sum();
+                let ss: f64 = series
+                    .iter()
+                    .map(|(_, e)| e.iter().map(|x| x * x).sum::<f64>())
+                    .sum();
                 (id.clone(), (ss / n).sqrt())
             })
             .collect();
@@ -304,10 +319,17 @@ pub fn format_table(r: &RunReport) -> String {
             f.soft,
             f.rejected_or_unused,
             f.total,
-            if f.accepted == 0 { "  (none accepted)" } else { "" }
+            if f.accepted == 0 {
+                "  (none accepted)"
+            } else {
+                ""
+            }
         );
     }
-    let _ = writeln!(s, "\nPer-camera gate counters (accepted / soft / rejected / frames):");
+    let _ = writeln!(
+        s,
+        "\nPer-camera gate counters (accepted / soft / rejected / frames):"
+    );
     for v in &r.variants {
         let cams: Vec<String> = v
             .replay
@@ -315,7 +337,10 @@ pub fn format_table(r: &RunReport) -> String {
             .iter()
             .zip(&v.replay.camera_counters)
             .map(|(id, c): (_, &CameraCounters)| {
-                format!("{id}: {}/{}/{}/{}", c.accepted, c.soft, c.rejected, c.observations)
+                format!(
+                    "{id}: {}/{}/{}/{}",
+                    c.accepted, c.soft, c.rejected, c.observations
+                )
             })
             .collect();
         let extra = match v.replay.drag {

@@ -389,37 +389,85 @@ impl Scenario {
 
     /// Checks values the simulator cannot work with.
     pub fn validate(&self) -> Result<(), String> {
-        let check = |ok: bool, what: &str| if ok { Ok(()) } else { Err(format!("`{what}` is out of range")) };
-        check(self.duration_s > 0.0 && self.duration_s <= 86_400.0, "duration_s")?;
-        check(self.truth_rate_hz >= 100.0 && self.truth_rate_hz <= 10_000.0, "truth_rate_hz")?;
+        let check = |ok: bool, what: &str| {
+            if ok {
+                Ok(())
+            } else {
+                Err(format!("`{what}` is out of range"))
+            }
+        };
+        check(
+            self.duration_s > 0.0 && self.duration_s <= 86_400.0,
+            "duration_s",
+        )?;
+        check(
+            self.truth_rate_hz >= 100.0 && self.truth_rate_hz <= 10_000.0,
+            "truth_rate_hz",
+        )?;
         check(self.warmup_s >= 0.0, "warmup_s")?;
         check(self.latency_s >= 0.0, "latency_s")?;
         check(self.start_time_ns > 0, "start_time_ns")?;
         check(!self.cameras.is_empty(), "camera (at least one)")?;
         check(!self.variants.is_empty(), "variant (at least one)")?;
         let t = &self.trajectory;
-        check(t.segment_min_s > 0.0 && t.segment_max_s >= t.segment_min_s, "trajectory.segment_*_s")?;
-        check(t.attitude_time_constant_s > 0.0, "trajectory.attitude_time_constant_s")?;
-        check(t.geofence_half_extent.iter().all(|h| *h > 0.0), "trajectory.geofence_half_extent")?;
+        check(
+            t.segment_min_s > 0.0 && t.segment_max_s >= t.segment_min_s,
+            "trajectory.segment_*_s",
+        )?;
+        check(
+            t.attitude_time_constant_s > 0.0,
+            "trajectory.attitude_time_constant_s",
+        )?;
+        check(
+            t.geofence_half_extent.iter().all(|h| *h > 0.0),
+            "trajectory.geofence_half_extent",
+        )?;
         let n = &self.noise;
-        check(n.pixel_sigma > 0.0 && n.range_sigma_percent > 0.0, "noise.pixel_sigma/range_sigma_percent")?;
-        check(n.roll_sigma_deg > 0.0 && n.pitch_sigma_deg > 0.0, "noise.*_sigma_deg")?;
+        check(
+            n.pixel_sigma > 0.0 && n.range_sigma_percent > 0.0,
+            "noise.pixel_sigma/range_sigma_percent",
+        )?;
+        check(
+            n.roll_sigma_deg > 0.0 && n.pitch_sigma_deg > 0.0,
+            "noise.*_sigma_deg",
+        )?;
         check(self.tilt_truth.drag_per_s >= 0.0, "tilt_truth.drag_per_s")?;
         self.filter.validate()?;
         let mut ids = std::collections::BTreeSet::new();
         for c in &self.cameras {
-            check(protocol::observation::is_valid_camera_id(&c.id), "camera.id")?;
+            check(
+                protocol::observation::is_valid_camera_id(&c.id),
+                "camera.id",
+            )?;
             check(ids.insert(c.id.clone()), "camera.id (duplicate)")?;
-            check(c.frame_rate_hz > 0.0 && c.frame_rate_hz <= 1000.0, "camera.frame_rate_hz")?;
+            check(
+                c.frame_rate_hz > 0.0 && c.frame_rate_hz <= 1000.0,
+                "camera.frame_rate_hz",
+            )?;
             check(c.fov_x_deg > 0.0 && c.fov_x_deg < 170.0, "camera.fov_x_deg")?;
             check(c.fov_y_deg > 0.0 && c.fov_y_deg < 170.0, "camera.fov_y_deg")?;
-            check(c.width_px >= 16.0 && c.height_px >= 16.0, "camera.width_px/height_px")?;
+            check(
+                c.width_px >= 16.0 && c.height_px >= 16.0,
+                "camera.width_px/height_px",
+            )?;
             check(c.gimbal_lag_s > 0.0, "camera.gimbal_lag_s")?;
-            check(c.path.is_empty() || c.path_speed_mps > 0.0, "camera.path_speed_mps")?;
+            check(
+                c.path.is_empty() || c.path_speed_mps > 0.0,
+                "camera.path_speed_mps",
+            )?;
             let d = c.detection.as_ref().unwrap_or(&self.detection);
-            check((0.0..1.0).contains(&d.false_probability), "detection.false_probability")?;
-            check(d.true_probability > 0.0 && d.true_probability <= 1.0, "detection.true_probability")?;
-            check(d.mean_loss_frames >= 1.0 && d.mean_false_frames >= 1.0, "detection.mean_*_frames")?;
+            check(
+                (0.0..1.0).contains(&d.false_probability),
+                "detection.false_probability",
+            )?;
+            check(
+                d.true_probability > 0.0 && d.true_probability <= 1.0,
+                "detection.true_probability",
+            )?;
+            check(
+                d.mean_loss_frames >= 1.0 && d.mean_false_frames >= 1.0,
+                "detection.mean_*_frames",
+            )?;
         }
         Ok(())
     }
@@ -445,13 +493,17 @@ mod tests {
 
     #[test]
     fn unknown_field_and_bad_value_are_named() {
-        let err = Scenario::parse("name = \"x\"\nduraton_s = 3\n[[camera]]\nid = \"a\"\nposition = [0,0,0]\n")
-            .unwrap_err()
-            .to_string();
+        let err = Scenario::parse(
+            "name = \"x\"\nduraton_s = 3\n[[camera]]\nid = \"a\"\nposition = [0,0,0]\n",
+        )
+        .unwrap_err()
+        .to_string();
         assert!(err.contains("duraton_s"), "{err}");
-        let err = Scenario::parse("name = \"x\"\nduration_s = -3\n[[camera]]\nid = \"a\"\nposition = [0,0,0]\n")
-            .unwrap_err()
-            .to_string();
+        let err = Scenario::parse(
+            "name = \"x\"\nduration_s = -3\n[[camera]]\nid = \"a\"\nposition = [0,0,0]\n",
+        )
+        .unwrap_err()
+        .to_string();
         assert!(err.contains("duration_s"), "{err}");
     }
 }

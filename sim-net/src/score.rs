@@ -25,7 +25,11 @@ pub struct Score {
 
 /// Per-row prediction errors `e_k = ‖p_pred(t_k) − p_true(t_k + τ)‖` for rows at or after
 /// `from_ns` whose prediction time lies inside the truth, with the row time.
-pub fn prediction_errors(truth: &TruthSeries, rows: &[EstimateRow], from_ns: i64) -> Vec<(i64, f64)> {
+pub fn prediction_errors(
+    truth: &TruthSeries,
+    rows: &[EstimateRow],
+    from_ns: i64,
+) -> Vec<(i64, f64)> {
     rows.iter()
         .filter(|r| r.t_ns >= from_ns)
         .filter_map(|r| {
@@ -59,8 +63,16 @@ pub fn score(truth: &TruthSeries, rows: &[EstimateRow], from_ns: i64) -> Score {
         samples: errors.len(),
         duration_s: duration,
         e_cum,
-        mean: if duration > 0.0 { e_cum / duration } else { f64::NAN },
-        rmse: if duration > 0.0 { (e2 / duration).sqrt() } else { f64::NAN },
+        mean: if duration > 0.0 {
+            e_cum / duration
+        } else {
+            f64::NAN
+        },
+        rmse: if duration > 0.0 {
+            (e2 / duration).sqrt()
+        } else {
+            f64::NAN
+        },
         p99,
         max: sorted.last().copied().unwrap_or(f64::NAN),
     }
@@ -107,7 +119,11 @@ mod tests {
                 })
                 .collect(),
         );
-        let rows = vec![row(0.0, [1.0, 0.0, 0.0]), row(1.0, [0.0, 2.0, 0.0]), row(3.0, [0.0, 0.0, 3.0])];
+        let rows = vec![
+            row(0.0, [1.0, 0.0, 0.0]),
+            row(1.0, [0.0, 2.0, 0.0]),
+            row(3.0, [0.0, 0.0, 3.0]),
+        ];
         let s = score(&truth, &rows, 0);
         // E_cum = 1·1 + 2·2 = 5 over 3 s.
         assert!((s.e_cum - 5.0).abs() < 1e-12);

@@ -8,7 +8,9 @@ use crate::truth::{Kinematics, TruthSeries};
 use nalgebra::{UnitQuaternion, Vector3};
 use protocol::angle::wrap_half_pi;
 use protocol::files::{ObservationRecord, TruthSample};
-use protocol::geometry::{bearing_range, los_from_bearing, world_from_cam_from_ypr, CameraModel, CameraPose, FovModel};
+use protocol::geometry::{
+    bearing_range, los_from_bearing, world_from_cam_from_ypr, CameraModel, CameraPose, FovModel,
+};
 use protocol::observation::quaternion_to_wxyz;
 use protocol::tilt::{image_tilt, thrust_direction};
 use protocol::{CameraId, CaptureTime, Detection, Measured, Observation, Seq};
@@ -62,7 +64,9 @@ fn gauss(rng: &mut impl Rng) -> f64 {
 
 /// Derives an independent seed for stream `k` of a scenario seed (SplitMix64 step).
 pub fn derive_seed(seed: u64, k: u64) -> u64 {
-    let mut z = seed ^ k.wrapping_mul(0x9E37_79B9_7F4A_7C15).wrapping_add(0xD1B5_4A32_D192_ED03);
+    let mut z = seed
+        ^ k.wrapping_mul(0x9E37_79B9_7F4A_7C15)
+            .wrapping_add(0xD1B5_4A32_D192_ED03);
     z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
     z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
     z ^ (z >> 31)
@@ -163,27 +167,53 @@ impl<'a> CameraSim<'a> {
         CameraPose::new(position, q)
     }
 
-    fn measure(&mut self, az: f64, el: f64, range: f64, roll: f64, pitch: f64) -> Option<Detection> {
+    fn measure(
+        &mut self,
+        az: f64,
+        el: f64,
+        range: f64,
+        roll: f64,
+        pitch: f64,
+    ) -> Option<Detection> {
         let n = &self.sc.noise;
         let (u, v) = self.model.pixel_from_bearing(az, el)?;
-        let (u, v) = (u + n.pixel_sigma * gauss(&mut self.rng), v + n.pixel_sigma * gauss(&mut self.rng));
+        let (u, v) = (
+            u + n.pixel_sigma * gauss(&mut self.rng),
+            v + n.pixel_sigma * gauss(&mut self.rng),
+        );
         let (az_m, el_m) = self.model.bearing_from_pixel(u, v);
         let (rx, ry) = self.model.rad_per_px();
         let range_frac = n.range_sigma_percent / 100.0;
         let range_m = (range * (1.0 + range_frac * gauss(&mut self.rng))).max(0.1);
-        let (sr, sp) = (n.roll_sigma_deg.to_radians(), n.pitch_sigma_deg.to_radians());
+        let (sr, sp) = (
+            n.roll_sigma_deg.to_radians(),
+            n.pitch_sigma_deg.to_radians(),
+        );
         let limit = std::f64::consts::FRAC_PI_2 - 1e-6;
         Some(Detection {
             az: Measured::new(az_m, n.pixel_sigma * rx),
             el: Measured::new(el_m.clamp(-limit, limit), n.pixel_sigma * ry),
-            range: self.cam.range.then(|| Measured::new(range_m, range_frac * range_m)),
-            roll: Some(Measured::new(wrap_half_pi(roll + sr * gauss(&mut self.rng)), sr)),
-            pitch: Some(Measured::new((pitch + sp * gauss(&mut self.rng)).clamp(-limit, limit), sp)),
+            range: self
+                .cam
+                .range
+                .then(|| Measured::new(range_m, range_frac * range_m)),
+            roll: Some(Measured::new(
+                wrap_half_pi(roll + sr * gauss(&mut self.rng)),
+                sr,
+            )),
+            pitch: Some(Measured::new(
+                (pitch + sp * gauss(&mut self.rng)).clamp(-limit, limit),
+                sp,
+            )),
             confidence: 0.9,
         })
     }
 
-    fn draw_distractor(&mut self, target_bearing: Option<(f64, f64)>, target_range: f64) -> Option<Distractor> {
+    fn draw_distractor(
+        &mut self,
+        target_bearing: Option<(f64, f64)>,
+        target_range: f64,
+    ) -> Option<Distractor> {
         let (w, h) = self.model.image_size();
         for _ in 0..50 {
             let u = self.rng.random_range(0.0..w);
@@ -212,7 +242,14 @@ impl<'a> CameraSim<'a> {
     }
 
     /// One frame: the observation and which of its detections are false.
-    fn frame(&mut self, k: u64, t_rel: f64, dt: f64, truth: &Kinematics, stats: &mut SimStats) -> (Observation, Vec<bool>) {
+    fn frame(
+        &mut self,
+        k: u64,
+        t_rel: f64,
+        dt: f64,
+        truth: &Kinematics,
+        stats: &mut SimStats,
+    ) -> (Observation, Vec<bool>) {
         let nominal = self.nominal_pose(t_rel, dt, &truth.p);
         let pose = nominal.with_attitude_error(&self.att_err);
         let p_cam = pose.cam_from_world(&truth.p);
@@ -226,10 +263,20 @@ impl<'a> CameraSim<'a> {
         let is_false = self.false_chain.step(&mut self.rng);
         let mut detections: Vec<(Detection, bool)> = Vec::new();
         if visible && !lost {
-            let n_cam = pose.dir_cam_from_world(&thrust_direction(&truth.a, &truth.v, self.sc.tilt_truth.drag_per_s));
+            let n_cam = pose.dir_cam_from_world(&thrust_direction(
+                &truth.a,
+                &truth.v,
+                self.sc.tilt_truth.drag_per_s,
+            ));
             let tilt = image_tilt(&n_cam, &p_cam);
             let bias = self.cam.tilt_bias_deg.map(f64::to_radians);
-            if let Some(d) = self.measure(b.az, b.el, b.range, tilt.roll + bias[0], tilt.pitch + bias[1]) {
+            if let Some(d) = self.measure(
+                b.az,
+                b.el,
+                b.range,
+                tilt.roll + bias[0],
+                tilt.pitch + bias[1],
+            ) {
                 detections.push((d, false));
             }
         }

@@ -40,7 +40,12 @@ fn command(cfg: &TrajectoryConfig, p: &Vector3<f64>, rng: &mut impl Rng) -> Vect
 
 /// Generates a trajectory of `duration_s` seconds sampled every [`STEP_S`], starting at
 /// `t0_ns`, deterministic for a given RNG state.
-pub fn generate(cfg: &TrajectoryConfig, t0_ns: i64, duration_s: f64, rng: &mut impl Rng) -> TruthSeries {
+pub fn generate(
+    cfg: &TrajectoryConfig,
+    t0_ns: i64,
+    duration_s: f64,
+    rng: &mut impl Rng,
+) -> TruthSeries {
     let steps = (duration_s / STEP_S).ceil() as usize + 1;
     let mut samples = Vec::with_capacity(steps);
     let mut p = Vector3::from(cfg.start);
@@ -98,10 +103,16 @@ mod tests {
             max_h_acc = max_h_acc.max(s.a[0].hypot(s.a[1]));
             for k in 0..3 {
                 let off = (s.p[k] - cfg.geofence_center[k]).abs();
-                assert!(off < cfg.geofence_half_extent[k] * 1.5, "geofence axis {k}: {off}");
+                assert!(
+                    off < cfg.geofence_half_extent[k] * 1.5,
+                    "geofence axis {k}: {off}"
+                );
             }
         }
         assert!(max_h_acc <= cfg.max_accel_mps2 + 1e-9);
-        assert!(max_h_acc > 0.8 * cfg.max_accel_mps2, "maneuvers are aggressive: {max_h_acc}");
+        assert!(
+            max_h_acc > 0.8 * cfg.max_accel_mps2,
+            "maneuvers are aggressive: {max_h_acc}"
+        );
     }
 }

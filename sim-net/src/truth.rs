@@ -25,7 +25,14 @@ fn v3(a: [f64; 3]) -> Vector3<f64> {
 }
 
 /// Cubic Hermite interpolation of `x` with derivative `dx` over an interval of length `h`.
-fn hermite(x0: Vector3<f64>, d0: Vector3<f64>, x1: Vector3<f64>, d1: Vector3<f64>, h: f64, s: f64) -> Vector3<f64> {
+fn hermite(
+    x0: Vector3<f64>,
+    d0: Vector3<f64>,
+    x1: Vector3<f64>,
+    d1: Vector3<f64>,
+    h: f64,
+    s: f64,
+) -> Vector3<f64> {
     let (s2, s3) = (s * s, s * s * s);
     x0 * (2.0 * s3 - 3.0 * s2 + 1.0)
         + d0 * (h * (s3 - 2.0 * s2 + s))
