@@ -425,21 +425,13 @@ impl Tracker {
         }
         let mut s = DMatrix::zeros(5, 5);
         let mut p_sz = DMatrix::zeros(ns, 5);
-        for j in 0..n_pts {
-            let dz = nalgebra::Vector5::from_fn(|k, _| comps[k].wrap(z[j][k] - zbar[k]));
+        for (j, zj) in z.iter().enumerate() {
+            let dz = DVector::from_fn(5, |k, _| comps[k].wrap(zj[k] - zbar[k]));
             let wc = weight_c(j);
-            for a in 0..5 {
-                for b in 0..5 {
-                    s[(a, b)] += wc * dz[a] * dz[b];
-                }
-            }
+            s.ger(wc, &dz, &dz, 1.0);
             if j > 0 {
                 let col = pts.column(j) - &mean;
-                for a in 0..ns {
-                    for b in 0..5 {
-                        p_sz[(a, b)] += wc * col[a] * dz[b];
-                    }
-                }
+                p_sz.ger(wc, &col, &dz, 1.0);
             }
         }
         Some(BlockStats {

@@ -280,10 +280,11 @@ mod tests {
                     &[detection_of(&cam_a, &target, with_range)]
                 )
                 .is_none());
-            // A distractor 40 m away in camera B does not confirm.
-            let off = target + Vector3::new(0.0, -40.0, 10.0);
-            assert!(init
-                .offer(
+            // A distractor 30 m below the target in camera B does not confirm. (Bearing-only
+            // rays can meet at a ghost point: a distractor on such a ray would confirm.)
+            let off = target + Vector3::new(0.0, 0.0, 30.0);
+            assert!(
+                init.offer(
                     &cfg,
                     1,
                     2,
@@ -291,7 +292,9 @@ mod tests {
                     &cam_b,
                     &[detection_of(&cam_b, &off, with_range)]
                 )
-                .is_none());
+                .is_none(),
+                "distractor confirmed, with_range = {with_range}"
+            );
             let fix = init
                 .offer(
                     &cfg,

@@ -510,7 +510,12 @@ mod tests {
                 seq: Seq(seq),
                 t_capture: CaptureTime(1_000_000_000 + seq as i64 * 33_333_333),
                 cam_position: [0.5, -1.0, -2.0],
-                world_from_cam: [0.7071067811865476, 0.0, 0.0, 0.7071067811865476],
+                world_from_cam: [
+                    std::f64::consts::FRAC_1_SQRT_2,
+                    0.0,
+                    0.0,
+                    std::f64::consts::FRAC_1_SQRT_2,
+                ],
                 detections: (0..n_det)
                     .map(|i| Detection {
                         az: Measured::new(0.1 * i as f64, 1e-3),

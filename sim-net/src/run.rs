@@ -132,12 +132,14 @@ fn false_stats(sim: &SimOutput, out: &ReplayOutput) -> FalseDetectionStats {
     s
 }
 
+/// One camera's attitude-error estimation error over time: `(id, [(t_s, [roll, pitch, yaw] deg)])`.
+pub type CameraSeries = (String, Vec<(f64, [f64; 3])>);
+
+/// A row of the table: label and how to read it from a score.
+type MetricRow = (&'static str, fn(&Score) -> f64);
+
 /// Attitude-error estimation error per step and camera (deg), after `from_ns`.
-pub fn attitude_errors_deg(
-    sim: &SimOutput,
-    out: &ReplayOutput,
-    from_ns: i64,
-) -> Vec<(String, Vec<(f64, [f64; 3])>)> {
+pub fn attitude_errors_deg(sim: &SimOutput, out: &ReplayOutput, from_ns: i64) -> Vec<CameraSeries> {
     let t0 = sim.truth.span().map_or(0, |s| s.0);
     out.camera_ids
         .iter()
@@ -281,7 +283,7 @@ pub fn format_table(r: &RunReport) -> String {
         }
     }
     let _ = writeln!(s);
-    let rows: [(&str, fn(&Score) -> f64); 5] = [
+    let rows: [MetricRow; 5] = [
         ("Cumulative error E_cum (m*s)", |x| x.e_cum),
         ("Mean error (m)", |x| x.mean),
         ("RMSE (m)", |x| x.rmse),

@@ -381,7 +381,7 @@ pub fn simulate(sc: &Scenario, mut progress: impl FnMut(u64)) -> SimOutput {
             ));
             k += 1;
             done += 1;
-            if done % 1000 == 0 {
+            if done.is_multiple_of(1000) {
                 progress(done);
             }
         }
