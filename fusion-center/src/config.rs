@@ -131,7 +131,7 @@ impl Default for ProcessNoiseConfig {
     fn default() -> Self {
         Self {
             jerk_psd: 5.0,
-            attitude_rw_deg_per_sqrt_s: 0.005,
+            attitude_rw_deg_per_sqrt_s: 0.0005,
             bias_rw_deg_per_sqrt_s: 0.01,
             drag_rw_per_sqrt_s: 0.001,
         }

@@ -1,0 +1,112 @@
+//! The seeded scenarios of the fusion-core issue, end to end (simulation → replay → score).
+//! Every filter change must keep these: they are the paper's table, reproduced.
+
+use sim_net::run::{run_scenario, RunReport};
+use sim_net::scenario::Scenario;
+use std::path::Path;
+
+fn run(name: &str) -> RunReport {
+    let path = Path::new(env!("CARGO_MANIFEST_DIR")).join(format!("scenarios/{name}.toml"));
+    let sc = Scenario::load(&path).unwrap();
+    run_scenario(&sc, None, false).unwrap()
+}
+
+fn reduction(base: f64, x: f64) -> f64 {
+    100.0 * (base - x) / base
+}
+
+#[test]
+fn default_scenario_reproduces_the_papers_gain() {
+    let r = run("default");
+    let (base, tilt) = (&r.variants[0], &r.variants[1]);
+    assert_eq!(
+        (base.name.as_str(), tilt.name.as_str()),
+        ("baseline", "tilt")
+    );
+    let e = reduction(base.score.e_cum, tilt.score.e_cum);
+    let m = reduction(base.score.mean, tilt.score.mean);
+    let rmse = reduction(base.score.rmse, tilt.score.rmse);
+    let p99 = reduction(base.score.p99, tilt.score.p99);
+    println!("E_cum -{e:.1}%  mean -{m:.1}%  RMSE -{rmse:.1}%  p99 -{p99:.1}%");
+    assert!(
+        e >= 50.0 && m >= 50.0,
+        "E_cum/mean reduction {e:.1}%/{m:.1}%"
+    );
+    assert!(rmse >= 45.0, "RMSE reduction {rmse:.1}%");
+    assert!(p99 > 40.0, "p99 reduction {p99:.1}%");
+    assert!(
+        r.sim.false_detections > 100,
+        "the scenario has false detections"
+    );
+    for v in &r.variants {
+        assert_eq!(
+            v.false_detections.accepted, 0,
+            "{}: a false detection was accepted",
+            v.name
+        );
+        assert_eq!(v.false_detections.total, r.sim.false_detections);
+    }
+    // The attitude errors (about 1°) are estimated to better than 0.3°.
+    for (cam, rms) in &tilt.attitude_rms_deg {
+        assert!(*rms < 0.3, "{cam}: attitude-error RMS {rms}°");
+    }
+}
+
+#[test]
+fn physical_scenario_needs_the_drag_and_bias_states() {
+    let r = run("physical");
+    let names: Vec<&str> = r.variants.iter().map(|v| v.name.as_str()).collect();
+    assert_eq!(names, ["baseline", "tilt", "tilt-no-drag-bias"]);
+    let base = r.variants[0].score.e_cum;
+    let with_states = reduction(base, r.variants[1].score.e_cum);
+    let without = reduction(base, r.variants[2].score.e_cum);
+    println!("with drag+bias states -{with_states:.1}%, without {without:.1}%");
+    assert!(with_states >= 45.0, "tilt with states: {with_states:.1}%");
+    assert!(
+        without < 0.0,
+        "without the states the tilt filter is expected to lose: {without:.1}%"
+    );
+    let k_d = r.variants[1].replay.drag.unwrap();
+    assert!((k_d - 0.3).abs() < 0.05, "drag estimate {k_d}");
+    for (c, bias) in r.variants[1].replay.tilt_bias.iter().enumerate() {
+        let b = bias.unwrap();
+        assert!(
+            b[0].to_degrees().abs() > 1.0,
+            "camera {c} roll bias estimate {b:?}"
+        );
+    }
+}
+
+#[test]
+fn same_seed_gives_byte_identical_files() {
+    let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("scenarios/default.toml");
+    let mut sc = Scenario::load(&path).unwrap();
+    sc.duration_s = 30.0;
+    let base = std::env::temp_dir().join(format!("tiltfuse-determinism-{}", std::process::id()));
+    let (a, b) = (base.join("a"), base.join("b"));
+    run_scenario(&sc, Some(&a), false).unwrap();
+    run_scenario(&sc, Some(&b), false).unwrap();
+    for f in [
+        "observations.csv",
+        "truth.csv",
+        "estimates-baseline.csv",
+        "estimates-tilt.csv",
+        "results.txt",
+    ] {
+        let (x, y) = (
+            std::fs::read(a.join(f)).unwrap(),
+            std::fs::read(b.join(f)).unwrap(),
+        );
+        assert!(!x.is_empty());
+        assert!(x == y, "{f} differs between identical runs");
+    }
+    sc.seed += 1;
+    let c = base.join("c");
+    run_scenario(&sc, Some(&c), false).unwrap();
+    let (x, y) = (
+        std::fs::read(a.join("observations.csv")).unwrap(),
+        std::fs::read(c.join("observations.csv")).unwrap(),
+    );
+    assert!(x != y, "another seed gives other data");
+    let _ = std::fs::remove_dir_all(&base);
+}
