@@ -225,6 +225,21 @@ impl Tracker {
     pub fn drag(&self) -> Option<f64> {
         self.layout.drag().map(|i| self.x[i])
     }
+    /// Replaces the augmented state and covariance (restoring a snapshot, or tests that need a
+    /// known state). Dimensions must match the current layout and values be finite.
+    pub fn overwrite_state(&mut self, x: DVector<f64>, p: DMatrix<f64>) -> Result<(), String> {
+        let n = self.layout.dim();
+        if x.len() != n || p.nrows() != n || p.ncols() != n {
+            return Err(format!("state must have dimension {n}"));
+        }
+        if x.iter().chain(p.iter()).any(|v| !v.is_finite()) {
+            return Err("state must be finite".into());
+        }
+        self.x = x;
+        self.p = p;
+        Ok(())
+    }
+
     /// Index of a camera, if it has reported.
     pub fn camera_index(&self, id: &CameraId) -> Option<usize> {
         self.cameras.iter().position(|c| &c.id == id)
@@ -667,4 +682,47 @@ fn position_jacobian(
         }
     }
     jac
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use protocol::geometry::world_from_cam_from_ypr;
+
+    #[test]
+    fn position_jacobian_matches_analytic_bearing_derivatives() {
+        // Camera at the origin looking north: az = atan2(y, x), el = atan2(z, hypot(x, y)).
+        let pose = CameraPose::new(Vector3::zeros(), world_from_cam_from_ypr(0.0, 0.0, 0.0));
+        let (x, y, z) = (80.0, 15.0, -20.0);
+        let mean = BlockState {
+            p: Vector3::new(x, y, z),
+            v: Vector3::zeros(),
+            a: Vector3::zeros(),
+            attitude_error: Vector3::zeros(),
+            k_d: 0.0,
+            bias: [0.0; 2],
+        };
+        let m = |component| ComponentMeasurement {
+            component,
+            value: 0.0,
+            sigma: 1.0,
+        };
+        let geo = [m(Component::Az), m(Component::El), m(Component::Range)];
+        let j = position_jacobian(&pose, &mean, &geo);
+        let rho2 = x * x + y * y;
+        let rho = rho2.sqrt();
+        let r2 = rho2 + z * z;
+        let r = r2.sqrt();
+        #[rustfmt::skip]
+        let expected = [
+            [-y / rho2,               x / rho2,               0.0],
+            [-x * z / (r2 * rho),     -y * z / (r2 * rho),    rho / r2],
+            [x / r,                   y / r,                  z / r],
+        ];
+        for (i, row) in expected.iter().enumerate() {
+            for (k, e) in row.iter().enumerate() {
+                assert!((j[(i, k)] - e).abs() < 1e-8, "J[{i},{k}] = {} vs {e}", j[(i, k)]);
+            }
+        }
+    }
 }

@@ -42,8 +42,23 @@ impl CaptureTime {
     }
     /// This time shifted by `dt` seconds (saturating at the i64 limits).
     pub fn plus_seconds(self, dt: f64) -> CaptureTime {
-        let shifted = self.0 as f64 + dt * 1e9;
-        CaptureTime(shifted.clamp(i64::MIN as f64, i64::MAX as f64).round() as i64)
+        // Shift in integer nanoseconds: an epoch time in f64 loses ~100 ns of precision.
+        let dt_ns = (dt * 1e9).round().clamp(i64::MIN as f64, i64::MAX as f64) as i64;
+        CaptureTime(self.0.saturating_add(dt_ns))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn plus_seconds_is_exact_at_epoch_scale() {
+        let t = CaptureTime(1_800_000_000_000_000_001);
+        assert_eq!(t.plus_seconds(0.5).ns(), 1_800_000_000_500_000_001);
+        assert_eq!(t.plus_seconds(-1e-9).ns(), 1_800_000_000_000_000_000);
+        assert_eq!(CaptureTime(i64::MAX).plus_seconds(1.0).ns(), i64::MAX);
+        assert!((t.plus_seconds(0.25).seconds_since(t) - 0.25).abs() < 1e-12);
     }
 }
 
