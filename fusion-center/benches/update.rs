@@ -1,1 +1,60 @@
-fn main() {}
+//! One camera-block update (predict + gate + UKF update, 5-dim observation) of a 3-camera
+//! filter with drag and tilt-bias states (25 states), and the same for the plain 18-state filter.
+
+use criterion::{criterion_group, criterion_main, BatchSize, Criterion};
+use fusion_center::FilterConfig;
+use nalgebra::Vector3;
+use protocol::geometry::{world_from_cam_from_ypr, CameraPose};
+use std::hint::black_box;
+
+mod fixture;
+use fixture::{observation, warmed_up};
+
+fn bench_update(c: &mut Criterion) {
+    for (name, cfg) in [
+        ("update_3cam_25_states", FilterConfig::default()),
+        (
+            "update_3cam_18_states",
+            FilterConfig {
+                drag_state: false,
+                tilt_bias_states: false,
+                ..FilterConfig::default()
+            },
+        ),
+    ] {
+        let (tracker, t) = warmed_up(cfg);
+        let obs = observation(0, 1000, t, &Vector3::new(9.0, 0.0, -30.0));
+        c.bench_function(name, |b| {
+            b.iter_batched(
+                || tracker.clone(),
+                |mut tr| {
+                    black_box(tr.process(black_box(&obs)).ok());
+                    tr
+                },
+                BatchSize::SmallInput,
+            )
+        });
+    }
+}
+
+fn bench_observation_model(c: &mut Criterion) {
+    use fusion_center::observe::{predict_block, BlockState};
+    let pose = CameraPose::new(
+        Vector3::new(-100.0, 0.0, -1.0),
+        world_from_cam_from_ypr(0.1, 0.3, 0.0),
+    );
+    let s = BlockState {
+        p: Vector3::new(10.0, 5.0, -30.0),
+        v: Vector3::new(3.0, -2.0, 0.5),
+        a: Vector3::new(1.0, 0.5, -0.2),
+        attitude_error: Vector3::new(0.01, -0.01, 0.02),
+        k_d: 0.1,
+        bias: [0.01, 0.02],
+    };
+    c.bench_function("predict_block", |b| {
+        b.iter(|| predict_block(black_box(&pose), black_box(&s), true))
+    });
+}
+
+criterion_group!(benches, bench_update, bench_observation_model);
+criterion_main!(benches);

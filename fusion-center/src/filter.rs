@@ -6,10 +6,9 @@ use crate::gate::{GateDecision, GateThresholds};
 use crate::init::{InitialFix, Initialiser};
 use crate::layout::{StateLayout, ACC, POS, TARGET_DIM, VEL};
 use crate::motion::{propagate, MotionModel};
-use crate::observe::{components, predict_block, BlockState, Component, ComponentMeasurement};
-use crate::ukf::{robust_cholesky, sigma_points, symmetrize, Weights};
+use crate::observe::{components, Component, ComponentMeasurement};
+use crate::update::{block_stats, gate_d2, kalman_update, BlockContext, Masked};
 use nalgebra::{DMatrix, DVector, Matrix3, Vector3};
-use protocol::geometry::CameraPose;
 use protocol::{CameraId, CaptureTime, Observation, TrackEstimate, ValidationError};
 use thiserror::Error;
 
@@ -125,19 +124,6 @@ pub struct Tracker {
     last_accepted: Option<CaptureTime>,
     initialiser: Initialiser,
     counters: TrackerCounters,
-}
-
-/// Per-sigma-point statistics of a camera block.
-struct BlockStats {
-    idx: Vec<usize>,
-    /// Cholesky factor solve of P_ss, for the cross-covariance of the other states.
-    p_ss_chol: nalgebra::Cholesky<f64, nalgebra::Dyn>,
-    zbar: [f64; 5],
-    /// Covariance of the predicted observation (without R), 5×5.
-    s: DMatrix<f64>,
-    /// Cross-covariance of the block states and the observation, n_s×5.
-    p_sz: DMatrix<f64>,
-    mean: BlockState,
 }
 
 impl Tracker {
@@ -398,112 +384,27 @@ impl Tracker {
         self.counters.initialisations += 1;
     }
 
-    /// Sigma-point statistics of camera `c`'s observation at the current state.
-    fn block_stats(&mut self, c: usize, pose: &CameraPose, with_tilt: bool) -> Option<BlockStats> {
-        let idx = self.layout.block_indices(c);
-        let ns = idx.len();
-        let (has_drag, has_bias) = (self.layout.drag().is_some(), self.layout.has_bias());
-        let mean = DVector::from_iterator(ns, idx.iter().map(|&i| self.x[i]));
-        let p_ss = DMatrix::from_fn(ns, ns, |i, j| self.p[(idx[i], idx[j])]);
-        let (chol, how) = robust_cholesky(&p_ss)?;
-        if how != crate::ukf::Factorisation::Direct {
-            self.counters.repaired_factorisations += 1;
-        }
-        let w = Weights::new(ns, &self.cfg.ukf);
-        let pts = sigma_points(&mean, &chol.l(), w.spread);
-        let n_pts = 2 * ns + 1;
-        let z: Vec<[f64; 5]> = (0..n_pts)
-            .map(|j| {
-                let col = pts.column(j);
-                predict_block(
-                    pose,
-                    &BlockState::from_slice(col.as_slice(), has_drag, has_bias),
-                    with_tilt,
-                )
-            })
-            .collect();
-        let comps = [
-            Component::Az,
-            Component::El,
-            Component::Range,
-            Component::Roll,
-            Component::Pitch,
-        ];
-        let weight_m = |j: usize| if j == 0 { w.mean0 } else { w.other };
-        let weight_c = |j: usize| if j == 0 { w.cov0 } else { w.other };
-        let mut zbar = z[0];
-        for (k, comp) in comps.iter().enumerate() {
-            let shift: f64 = (1..n_pts)
-                .map(|j| weight_m(j) * comp.wrap(z[j][k] - z[0][k]))
-                .sum();
-            zbar[k] = z[0][k] + shift;
-        }
-        let mut s = DMatrix::zeros(5, 5);
-        let mut p_sz = DMatrix::zeros(ns, 5);
-        for (j, zj) in z.iter().enumerate() {
-            let dz = DVector::from_fn(5, |k, _| comps[k].wrap(zj[k] - zbar[k]));
-            let wc = weight_c(j);
-            s.ger(wc, &dz, &dz, 1.0);
-            if j > 0 {
-                let col = pts.column(j) - &mean;
-                p_sz.ger(wc, &col, &dz, 1.0);
-            }
-        }
-        Some(BlockStats {
-            mean: BlockState::from_slice(mean.as_slice(), has_drag, has_bias),
-            idx,
-            p_ss_chol: chol,
-            zbar,
-            s,
-            p_sz,
-        })
-    }
-
-    /// Gate statistic of a detection's geometric sub-block with `R_eff` (paper eq. Reff plus the
-    /// filter's own predicted covariance — defect 4).
-    fn gate_statistic(
-        &self,
-        c: usize,
-        pose: &CameraPose,
-        stats: &BlockStats,
-        geo: &[ComponentMeasurement],
-        now: CaptureTime,
-    ) -> f64 {
-        let g = geo.len();
-        let nu = DVector::from_fn(g, |i, _| {
-            let m = &geo[i];
-            m.component.wrap(m.value - stats.zbar[m.component as usize])
-        });
-        let mut r_eff = DMatrix::from_fn(g, g, |i, j| {
-            stats.s[(geo[i].component as usize, geo[j].component as usize)]
-        });
-        for (i, m) in geo.iter().enumerate() {
-            r_eff[(i, i)] += self.cfg.gate.s_r * m.sigma * m.sigma + self.cfg.gate.epsilon_r;
-        }
-        // Paper eq. (Ppos): widening by the time since this camera's last valid detection.
-        let dt = self.cameras[c]
-            .last_valid
-            .map_or(self.cfg.gate.widen_cap_s, |t| now.seconds_since(t))
-            .clamp(0.0, self.cfg.gate.widen_cap_s);
-        if self.cfg.gate.kappa > 0.0 && dt > 0.0 {
-            let sig = Vector3::from_fn(|k, _| {
-                self.cfg.gate.kappa
-                    * (stats.mean.v[k].abs() * dt + 0.5 * stats.mean.a[k].abs() * dt * dt)
-            });
-            let p_pos = Matrix3::from_diagonal(&sig.component_mul(&sig));
-            let jac = position_jacobian(pose, &stats.mean, geo);
-            r_eff += &jac * DMatrix::from_fn(3, 3, |i, j| p_pos[(i, j)]) * jac.transpose();
-        }
-        match robust_cholesky(&r_eff) {
-            Some((ch, _)) => {
-                let sol = ch.solve(&nu);
-                nu.dot(&sol)
-            }
-            None => f64::INFINITY,
-        }
-    }
-
     fn update(&mut self, c: usize, obs: &Observation) -> StepReport {
+        match self.layout.block_indices(c).len() {
+            12 => self.update_block::<12>(c, obs),
+            13 => self.update_block::<13>(c, obs),
+            14 => self.update_block::<14>(c, obs),
+            15 => self.update_block::<15>(c, obs),
+            _ => {
+                self.cameras[c].counters.numeric_failures += 1;
+                StepReport {
+                    camera: c,
+                    outcome: StepOutcome::NumericFailure,
+                    innovation: Vec::new(),
+                    components: Vec::new(),
+                }
+            }
+        }
+    }
+
+    /// Gating and update of camera `c`'s block (`NS` block states): predict the observation
+    /// once, gate every detection's geometric sub-block, fuse the one with the smallest `d²`.
+    fn update_block<const NS: usize>(&mut self, c: usize, obs: &Observation) -> StepReport {
         let pose = obs.nominal_pose();
         let use_tilt = self.cfg.use_tilt;
         let with_tilt = use_tilt
@@ -517,38 +418,52 @@ impl Tracker {
             innovation: Vec::new(),
             components: Vec::new(),
         };
-        let Some(stats) = self.block_stats(c, &pose, with_tilt) else {
+        let ctx = BlockContext {
+            pose: &pose,
+            with_tilt,
+            has_drag: self.layout.drag().is_some(),
+            has_bias: self.layout.has_bias(),
+            ukf: &self.cfg.ukf,
+        };
+        let stats = self
+            .layout
+            .block_indices(c)
+            .try_into()
+            .ok()
+            .and_then(|idx: [usize; NS]| block_stats::<NS>(&self.x, &self.p, idx, &ctx));
+        let Some(stats) = stats else {
             self.cameras[c].counters.numeric_failures += 1;
             return report;
         };
-        let candidates: Vec<Vec<ComponentMeasurement>> = obs
+        if stats.repaired {
+            self.counters.repaired_factorisations += 1;
+        }
+        // Paper eq. (Ppos): widening by the time since this camera's last valid detection.
+        let widen_dt = self.cameras[c]
+            .last_valid
+            .map_or(self.cfg.gate.widen_cap_s, |t| {
+                obs.t_capture.seconds_since(t)
+            })
+            .clamp(0.0, self.cfg.gate.widen_cap_s);
+        let candidates: Vec<(Vec<ComponentMeasurement>, Masked)> = obs
             .detections
             .iter()
-            .map(|d| components(d, use_tilt))
+            .map(|d| {
+                let comps = components(d, use_tilt);
+                let masked = Masked::new(&comps);
+                (comps, masked)
+            })
             .collect();
         let (best, d2) = candidates
             .iter()
             .enumerate()
-            .map(|(k, comps)| {
-                let geo: Vec<ComponentMeasurement> = comps
-                    .iter()
-                    .copied()
-                    .filter(|m| m.component.is_geometric())
-                    .collect();
-                (
-                    k,
-                    self.gate_statistic(c, &pose, &stats, &geo, obs.t_capture),
-                )
-            })
+            .map(|(k, (_, m))| (k, gate_d2(&stats, m, &self.cfg.gate, widen_dt, &pose)))
             .fold(
                 (0, f64::INFINITY),
                 |acc, (k, d2)| if d2 < acc.1 { (k, d2) } else { acc },
             );
-        let dof = candidates[best]
-            .iter()
-            .filter(|m| m.component.is_geometric())
-            .count();
-        let decision = self.thresholds.decide(d2, dof);
+        let (comps, masked) = &candidates[best];
+        let decision = self.thresholds.decide(d2, masked.geometric_dof());
         if decision == GateDecision::Reject {
             self.cameras[c].counters.rejected += 1;
             report.outcome = StepOutcome::Rejected { d2 };
@@ -559,15 +474,12 @@ impl Tracker {
         } else {
             1.0
         };
-        let comps = &candidates[best];
-        if self
-            .apply_update(&stats, comps, inflation, &mut report)
-            .is_none()
-        {
+        let Some(nu) = kalman_update(&mut self.x, &mut self.p, &stats, masked, inflation) else {
             self.cameras[c].counters.numeric_failures += 1;
-            report.outcome = StepOutcome::NumericFailure;
             return report;
-        }
+        };
+        report.innovation = comps.iter().map(|m| nu[m.component as usize]).collect();
+        report.components = comps.iter().map(|m| m.component).collect();
         let counters = &mut self.cameras[c].counters;
         match decision {
             GateDecision::Soft => counters.soft += 1,
@@ -581,48 +493,6 @@ impl Tracker {
             decision,
         };
         report
-    }
-
-    /// The Kalman update of the full state from the block statistics; `None` when the result
-    /// is not finite (the state is left untouched then).
-    fn apply_update(
-        &mut self,
-        stats: &BlockStats,
-        comps: &[ComponentMeasurement],
-        inflation: f64,
-        report: &mut StepReport,
-    ) -> Option<()> {
-        let m = comps.len();
-        let sel: Vec<usize> = comps.iter().map(|c| c.component as usize).collect();
-        let mut pzz = DMatrix::from_fn(m, m, |i, j| stats.s[(sel[i], sel[j])]);
-        for (i, cm) in comps.iter().enumerate() {
-            pzz[(i, i)] += inflation * cm.sigma * cm.sigma;
-        }
-        let p_sz = DMatrix::from_fn(stats.idx.len(), m, |i, j| stats.p_sz[(i, sel[j])]);
-        let nu = DVector::from_fn(m, |i, _| {
-            comps[i].component.wrap(comps[i].value - stats.zbar[sel[i]])
-        });
-        // P_xz = P_xs P_ss⁻¹ P_sz: exact for sigma points drawn in the block's sub-space.
-        let g = stats.p_ss_chol.solve(&p_sz);
-        let n = self.layout.dim();
-        let p_xs = DMatrix::from_fn(n, stats.idx.len(), |i, j| self.p[(i, stats.idx[j])]);
-        let p_xz = p_xs * g;
-        let (pzz_chol, _) = robust_cholesky(&pzz)?;
-        let k_t = pzz_chol.solve(&p_xz.transpose());
-        let gain = k_t.transpose();
-        let x_new = &self.x + &gain * &nu;
-        let mut p_new = &self.p - &gain * &p_xz.transpose();
-        symmetrize(&mut p_new);
-        if x_new.iter().chain(p_new.iter()).any(|v| !v.is_finite())
-            || (0..n).any(|i| p_new[(i, i)] <= 0.0)
-        {
-            return None;
-        }
-        self.x = x_new;
-        self.p = p_new;
-        report.innovation = nu.iter().copied().collect();
-        report.components = comps.iter().map(|c| c.component).collect();
-        Some(())
     }
 
     /// Position, velocity and acceleration `tau` seconds ahead of the current state, with the
@@ -661,33 +531,11 @@ impl Tracker {
     }
 }
 
-/// `∂[az, el, range?]/∂p` at the block mean by central differences (paper's numerical `J_p`).
-fn position_jacobian(
-    pose: &CameraPose,
-    mean: &BlockState,
-    geo: &[ComponentMeasurement],
-) -> DMatrix<f64> {
-    let h = 1e-3;
-    let mut jac = DMatrix::zeros(geo.len(), 3);
-    for k in 0..3 {
-        let mut plus = *mean;
-        let mut minus = *mean;
-        plus.p[k] += h;
-        minus.p[k] -= h;
-        let zp = predict_block(pose, &plus, false);
-        let zm = predict_block(pose, &minus, false);
-        for (i, m) in geo.iter().enumerate() {
-            let ci = m.component as usize;
-            jac[(i, k)] = m.component.wrap(zp[ci] - zm[ci]) / (2.0 * h);
-        }
-    }
-    jac
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
-    use protocol::geometry::world_from_cam_from_ypr;
+    use crate::observe::{predict_block, BlockState};
+    use protocol::geometry::{world_from_cam_from_ypr, CameraPose};
 
     #[test]
     fn position_jacobian_matches_analytic_bearing_derivatives() {
@@ -702,13 +550,7 @@ mod tests {
             k_d: 0.0,
             bias: [0.0; 2],
         };
-        let m = |component| ComponentMeasurement {
-            component,
-            value: 0.0,
-            sigma: 1.0,
-        };
-        let geo = [m(Component::Az), m(Component::El), m(Component::Range)];
-        let j = position_jacobian(&pose, &mean, &geo);
+        let j = crate::update::position_jacobian(&pose, &mean);
         let rho2 = x * x + y * y;
         let rho = rho2.sqrt();
         let r2 = rho2 + z * z;
@@ -721,7 +563,44 @@ mod tests {
         ];
         for (i, row) in expected.iter().enumerate() {
             for (k, e) in row.iter().enumerate() {
-                assert!((j[(i, k)] - e).abs() < 1e-8, "J[{i},{k}] = {} vs {e}", j[(i, k)]);
+                assert!(
+                    (j[(i, k)] - e).abs() < 1e-12,
+                    "J[{i},{k}] = {} vs {e}",
+                    j[(i, k)]
+                );
+            }
+        }
+    }
+
+    #[test]
+    fn position_jacobian_matches_central_differences_with_attitude_error() {
+        let pose = CameraPose::new(
+            Vector3::new(5.0, -3.0, -1.0),
+            world_from_cam_from_ypr(0.7, 0.3, 0.05),
+        );
+        let mean = BlockState {
+            p: Vector3::new(60.0, 50.0, -25.0),
+            v: Vector3::zeros(),
+            a: Vector3::zeros(),
+            attitude_error: Vector3::new(0.01, -0.02, 0.015),
+            k_d: 0.0,
+            bias: [0.0; 2],
+        };
+        let j = crate::update::position_jacobian(&pose, &mean);
+        for k in 0..3 {
+            let (mut plus, mut minus) = (mean, mean);
+            plus.p[k] += 1e-4;
+            minus.p[k] -= 1e-4;
+            let (zp, zm) = (
+                predict_block(&pose, &plus, false),
+                predict_block(&pose, &minus, false),
+            );
+            for i in 0..3 {
+                let fd = (zp[i] - zm[i]) / 2e-4;
+                assert!(
+                    (j[(i, k)] - fd).abs() < 1e-7 * (1.0 + fd.abs()),
+                    "J[{i},{k}]"
+                );
             }
         }
     }

@@ -12,6 +12,7 @@ pub mod reorder;
 pub mod replay;
 pub mod selfcheck;
 pub mod ukf;
+mod update;
 
 pub use config::FilterConfig;
 pub use filter::{CameraCounters, StepError, StepOutcome, StepReport, Tracker};

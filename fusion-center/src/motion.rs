@@ -64,6 +64,16 @@ impl MotionModel {
     }
 }
 
+/// Applies F(Δt) to a `[p, v, a]` vector in place: `p += Δt·v + ½Δt²·a`, `v += Δt·a`.
+fn apply_f(x: &mut [f64; TARGET_DIM], dt: f64) {
+    let half = 0.5 * dt * dt;
+    for axis in 0..3 {
+        let (p, v, a) = (x[axis], x[3 + axis], x[6 + axis]);
+        x[axis] = p + dt * v + half * a;
+        x[3 + axis] = v + dt * a;
+    }
+}
+
 /// Propagates an augmented state and covariance by Δt in place: the target block by the
 /// transition, every other state by a random walk with the given per-state variance rate.
 pub fn propagate(
@@ -83,14 +93,16 @@ pub fn propagate(
     p.fixed_view_mut::<TARGET_DIM, TARGET_DIM>(0, 0)
         .copy_from(&a_new);
     if n > TARGET_DIM {
-        let rest = n - TARGET_DIM;
-        let b = tr.f * p.view((0, TARGET_DIM), (TARGET_DIM, rest));
-        p.view_mut((0, TARGET_DIM), (TARGET_DIM, rest))
-            .copy_from(&b);
-        p.view_mut((TARGET_DIM, 0), (rest, TARGET_DIM))
-            .copy_from(&b.transpose());
-        for i in TARGET_DIM..n {
-            p[(i, i)] += rw_rate[i] * dt;
+        // Cross-covariance of the target with the random-walk states: rows ← F·rows, written
+        // out for F's block structure [[I, Δt·I, ½Δt²·I], [0, I, Δt·I], [0, 0, I]].
+        for j in TARGET_DIM..n {
+            let mut col: [f64; TARGET_DIM] = std::array::from_fn(|i| p[(i, j)]);
+            apply_f(&mut col, dt);
+            for (i, v) in col.iter().enumerate() {
+                p[(i, j)] = *v;
+                p[(j, i)] = *v;
+            }
+            p[(j, j)] += rw_rate[j] * dt;
         }
     }
 }

@@ -1,7 +1,7 @@
 //! Observation model of one camera block (paper sections 4.3–4.4): bearing, range and the
 //! image-domain tilt predicted from the acceleration, drag and bias states.
 
-use nalgebra::Vector3;
+use nalgebra::{Matrix3, Vector3};
 use protocol::angle::{wrap_half_pi, wrap_pi};
 use protocol::geometry::{bearing_range, CameraPose};
 use protocol::tilt::{image_tilt, thrust_direction};
@@ -114,6 +114,66 @@ impl BlockState {
     }
 }
 
+/// A camera's nominal pose prepared for evaluating many block states (sigma points).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct BlockModel {
+    position: Vector3<f64>,
+    cam_from_world: Matrix3<f64>,
+}
+
+impl BlockModel {
+    /// Prepares a nominal pose.
+    pub fn new(nominal: &CameraPose) -> Self {
+        Self {
+            position: nominal.position,
+            cam_from_world: *nominal
+                .world_from_cam
+                .inverse()
+                .to_rotation_matrix()
+                .matrix(),
+        }
+    }
+
+    /// Predicted `[az, el, range, roll, pitch]` of a camera block; see [`predict_block`].
+    pub fn predict(&self, s: &BlockState, with_tilt: bool) -> [f64; 5] {
+        let e = &s.attitude_error;
+        let r_err = rotation_from_sin_cos([e.x.sin_cos(), e.y.sin_cos(), e.z.sin_cos()]);
+        self.predict_with_error_rotation(s, &r_err, with_tilt)
+    }
+
+    /// [`BlockModel::predict`] with the attitude-error rotation `R_err` already computed from
+    /// `s.attitude_error` (sigma points share its trigonometry).
+    pub fn predict_with_error_rotation(
+        &self,
+        s: &BlockState,
+        r_err: &Matrix3<f64>,
+        with_tilt: bool,
+    ) -> [f64; 5] {
+        // world_from_cam_true = world_from_cam · R_err, so cam_true_from_world = R_errᵀ · R_nomᵀ.
+        let r = r_err.transpose() * self.cam_from_world;
+        let p_cam = r * (s.p - self.position);
+        let b = bearing_range(&p_cam);
+        if !with_tilt {
+            return [b.az, b.el, b.range, 0.0, 0.0];
+        }
+        let n_cam = r * thrust_direction(&s.a, &s.v, s.k_d);
+        let t = image_tilt(&n_cam, &p_cam);
+        [b.az, b.el, b.range, t.roll + s.bias[0], t.pitch + s.bias[1]]
+    }
+}
+
+/// `Rz(yaw)·Ry(pitch)·Rx(roll)` from the `(sin, cos)` of roll, pitch and yaw
+/// (the rotation of [`protocol::geometry::attitude_error_rotation`]).
+#[rustfmt::skip]
+pub fn rotation_from_sin_cos(sc: [(f64, f64); 3]) -> Matrix3<f64> {
+    let [(sr, cr), (sp, cp), (sy, cy)] = sc;
+    Matrix3::new(
+        cp * cy, sr * sp * cy - cr * sy, cr * sp * cy + sr * sy,
+        cp * sy, sr * sp * sy + cr * cy, cr * sp * sy - sr * cy,
+        -sp,     sr * cp,                cr * cp,
+    )
+}
+
 /// Predicted `[az, el, range, roll, pitch]` of a camera block.
 ///
 /// The true camera pose is the nominal one with the attitude error applied
@@ -121,15 +181,7 @@ impl BlockState {
 /// DESIGN.md (not the paper's eq. acc_tilt_simple, which holds only for a camera looking along
 /// +x — defect 5) through paper eq. (img_tilt), plus the camera's tilt bias.
 pub fn predict_block(nominal: &CameraPose, s: &BlockState, with_tilt: bool) -> [f64; 5] {
-    let pose = nominal.with_attitude_error(&s.attitude_error);
-    let p_cam = pose.cam_from_world(&s.p);
-    let b = bearing_range(&p_cam);
-    if !with_tilt {
-        return [b.az, b.el, b.range, 0.0, 0.0];
-    }
-    let n_cam = pose.dir_cam_from_world(&thrust_direction(&s.a, &s.v, s.k_d));
-    let t = image_tilt(&n_cam, &p_cam);
-    [b.az, b.el, b.range, t.roll + s.bias[0], t.pitch + s.bias[1]]
+    BlockModel::new(nominal).predict(s, with_tilt)
 }
 
 #[cfg(test)]
@@ -148,6 +200,48 @@ mod tests {
         assert_eq!(b.bias, [12.0, 13.0]);
         let b = BlockState::from_slice(&s[..12], false, false);
         assert_eq!((b.k_d, b.bias), (0.0, [0.0, 0.0]));
+    }
+
+    #[test]
+    fn rotation_from_sin_cos_matches_euler() {
+        let (r, p, y): (f64, f64, f64) = (0.3, -0.2, 1.1);
+        let m = rotation_from_sin_cos([r.sin_cos(), p.sin_cos(), y.sin_cos()]);
+        let q = protocol::geometry::attitude_error_rotation(&Vector3::new(r, p, y));
+        assert!((m - q.to_rotation_matrix().matrix()).abs().max() < 1e-15);
+    }
+
+    /// The prepared model equals composing the protocol's geometry functions directly.
+    #[test]
+    fn block_model_equals_protocol_composition() {
+        let nominal = CameraPose::new(
+            Vector3::new(3.0, -4.0, -1.0),
+            world_from_cam_from_ypr(0.4, 0.2, -0.1),
+        );
+        let s = BlockState {
+            p: Vector3::new(70.0, 30.0, -25.0),
+            v: Vector3::new(4.0, -3.0, 1.0),
+            a: Vector3::new(2.0, 1.0, -0.5),
+            attitude_error: Vector3::new(0.02, -0.01, 0.03),
+            k_d: 0.2,
+            bias: [0.01, -0.02],
+        };
+        let pose = nominal.with_attitude_error(&s.attitude_error);
+        let p_cam = pose.cam_from_world(&s.p);
+        let b = bearing_range(&p_cam);
+        let t = image_tilt(
+            &pose.dir_cam_from_world(&thrust_direction(&s.a, &s.v, s.k_d)),
+            &p_cam,
+        );
+        let expected = [b.az, b.el, b.range, t.roll + 0.01, t.pitch - 0.02];
+        let z = predict_block(&nominal, &s, true);
+        for k in 0..5 {
+            assert!(
+                (z[k] - expected[k]).abs() < 1e-12,
+                "component {k}: {} vs {}",
+                z[k],
+                expected[k]
+            );
+        }
     }
 
     #[test]

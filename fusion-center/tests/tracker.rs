@@ -16,19 +16,29 @@ const SIG: [f64; 5] = [1e-3, 1e-3, 1.0, 0.03, 0.03];
 
 fn cameras() -> Vec<CameraPose> {
     let target = Vector3::new(0.0, 0.0, -30.0);
-    [Vector3::new(-100.0, 0.0, -1.0), Vector3::new(0.0, -100.0, -1.0), Vector3::new(80.0, 60.0, -1.0)]
-        .into_iter()
-        .map(|c| {
-            let d: Vector3<f64> = target - c;
-            CameraPose::new(c, world_from_cam_from_ypr(d.y.atan2(d.x), (-d.z).atan2(d.x.hypot(d.y)), 0.0))
-        })
-        .collect()
+    [
+        Vector3::new(-100.0, 0.0, -1.0),
+        Vector3::new(0.0, -100.0, -1.0),
+        Vector3::new(80.0, 60.0, -1.0),
+    ]
+    .into_iter()
+    .map(|c| {
+        let d: Vector3<f64> = target - c;
+        CameraPose::new(
+            c,
+            world_from_cam_from_ypr(d.y.atan2(d.x), (-d.z).atan2(d.x.hypot(d.y)), 0.0),
+        )
+    })
+    .collect()
 }
 
 fn detection(pose: &CameraPose, p: &Vector3<f64>, a: &Vector3<f64>) -> Detection {
     let p_cam = pose.cam_from_world(p);
     let b = bearing_range(&p_cam);
-    let tilt = image_tilt(&pose.dir_cam_from_world(&thrust_direction(a, &Vector3::zeros(), 0.0)), &p_cam);
+    let tilt = image_tilt(
+        &pose.dir_cam_from_world(&thrust_direction(a, &Vector3::zeros(), 0.0)),
+        &p_cam,
+    );
     Detection {
         az: Measured::new(b.az, SIG[0]),
         el: Measured::new(b.el, SIG[1]),
@@ -56,8 +66,16 @@ fn started(cfg: FilterConfig, p: &Vector3<f64>) -> Tracker {
     let mut tr = Tracker::new(cfg).unwrap();
     let cams = cameras();
     let a = Vector3::zeros();
-    tr.process(&observation(0, 0, T0, vec![detection(&cams[0], p, &a)])).unwrap();
-    let r = tr.process(&observation(1, 0, T0 + 10_000_000, vec![detection(&cams[1], p, &a)])).unwrap();
+    tr.process(&observation(0, 0, T0, vec![detection(&cams[0], p, &a)]))
+        .unwrap();
+    let r = tr
+        .process(&observation(
+            1,
+            0,
+            T0 + 10_000_000,
+            vec![detection(&cams[1], p, &a)],
+        ))
+        .unwrap();
     assert_eq!(r.outcome, StepOutcome::Initialised);
     tr
 }
@@ -75,8 +93,8 @@ fn ukf_update_matches_an_ekf_in_the_linear_regime() {
         x[i] += 1e-3 * rng.random_range(-1.0..1.0);
     }
     x[6] = 1.0; // acceleration north, so the tilt is informative
-    // σ ≈ 3e-4: the UKF agrees with the EKF to first order; the gap shrinks in proportion to σ
-    // (measured: 13 % at σ ≈ 3e-2, 1.3 % at 3e-3, 0.03 % at 3e-4), as a nonlinearity should.
+                // σ ≈ 3e-4: the UKF agrees with the EKF to first order; the gap shrinks in proportion to σ
+                // (measured: 13 % at σ ≈ 3e-2, 1.3 % at 3e-3, 0.03 % at 3e-4), as a nonlinearity should.
     let scale = 1e-4;
     let l = DMatrix::from_fn(n, n, |_, _| rng.random_range(-1.0..1.0) * scale);
     let p = &l * l.transpose() + DMatrix::identity(n, n) * scale * scale;
@@ -102,7 +120,13 @@ fn ukf_update_matches_an_ekf_in_the_linear_regime() {
         let (zp, zm) = (h(&xp), h(&xm));
         for k in 0..5 {
             let d = zp[k] - zm[k];
-            let d = if k == 0 { wrap_pi(d) } else if k == 3 { wrap_half_pi(d) } else { d };
+            let d = if k == 0 {
+                wrap_pi(d)
+            } else if k == 3 {
+                wrap_half_pi(d)
+            } else {
+                d
+            };
             hj[(k, i)] = d / 2e-6;
         }
     }
@@ -122,12 +146,27 @@ fn ukf_update_matches_an_ekf_in_the_linear_regime() {
         confidence: 1.0,
     };
     let rep = tr.process(&observation(cam, 9, t, vec![det])).unwrap();
-    assert!(matches!(rep.outcome, StepOutcome::Fused { decision: GateDecision::Accept, .. }), "{rep:?}");
+    assert!(
+        matches!(
+            rep.outcome,
+            StepOutcome::Fused {
+                decision: GateDecision::Accept,
+                ..
+            }
+        ),
+        "{rep:?}"
+    );
     let dx = (tr.state() - &x_ekf).abs().max();
     let step = (&x_ekf - &x).abs().max();
-    assert!(dx < 1e-3 * step.max(1e-9) + 1e-9, "state differs from EKF by {dx} (step {step})");
+    assert!(
+        dx < 1e-3 * step.max(1e-9) + 1e-9,
+        "state differs from EKF by {dx} (step {step})"
+    );
     let dp = (tr.covariance() - &p_ekf).abs().max();
-    assert!(dp < 1e-3 * p.abs().max(), "covariance differs from EKF by {dp}");
+    assert!(
+        dp < 1e-3 * p.abs().max(),
+        "covariance differs from EKF by {dp}"
+    );
 }
 
 #[test]
@@ -144,11 +183,25 @@ fn gate_widens_with_the_filters_own_covariance_defect4() {
     }
     let p1 = p0 + Vector3::new(4.0, 0.0, 0.0);
     let rep = tr
-        .process(&observation(0, 1, t + 1_000_000, vec![detection(&cams[0], &p1, &Vector3::zeros())]))
+        .process(&observation(
+            0,
+            1,
+            t + 1_000_000,
+            vec![detection(&cams[0], &p1, &Vector3::zeros())],
+        ))
         .unwrap();
     assert!(matches!(rep.outcome, StepOutcome::Fused { .. }), "{rep:?}");
-    let paper_d2: f64 = rep.innovation.iter().zip(SIG).take(3).map(|(nu, s)| (nu / s).powi(2)).sum();
-    assert!(paper_d2 > 16.27, "the paper's gate would have rejected it: d² = {paper_d2}");
+    let paper_d2: f64 = rep
+        .innovation
+        .iter()
+        .zip(SIG)
+        .take(3)
+        .map(|(nu, s)| (nu / s).powi(2))
+        .sum();
+    assert!(
+        paper_d2 > 16.27,
+        "the paper's gate would have rejected it: d² = {paper_d2}"
+    );
 }
 
 #[test]
@@ -169,8 +222,18 @@ fn nearest_detection_is_chosen_and_a_far_one_alone_is_rejected() {
             StepOutcome::Fused { detection, .. } => assert_eq!(detection, order),
             other => panic!("{other:?}"),
         }
-        let rep = tr.process(&observation(2, 2, t + 33_000_000, vec![detection(&cams[2], &ghost, &a)])).unwrap();
-        assert!(matches!(rep.outcome, StepOutcome::Rejected { .. }), "{rep:?}");
+        let rep = tr
+            .process(&observation(
+                2,
+                2,
+                t + 33_000_000,
+                vec![detection(&cams[2], &ghost, &a)],
+            ))
+            .unwrap();
+        assert!(
+            matches!(rep.outcome, StepOutcome::Rejected { .. }),
+            "{rep:?}"
+        );
         assert_eq!(tr.camera_counters(2).unwrap().rejected, 1);
     }
 }
@@ -179,10 +242,18 @@ fn nearest_detection_is_chosen_and_a_far_one_alone_is_rejected() {
 fn baseline_ignores_tilt_components() {
     let p = Vector3::new(1.0, 1.0, -30.0);
     let cams = cameras();
-    for (cfg, with_tilt) in [(FilterConfig::default(), true), (FilterConfig::default().baseline(), false)] {
+    for (cfg, with_tilt) in [
+        (FilterConfig::default(), true),
+        (FilterConfig::default().baseline(), false),
+    ] {
         let mut tr = started(cfg, &p);
         let rep = tr
-            .process(&observation(2, 1, T0 + 50_000_000, vec![detection(&cams[2], &p, &Vector3::zeros())]))
+            .process(&observation(
+                2,
+                1,
+                T0 + 50_000_000,
+                vec![detection(&cams[2], &p, &Vector3::zeros())],
+            ))
             .unwrap();
         assert_eq!(rep.components.len(), if with_tilt { 5 } else { 3 });
     }
@@ -195,13 +266,29 @@ fn track_is_dropped_after_lost_after_s_and_restarted_keeping_camera_states() {
     let att = tr.attitude_error(0);
     let t = T0 + 3_500_000_000;
     let cams = cameras();
-    let rep = tr.process(&observation(0, 5, t, vec![detection(&cams[0], &p, &Vector3::zeros())])).unwrap();
+    let rep = tr
+        .process(&observation(
+            0,
+            5,
+            t,
+            vec![detection(&cams[0], &p, &Vector3::zeros())],
+        ))
+        .unwrap();
     assert_eq!(rep.outcome, StepOutcome::Initialising);
     assert!(!tr.has_track());
     assert_eq!(tr.counters().track_losses, 1);
-    assert_eq!(tr.attitude_error(0), att, "camera states survive a track loss");
+    assert_eq!(
+        tr.attitude_error(0),
+        att,
+        "camera states survive a track loss"
+    );
     let rep = tr
-        .process(&observation(1, 5, t + 10_000_000, vec![detection(&cams[1], &p, &Vector3::zeros())]))
+        .process(&observation(
+            1,
+            5,
+            t + 10_000_000,
+            vec![detection(&cams[1], &p, &Vector3::zeros())],
+        ))
         .unwrap();
     assert_eq!(rep.outcome, StepOutcome::Initialised);
     assert_eq!(tr.counters().initialisations, 2);
@@ -215,7 +302,9 @@ fn bad_input_is_refused_without_touching_the_state() {
     let (x, pm) = (tr.state().clone(), tr.covariance().clone());
     let mut d = detection(&cams[2], &p, &Vector3::zeros());
     d.az.value = f64::NAN;
-    let e = tr.process(&observation(2, 1, T0 + 50_000_000, vec![d])).unwrap_err();
+    let e = tr
+        .process(&observation(2, 1, T0 + 50_000_000, vec![d]))
+        .unwrap_err();
     assert!(matches!(e, StepError::Invalid(_)), "{e}");
     let e = tr.process(&observation(2, 1, T0 - 1, vec![])).unwrap_err();
     assert!(matches!(e, StepError::OutOfOrder { .. }), "{e}");
@@ -227,7 +316,9 @@ fn bad_input_is_refused_without_touching_the_state() {
         ..FilterConfig::default()
     };
     let mut tr = started(cfg, &p);
-    let e = tr.process(&observation(2, 1, T0 + 50_000_000, vec![])).unwrap_err();
+    let e = tr
+        .process(&observation(2, 1, T0 + 50_000_000, vec![]))
+        .unwrap_err();
     assert!(matches!(e, StepError::TooManyCameras(_)), "{e}");
 }
 
@@ -239,11 +330,15 @@ fn prediction_ahead_follows_constant_acceleration() {
     for (i, v) in [2.0, 0.0, 0.0, 0.0, -1.0, 0.0].into_iter().enumerate() {
         x[3 + i] = v; // v = (2, 0, 0), a = (0, -1, 0)
     }
-    tr.overwrite_state(x.clone(), tr.covariance().clone()).unwrap();
+    tr.overwrite_state(x.clone(), tr.covariance().clone())
+        .unwrap();
     let est = tr.estimate().unwrap();
     assert_eq!(est.pred_t_ns - est.t_ns, 500_000_000);
     assert!((est.pred_position[0] - (x[0] + 1.0)).abs() < 1e-12);
     assert!((est.pred_position[1] - (x[1] - 0.125)).abs() < 1e-12);
     let (_, cov) = tr.predict_ahead(0.5);
-    assert!(cov[(0, 0)] > tr.covariance()[(0, 0)], "prediction is less certain");
+    assert!(
+        cov[(0, 0)] > tr.covariance()[(0, 0)],
+        "prediction is less certain"
+    );
 }

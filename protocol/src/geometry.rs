@@ -3,6 +3,7 @@
 //!
 //! Frames follow DESIGN.md: world NED, camera FRD (x optical axis, y image right, z image down).
 
+use crate::angle::fast_atan2;
 use nalgebra::{Rotation3, UnitQuaternion, Vector3};
 use serde::{Deserialize, Serialize};
 
@@ -80,8 +81,8 @@ pub struct BearingRange {
 /// Paper eq. (az_el_range) for a camera-frame point.
 pub fn bearing_range(p_cam: &Vector3<f64>) -> BearingRange {
     BearingRange {
-        az: p_cam.y.atan2(p_cam.x),
-        el: p_cam.z.atan2(p_cam.x.hypot(p_cam.y)),
+        az: fast_atan2(p_cam.y, p_cam.x),
+        el: fast_atan2(p_cam.z, (p_cam.x * p_cam.x + p_cam.y * p_cam.y).sqrt()),
         range: p_cam.norm(),
     }
 }

@@ -1,6 +1,6 @@
 //! Rotorcraft thrust direction and the image-domain tilt it produces (paper sections 2.3, 4.2).
 
-use crate::angle::wrap_pi;
+use crate::angle::{fast_atan2, wrap_pi};
 use crate::GRAVITY;
 use nalgebra::Vector3;
 
@@ -41,12 +41,24 @@ pub fn image_tilt(n_cam: &Vector3<f64>, p_cam: &Vector3<f64>) -> ImageTilt {
     } else {
         Vector3::new(1.0, 0.0, 0.0)
     };
-    let az = p_cam.y.atan2(p_cam.x);
-    let e_r = Vector3::new(-az.sin(), az.cos(), 0.0);
-    let e_u_raw = e_r.cross(&l);
-    let e_u = e_u_raw / e_u_raw.norm().max(1e-12);
+    // With az = atan2(y, x), el = atan2(z, ρ): e_r = [−sin az, cos az, 0] and
+    // e_u = e_r × l = [cos az·sin el, sin az·sin el, −cos el], written without trigonometry.
+    let rho = (p_cam.x * p_cam.x + p_cam.y * p_cam.y).sqrt();
+    let (e_r, e_u) = if rho > 0.0 && range > 0.0 {
+        let (ca, sa) = (p_cam.x / rho, p_cam.y / rho);
+        let (ce, se) = (rho / range, p_cam.z / range);
+        (
+            Vector3::new(-sa, ca, 0.0),
+            Vector3::new(ca * se, sa * se, -ce),
+        )
+    } else {
+        // Degenerate line of sight along the camera z axis: any orthonormal pair.
+        let e_r = Vector3::new(0.0, 1.0, 0.0);
+        let e_u = e_r.cross(&l);
+        (e_r, e_u)
+    };
     ImageTilt {
-        roll: wrap_pi(n_cam.dot(&e_r).atan2(n_cam.dot(&e_u))),
+        roll: wrap_pi(fast_atan2(n_cam.dot(&e_r), n_cam.dot(&e_u))),
         pitch: -(n_cam.dot(&l).clamp(-1.0, 1.0)).asin(),
     }
 }

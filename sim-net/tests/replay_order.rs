@@ -23,7 +23,8 @@ fn shuffle(recs: &[ObservationRecord], max_delay_s: f64, seed: u64) -> Vec<Obser
         .iter()
         .map(|r| {
             let mut r = r.clone();
-            r.t_arrival_ns = r.observation.t_capture.ns() + (rng.random_range(0.0..max_delay_s) * 1e9) as i64;
+            r.t_arrival_ns =
+                r.observation.t_capture.ns() + (rng.random_range(0.0..max_delay_s) * 1e9) as i64;
             r
         })
         .collect();
@@ -36,8 +37,14 @@ fn shuffled_file_replays_like_the_ordered_file() {
     let ordered = records();
     let shuffled = shuffle(&ordered, 1.5, 11);
     assert_ne!(
-        ordered.iter().map(|r| r.observation.seq).collect::<Vec<_>>(),
-        shuffled.iter().map(|r| r.observation.seq).collect::<Vec<_>>(),
+        ordered
+            .iter()
+            .map(|r| r.observation.seq)
+            .collect::<Vec<_>>(),
+        shuffled
+            .iter()
+            .map(|r| r.observation.seq)
+            .collect::<Vec<_>>(),
         "the shuffle changed the order"
     );
     // Through the file interface, as `fusion-center replay` reads it.
@@ -67,10 +74,19 @@ fn rows_later_than_the_horizon_are_dropped_and_counted() {
         reorder_horizon_s: 0.5,
         self_consistency: false,
     };
-    let out = replay(shuffled.iter().map(|r| &r.observation), &FilterConfig::default(), opts).unwrap();
+    let out = replay(
+        shuffled.iter().map(|r| &r.observation),
+        &FilterConfig::default(),
+        opts,
+    )
+    .unwrap();
     assert!(out.too_late > 100, "too late: {}", out.too_late);
     let processed: u64 = out.camera_counters.iter().map(|c| c.observations).sum();
-    assert_eq!(processed + out.too_late, ordered.len() as u64, "nothing vanishes");
+    assert_eq!(
+        processed + out.too_late,
+        ordered.len() as u64,
+        "nothing vanishes"
+    );
 }
 
 #[test]
@@ -80,11 +96,27 @@ fn self_consistency_prefers_tilt_on_simulated_data() {
         reorder_horizon_s: 2.0,
         self_consistency: true,
     };
-    let base = replay(recs.iter().map(|r| &r.observation), &FilterConfig::default().baseline(), opts).unwrap();
-    let tilt = replay(recs.iter().map(|r| &r.observation), &FilterConfig::default(), opts).unwrap();
-    let (b, t) = (base.self_consistency.unwrap(), tilt.self_consistency.unwrap());
+    let base = replay(
+        recs.iter().map(|r| &r.observation),
+        &FilterConfig::default().baseline(),
+        opts,
+    )
+    .unwrap();
+    let tilt = replay(
+        recs.iter().map(|r| &r.observation),
+        &FilterConfig::default(),
+        opts,
+    )
+    .unwrap();
+    let (b, t) = (
+        base.self_consistency.unwrap(),
+        tilt.self_consistency.unwrap(),
+    );
     assert!(b.samples > 3000 && b.samples == t.samples);
-    println!("self-consistency E: baseline {:.2}, tilt {:.2}", b.integral_normalised, t.integral_normalised);
+    println!(
+        "self-consistency E: baseline {:.2}, tilt {:.2}",
+        b.integral_normalised, t.integral_normalised
+    );
     assert!(t.integral_normalised < b.integral_normalised);
     assert!(t.integral < b.integral);
 }

@@ -1,0 +1,59 @@
+//! Shared fixture of the update benchmark and the instruction-count example: a warmed-up
+//! 3-camera tracker and its next observation.
+
+use fusion_center::{FilterConfig, Tracker};
+use nalgebra::Vector3;
+use protocol::geometry::{bearing_range, world_from_cam_from_ypr, CameraPose};
+use protocol::observation::quaternion_to_wxyz;
+use protocol::tilt::{image_tilt, thrust_direction};
+use protocol::{CameraId, CaptureTime, Detection, Measured, Observation, Seq};
+
+const T0: i64 = 1_800_000_000_000_000_000;
+
+pub fn observation(cam: usize, seq: u64, t_ns: i64, p: &Vector3<f64>) -> Observation {
+    let centre = Vector3::new(0.0, 0.0, -30.0);
+    let c = [
+        Vector3::new(-100.0, 0.0, -1.0),
+        Vector3::new(0.0, -100.0, -1.0),
+        Vector3::new(80.0, 60.0, -1.0),
+    ][cam];
+    let d = centre - c;
+    let pose = CameraPose::new(
+        c,
+        world_from_cam_from_ypr(d.y.atan2(d.x), (-d.z).atan2(d.x.hypot(d.y)), 0.0),
+    );
+    let p_cam = pose.cam_from_world(p);
+    let b = bearing_range(&p_cam);
+    let a = Vector3::new(1.0, -0.5, 0.0);
+    let tilt = image_tilt(
+        &pose.dir_cam_from_world(&thrust_direction(&a, &Vector3::zeros(), 0.0)),
+        &p_cam,
+    );
+    Observation {
+        camera: CameraId::new(format!("cam{cam}")),
+        seq: Seq(seq),
+        t_capture: CaptureTime(t_ns),
+        cam_position: c.into(),
+        world_from_cam: quaternion_to_wxyz(&pose.world_from_cam),
+        detections: vec![Detection {
+            az: Measured::new(b.az, 1e-3),
+            el: Measured::new(b.el, 1e-3),
+            range: Some(Measured::new(b.range, 2.0)),
+            roll: Some(Measured::new(tilt.roll, 0.035)),
+            pitch: Some(Measured::new(tilt.pitch, 0.035)),
+            confidence: 0.9,
+        }],
+    }
+}
+
+pub fn warmed_up(cfg: FilterConfig) -> (Tracker, i64) {
+    let mut tr = Tracker::new(cfg).expect("valid config");
+    let mut t = T0;
+    for k in 0..90u64 {
+        let p = Vector3::new(0.1 * k as f64, 0.0, -30.0);
+        tr.process(&observation((k % 3) as usize, k, t, &p))
+            .expect("valid observation");
+        t += 11_111_111;
+    }
+    (tr, t)
+}

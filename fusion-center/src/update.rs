@@ -1,0 +1,317 @@
+//! The unscented update of one camera block with fixed-size arithmetic.
+//!
+//! Sigma points are drawn in the block's sub-space (target, this camera's attitude error,
+//! drag, this camera's biases: `NS` = 12..=15 states), which is exact for an observation that
+//! depends on those states only: the cross-covariance of every other state follows from
+//! `P_xz = P_xs P_ss⁻¹ P_sz`. Absent components are masked (unit variance, zero innovation and
+//! zero cross-covariance), which is algebraically the update of the reduced vector while every
+//! matrix keeps a fixed 5×5 (or 3×3) size.
+
+use crate::config::{GateConfig, UkfConfig};
+use crate::observe::{
+    rotation_from_sin_cos, BlockModel, BlockState, Component, ComponentMeasurement,
+};
+use crate::ukf::{robust_cholesky, Weights};
+use nalgebra::{
+    Cholesky, DMatrix, DVector, Dyn, Matrix3, Matrix5, OMatrix, SMatrix, SVector, Vector3, Vector5,
+    U5,
+};
+use protocol::geometry::CameraPose;
+
+const COMPONENTS: [Component; 5] = [
+    Component::Az,
+    Component::El,
+    Component::Range,
+    Component::Roll,
+    Component::Pitch,
+];
+
+fn wrap5(d: &Vector5<f64>) -> Vector5<f64> {
+    Vector5::from_fn(|k, _| COMPONENTS[k].wrap(d[k]))
+}
+
+/// Unscented statistics of one camera block's predicted observation.
+pub(crate) struct BlockStats<const NS: usize> {
+    /// Full-state indices of the block states.
+    pub idx: [usize; NS],
+    /// Lower Cholesky factor of the block covariance `P_ss`.
+    pub l: SMatrix<f64, NS, NS>,
+    /// Mean predicted observation `[az, el, range, roll, pitch]`.
+    pub zbar: Vector5<f64>,
+    /// Covariance of the predicted observation, without R.
+    pub s: Matrix5<f64>,
+    /// `M = L⁻¹ P_sz` (the cross-covariance of block states and observation is `P_sz = L·M`),
+    /// kept so that `P_ss⁻¹ P_sz = L⁻ᵀ M` costs one triangular solve.
+    pub m: SMatrix<f64, NS, 5>,
+    /// The block state at the mean.
+    pub mean: BlockState,
+    /// Whether the factorisation needed repair.
+    pub repaired: bool,
+}
+
+/// What the block observation depends on besides the state.
+pub(crate) struct BlockContext<'a> {
+    pub pose: &'a CameraPose,
+    pub with_tilt: bool,
+    pub has_drag: bool,
+    pub has_bias: bool,
+    pub ukf: &'a UkfConfig,
+}
+
+fn lower_factor<const NS: usize>(
+    p_ss: &SMatrix<f64, NS, NS>,
+) -> Option<(SMatrix<f64, NS, NS>, bool)> {
+    if let Some(c) = Cholesky::new(*p_ss) {
+        return Some((c.l(), false));
+    }
+    let dynamic = DMatrix::from_fn(NS, NS, |i, j| p_ss[(i, j)]);
+    let (c, _) = robust_cholesky(&dynamic)?;
+    let l = c.l();
+    Some((SMatrix::from_fn(|i, j| l[(i, j)]), true))
+}
+
+/// Sigma-point statistics of a camera block at the current state.
+pub(crate) fn block_stats<const NS: usize>(
+    x: &DVector<f64>,
+    p: &DMatrix<f64>,
+    idx: [usize; NS],
+    ctx: &BlockContext,
+) -> Option<BlockStats<NS>> {
+    let mean = SVector::<f64, NS>::from_fn(|i, _| x[idx[i]]);
+    let p_ss = SMatrix::<f64, NS, NS>::from_fn(|i, j| p[(idx[i], idx[j])]);
+    let (l, repaired) = lower_factor(&p_ss)?;
+    let w = Weights::new(NS, ctx.ukf);
+    let model = BlockModel::new(ctx.pose);
+    let h = |s: &SVector<f64, NS>, r_err: &Matrix3<f64>| {
+        Vector5::from(model.predict_with_error_rotation(
+            &BlockState::from_slice(s.as_slice(), ctx.has_drag, ctx.has_bias),
+            r_err,
+            ctx.with_tilt,
+        ))
+    };
+    // The attitude-error angles are block states 9..12; sin/cos(m ± d) from sin/cos of m and d.
+    let sc_mean: [(f64, f64); 3] = std::array::from_fn(|k| mean[9 + k].sin_cos());
+    let z0 = h(&mean, &rotation_from_sin_cos(sc_mean));
+    let mut dzp = [Vector5::zeros(); NS];
+    let mut dzm = [Vector5::zeros(); NS];
+    let mut shift = Vector5::zeros();
+    for j in 0..NS {
+        let d = l.column(j) * w.spread;
+        let sc_d: [(f64, f64); 3] = std::array::from_fn(|k| d[9 + k].sin_cos());
+        let plus: [(f64, f64); 3] = std::array::from_fn(|k| {
+            let ((sm, cm), (sd, cd)) = (sc_mean[k], sc_d[k]);
+            (sm * cd + cm * sd, cm * cd - sm * sd)
+        });
+        let minus: [(f64, f64); 3] = std::array::from_fn(|k| {
+            let ((sm, cm), (sd, cd)) = (sc_mean[k], sc_d[k]);
+            (sm * cd - cm * sd, cm * cd + sm * sd)
+        });
+        dzp[j] = wrap5(&(h(&(mean + d), &rotation_from_sin_cos(plus)) - z0));
+        dzm[j] = wrap5(&(h(&(mean - d), &rotation_from_sin_cos(minus)) - z0));
+        shift += dzp[j] + dzm[j];
+    }
+    shift *= w.other;
+    // Deviations from the mean: dz_j − shift (all relative to z0, so no wrap is lost).
+    let d0 = -shift;
+    let mut s = d0 * d0.transpose() * w.cov0;
+    // P_sz = Σ_j w·(±spread·L_j)(dz_j)ᵀ = L·M with row j of M = w·spread·(a_j − b_j)ᵀ.
+    let mut m = SMatrix::<f64, NS, 5>::zeros();
+    for j in 0..NS {
+        let (a, b) = (dzp[j] - shift, dzm[j] - shift);
+        s += (a * a.transpose() + b * b.transpose()) * w.other;
+        m.set_row(j, &((a - b).transpose() * (w.other * w.spread)));
+    }
+    Some(BlockStats {
+        idx,
+        l,
+        // Not wrapped: every use goes through a wrapped difference.
+        zbar: z0 + shift,
+        s,
+        m,
+        mean: BlockState::from_slice(mean.as_slice(), ctx.has_drag, ctx.has_bias),
+        repaired,
+    })
+}
+
+/// A detection's components in the fixed `[az, el, range, roll, pitch]` slots.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub(crate) struct Masked {
+    pub present: [bool; 5],
+    pub value: [f64; 5],
+    pub sigma: [f64; 5],
+}
+
+impl Masked {
+    /// Slots of the given components.
+    pub fn new(comps: &[ComponentMeasurement]) -> Self {
+        let mut m = Masked {
+            present: [false; 5],
+            value: [0.0; 5],
+            sigma: [1.0; 5],
+        };
+        for c in comps {
+            let k = c.component as usize;
+            m.present[k] = true;
+            m.value[k] = c.value;
+            m.sigma[k] = c.sigma;
+        }
+        m
+    }
+    /// Number of geometric components present.
+    pub fn geometric_dof(&self) -> usize {
+        self.present[..3].iter().filter(|p| **p).count()
+    }
+    /// Innovation of the present components against `zbar` (0 for absent ones).
+    pub fn innovation(&self, zbar: &Vector5<f64>) -> Vector5<f64> {
+        Vector5::from_fn(|k, _| {
+            if self.present[k] {
+                COMPONENTS[k].wrap(self.value[k] - zbar[k])
+            } else {
+                0.0
+            }
+        })
+    }
+}
+
+/// `∂[az, el, range]/∂p_world` at a block state, analytic: the camera-frame derivatives of
+/// paper eq. (az_el_range) rotated by `cam_from_world`. (The paper computes `J_p` by numerical
+/// differences; this is the same quantity without the step-size error.)
+pub(crate) fn position_jacobian(pose: &CameraPose, s: &BlockState) -> Matrix3<f64> {
+    let true_pose = pose.with_attitude_error(&s.attitude_error);
+    let pc = true_pose.cam_from_world(&s.p);
+    let (x, y, z) = (pc.x, pc.y, pc.z);
+    let rho2 = (x * x + y * y).max(1e-12);
+    let rho = rho2.sqrt();
+    let r2 = rho2 + z * z;
+    let r = r2.sqrt();
+    #[rustfmt::skip]
+    let j_cam = Matrix3::new(
+        -y / rho2,             x / rho2,              0.0,
+        -x * z / (r2 * rho),   -y * z / (r2 * rho),   rho / r2,
+        x / r,                 y / r,                 z / r,
+    );
+    let cam_from_world = true_pose.world_from_cam.inverse().to_rotation_matrix();
+    j_cam * cam_from_world.matrix()
+}
+
+/// Gate statistic `d² = νᵀ R_eff⁻¹ ν` of the geometric sub-block, with
+/// `R_eff = s_R·R₀ + J_p·P_pos·J_pᵀ + ε_R·I + HPHᵀ` (paper eq. Reff plus the filter's own
+/// predicted covariance — defect 4) and eq. (Ppos) widening over `widen_dt` seconds.
+pub(crate) fn gate_d2<const NS: usize>(
+    stats: &BlockStats<NS>,
+    m: &Masked,
+    gate: &GateConfig,
+    widen_dt: f64,
+    pose: &CameraPose,
+) -> f64 {
+    let nu5 = m.innovation(&stats.zbar);
+    let nu = Vector3::new(nu5[0], nu5[1], nu5[2]);
+    let mut r_eff: Matrix3<f64> = stats.s.fixed_view::<3, 3>(0, 0).into_owned();
+    for k in 0..3 {
+        r_eff[(k, k)] += gate.s_r * m.sigma[k] * m.sigma[k] + gate.epsilon_r;
+    }
+    if gate.kappa > 0.0 && widen_dt > 0.0 {
+        let mean = &stats.mean;
+        let sig = Vector3::from_fn(|k, _| {
+            gate.kappa * (mean.v[k].abs() * widen_dt + 0.5 * mean.a[k].abs() * widen_dt * widen_dt)
+        });
+        let jac = position_jacobian(pose, mean);
+        r_eff += jac * Matrix3::from_diagonal(&sig.component_mul(&sig)) * jac.transpose();
+    }
+    for k in 0..3 {
+        if !m.present[k] {
+            for i in 0..3 {
+                r_eff[(k, i)] = 0.0;
+                r_eff[(i, k)] = 0.0;
+            }
+            r_eff[(k, k)] = 1.0;
+        }
+    }
+    match Cholesky::new(r_eff) {
+        Some(ch) => nu.dot(&ch.solve(&nu)),
+        None => f64::INFINITY,
+    }
+}
+
+/// Applies the Kalman update of the full state in place. Returns the innovation, or `None`
+/// (state untouched) when the numbers are not finite or the covariance would lose positivity.
+pub(crate) fn kalman_update<const NS: usize>(
+    x: &mut DVector<f64>,
+    p: &mut DMatrix<f64>,
+    stats: &BlockStats<NS>,
+    m: &Masked,
+    inflation: f64,
+) -> Option<Vector5<f64>> {
+    let nu = m.innovation(&stats.zbar);
+    let mut pzz = stats.s;
+    let mut m_cols = stats.m;
+    for k in 0..5 {
+        if m.present[k] {
+            pzz[(k, k)] += inflation * m.sigma[k] * m.sigma[k];
+        } else {
+            for i in 0..5 {
+                pzz[(k, i)] = 0.0;
+                pzz[(i, k)] = 0.0;
+            }
+            pzz[(k, k)] = 1.0;
+            m_cols.column_mut(k).fill(0.0);
+        }
+    }
+    // G = P_ss⁻¹ P_sz = L⁻ᵀ L⁻¹ L M = L⁻ᵀ M: one triangular solve.
+    let g = stats.l.transpose().solve_upper_triangular(&m_cols)?;
+    let n = x.len();
+    // P_xz = P_xs · G (n×5), gathering the block columns of P (column-major slices).
+    let mut p_xz: OMatrix<f64, Dyn, U5> = OMatrix::<f64, Dyn, U5>::zeros(n);
+    {
+        let p_data = p.as_slice();
+        let out = p_xz.as_mut_slice();
+        for (j, &col) in stats.idx.iter().enumerate() {
+            let p_col = &p_data[col * n..(col + 1) * n];
+            for k in 0..5 {
+                let gk = g[(j, k)];
+                for (o, pc) in out[k * n..(k + 1) * n].iter_mut().zip(p_col) {
+                    *o += pc * gk;
+                }
+            }
+        }
+    }
+    let pzz_inv = Cholesky::new(pzz)?.inverse();
+    let gain = &p_xz * pzz_inv;
+    let dx = &gain * nu;
+    if gain
+        .iter()
+        .chain(p_xz.iter())
+        .chain(dx.iter())
+        .any(|v| !v.is_finite())
+    {
+        return None;
+    }
+    for i in 0..n {
+        let reduction: f64 = (0..5).map(|k| gain[(i, k)] * p_xz[(i, k)]).sum();
+        if p[(i, i)] - reduction <= 0.0 {
+            return None;
+        }
+    }
+    *x += dx;
+    // P ← P − K·P_xzᵀ on the upper triangle, mirrored: symmetric by construction.
+    {
+        let gain_data = gain.as_slice();
+        let pxz_data = p_xz.as_slice();
+        let p_data = p.as_mut_slice();
+        for j in 0..n {
+            let col = &mut p_data[j * n..j * n + j + 1];
+            for k in 0..5 {
+                let c = pxz_data[k * n + j];
+                for (pv, gv) in col.iter_mut().zip(&gain_data[k * n..k * n + j + 1]) {
+                    *pv -= gv * c;
+                }
+            }
+        }
+        for j in 0..n {
+            for i in 0..j {
+                p_data[i * n + j] = p_data[j * n + i];
+            }
+        }
+    }
+    Some(nu)
+}
