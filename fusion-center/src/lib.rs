@@ -4,6 +4,7 @@
 pub mod config;
 pub mod filter;
 pub mod gate;
+pub mod history;
 mod init;
 pub mod layout;
 pub mod motion;

@@ -1,0 +1,268 @@
+//! Out-of-order fusion by roll-back and replay.
+//!
+//! Observations are applied as soon as they arrive when they are the newest. A bounded
+//! history (default 2 s of capture time) keeps every applied observation and periodic
+//! checkpoints of the whole tracker (attitude, drag and bias states included). An observation
+//! older than the newest applied one rolls the tracker back to the checkpoint before it and
+//! replays everything after it in capture order, so the result equals — bit for bit — the
+//! tracker run on the same observations sorted by capture time. Older than the horizon: dropped
+//! and counted. The same `(capture time, camera, seq)` twice: dropped and counted.
+
+use crate::filter::{StepError, StepOutcome, StepReport, Tracker};
+use protocol::{CameraId, Observation};
+use std::collections::VecDeque;
+
+type Key = (i64, CameraId, u64);
+
+fn key(o: &Observation) -> Key {
+    (o.t_capture.ns(), o.camera.clone(), o.seq.0)
+}
+
+/// What happened to one observation offered to the history.
+#[derive(Debug, Clone, PartialEq)]
+pub enum Ingest {
+    /// Applied at the end of the timeline.
+    Applied(Result<StepReport, StepError>),
+    /// Inserted into the past: the tracker was rolled back and `replayed` observations
+    /// (this one included) were applied again.
+    Replayed {
+        /// Observations re-applied.
+        replayed: usize,
+        /// The inserted observation's own result.
+        result: Result<StepReport, StepError>,
+    },
+    /// Older than the horizon (or than the oldest checkpoint): dropped.
+    TooLate,
+    /// Already applied: dropped.
+    Duplicate,
+}
+
+/// Final bucket of an observation, for the accounting identity
+/// `received = fused + gated + too_late + duplicate + invalid`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+pub enum Bucket {
+    /// Entered the filter's timeline (fused, soft-fused, empty frame, or track start).
+    Fused,
+    /// Rejected by the hard gate.
+    Gated,
+    /// Refused by the filter (invalid, out of range).
+    Invalid,
+}
+
+impl Bucket {
+    /// The bucket of a tracker result.
+    pub fn of(result: &Result<StepReport, StepError>) -> Bucket {
+        match result {
+            Ok(r) => match r.outcome {
+                StepOutcome::Rejected { .. } => Bucket::Gated,
+                _ => Bucket::Fused,
+            },
+            Err(_) => Bucket::Invalid,
+        }
+    }
+}
+
+/// Counters of the history, final once an observation leaves the window.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct HistoryCounters {
+    /// Roll-backs performed.
+    pub rollbacks: u64,
+    /// Observations re-applied by roll-backs.
+    pub replayed: u64,
+    /// Dropped as older than the horizon.
+    pub too_late: u64,
+    /// Dropped as duplicates.
+    pub duplicates: u64,
+}
+
+struct Entry {
+    key: Key,
+    obs: Observation,
+    bucket: Bucket,
+}
+
+/// The roll-back history around a tracker.
+pub struct History {
+    horizon_ns: i64,
+    checkpoint_every: usize,
+    tracker: Tracker,
+    /// Applied observations in capture order; `entries[i]` has absolute index `base + i`.
+    entries: VecDeque<Entry>,
+    base: u64,
+    /// `(absolute index, tracker before applying that entry)`, ascending.
+    checkpoints: VecDeque<(u64, Tracker)>,
+    counters: HistoryCounters,
+    /// Buckets of entries that left the window.
+    committed: [u64; 3],
+}
+
+fn bucket_index(b: Bucket) -> usize {
+    match b {
+        Bucket::Fused => 0,
+        Bucket::Gated => 1,
+        Bucket::Invalid => 2,
+    }
+}
+
+impl History {
+    /// A history of `horizon_s` seconds of capture time around `tracker`, with a checkpoint
+    /// every `checkpoint_every` observations.
+    pub fn new(tracker: Tracker, horizon_s: f64, checkpoint_every: usize) -> Self {
+        Self {
+            horizon_ns: (horizon_s.max(0.0) * 1e9) as i64,
+            checkpoint_every: checkpoint_every.max(1),
+            checkpoints: VecDeque::from([(0, tracker.clone())]),
+            tracker,
+            entries: VecDeque::new(),
+            base: 0,
+            counters: HistoryCounters::default(),
+            committed: [0; 3],
+        }
+    }
+
+    /// The tracker after everything applied so far.
+    pub fn tracker(&self) -> &Tracker {
+        &self.tracker
+    }
+
+    /// Counters.
+    pub fn counters(&self) -> HistoryCounters {
+        self.counters
+    }
+
+    /// Observations per final bucket: committed ones plus those still in the window.
+    pub fn buckets(&self) -> [u64; 3] {
+        let mut b = self.committed;
+        for e in &self.entries {
+            b[bucket_index(e.bucket)] += 1;
+        }
+        b
+    }
+
+    fn newest(&self) -> Option<&Key> {
+        self.entries.back().map(|e| &e.key)
+    }
+
+    /// Offers one observation (in arrival order).
+    pub fn push(&mut self, obs: Observation) -> Ingest {
+        let k = key(&obs);
+        let Some(newest) = self.newest().cloned() else {
+            return self.append(k, obs);
+        };
+        if k > newest {
+            return self.append(k, obs);
+        }
+        if k == newest {
+            self.counters.duplicates += 1;
+            return Ingest::Duplicate;
+        }
+        if k.0 < newest.0.saturating_sub(self.horizon_ns) {
+            self.counters.too_late += 1;
+            return Ingest::TooLate;
+        }
+        let pos = match self.entries.binary_search_by(|e| e.key.cmp(&k)) {
+            Ok(_) => {
+                self.counters.duplicates += 1;
+                return Ingest::Duplicate;
+            }
+            Err(pos) => pos,
+        };
+        let abs = self.base + pos as u64;
+        // The latest checkpoint at or before the insertion point.
+        let Some(ci) = self.checkpoints.iter().rposition(|(i, _)| *i <= abs) else {
+            self.counters.too_late += 1;
+            return Ingest::TooLate;
+        };
+        let (cp_abs, cp) = &self.checkpoints[ci];
+        let cp_abs = *cp_abs;
+        self.tracker = cp.clone();
+        self.checkpoints.truncate(ci + 1);
+        self.entries.insert(
+            pos,
+            Entry {
+                key: k,
+                obs,
+                bucket: Bucket::Fused,
+            },
+        );
+        self.counters.rollbacks += 1;
+        let start = (cp_abs - self.base) as usize;
+        let mut result = None;
+        for i in start..self.entries.len() {
+            let abs_i = self.base + i as u64;
+            if abs_i > cp_abs && (abs_i - self.base) % self.checkpoint_every as u64 == 0 {
+                self.checkpoints.push_back((abs_i, self.tracker.clone()));
+            }
+            let r = self.tracker.process(&self.entries[i].obs);
+            self.entries[i].bucket = Bucket::of(&r);
+            if i == pos {
+                result = Some(r);
+            }
+        }
+        let replayed = self.entries.len() - start;
+        self.counters.replayed += replayed as u64;
+        self.prune();
+        match result {
+            Some(result) => Ingest::Replayed { replayed, result },
+            None => Ingest::TooLate,
+        }
+    }
+
+    fn append(&mut self, k: Key, obs: Observation) -> Ingest {
+        let abs = self.base + self.entries.len() as u64;
+        let due = self
+            .checkpoints
+            .back()
+            .is_none_or(|(i, _)| abs - i >= self.checkpoint_every as u64);
+        if due && abs > 0 {
+            self.checkpoints.push_back((abs, self.tracker.clone()));
+        }
+        let r = self.tracker.process(&obs);
+        self.entries.push_back(Entry {
+            key: k,
+            obs,
+            bucket: Bucket::of(&r),
+        });
+        self.prune();
+        Ingest::Applied(r)
+    }
+
+    /// Drops entries and checkpoints that no observation within the horizon can need.
+    fn prune(&mut self) {
+        let Some(newest_t) = self.newest().map(|k| k.0) else {
+            return;
+        };
+        let cutoff = newest_t.saturating_sub(self.horizon_ns);
+        // Keep the last checkpoint whose entries start before the cutoff: an observation at the
+        // cutoff rolls back to it.
+        while self.checkpoints.len() > 1 {
+            let next_abs = self.checkpoints[1].0;
+            let next_idx = (next_abs - self.base) as usize;
+            let starts_before_cutoff = self.entries.get(next_idx).is_some_and(|e| e.key.0 < cutoff);
+            if !starts_before_cutoff {
+                break;
+            }
+            self.checkpoints.pop_front();
+            let drop = (next_abs - self.base) as usize;
+            for e in self.entries.drain(..drop) {
+                self.committed[bucket_index(e.bucket)] += 1;
+            }
+            self.base = next_abs;
+        }
+    }
+
+    /// Observations held in the window.
+    pub fn len(&self) -> usize {
+        self.entries.len()
+    }
+
+    /// Whether the window is empty.
+    pub fn is_empty(&self) -> bool {
+        self.entries.is_empty()
+    }
+
+    /// Checkpoints held.
+    pub fn checkpoints(&self) -> usize {
+        self.checkpoints.len()
+    }
+}
