@@ -9,8 +9,8 @@
 //! and counted. The same `(capture time, camera, seq)` twice: dropped and counted.
 
 use crate::filter::{StepError, StepOutcome, StepReport, Tracker};
-use protocol::{CameraId, Observation};
-use std::collections::VecDeque;
+use protocol::{CameraId, Observation, TrackEstimate};
+use std::collections::{BTreeMap, VecDeque};
 
 type Key = (i64, CameraId, u64);
 
@@ -79,6 +79,8 @@ struct Entry {
     key: Key,
     obs: Observation,
     bucket: Bucket,
+    /// The track right after this observation, as of its latest (re)application.
+    estimate: Option<TrackEstimate>,
 }
 
 /// The roll-back history around a tracker.
@@ -92,8 +94,10 @@ pub struct History {
     /// `(absolute index, tracker before applying that entry)`, ascending.
     checkpoints: VecDeque<(u64, Tracker)>,
     counters: HistoryCounters,
-    /// Buckets of entries that left the window.
-    committed: [u64; 3],
+    /// Final estimates of entries that left the window, not yet taken.
+    finalized: Vec<TrackEstimate>,
+    /// Buckets of entries that left the window, per camera.
+    committed: BTreeMap<CameraId, [u64; 3]>,
 }
 
 fn bucket_index(b: Bucket) -> usize {
@@ -116,7 +120,8 @@ impl History {
             entries: VecDeque::new(),
             base: 0,
             counters: HistoryCounters::default(),
-            committed: [0; 3],
+            committed: BTreeMap::new(),
+            finalized: Vec::new(),
         }
     }
 
@@ -130,11 +135,23 @@ impl History {
         self.counters
     }
 
-    /// Observations per final bucket: committed ones plus those still in the window.
+    /// Observations per final bucket `[fused, gated, invalid]`: committed ones plus those
+    /// still in the window.
     pub fn buckets(&self) -> [u64; 3] {
-        let mut b = self.committed;
+        let mut b = [0; 3];
+        for per_camera in self.buckets_by_camera().values() {
+            for k in 0..3 {
+                b[k] += per_camera[k];
+            }
+        }
+        b
+    }
+
+    /// [`History::buckets`] per camera.
+    pub fn buckets_by_camera(&self) -> BTreeMap<CameraId, [u64; 3]> {
+        let mut b = self.committed.clone();
         for e in &self.entries {
-            b[bucket_index(e.bucket)] += 1;
+            b.entry(e.key.1.clone()).or_insert([0; 3])[bucket_index(e.bucket)] += 1;
         }
         b
     }
@@ -183,6 +200,7 @@ impl History {
                 key: k,
                 obs,
                 bucket: Bucket::Fused,
+                estimate: None,
             },
         );
         self.counters.rollbacks += 1;
@@ -190,11 +208,12 @@ impl History {
         let mut result = None;
         for i in start..self.entries.len() {
             let abs_i = self.base + i as u64;
-            if abs_i > cp_abs && (abs_i - self.base) % self.checkpoint_every as u64 == 0 {
+            if abs_i > cp_abs && (abs_i - self.base).is_multiple_of(self.checkpoint_every as u64) {
                 self.checkpoints.push_back((abs_i, self.tracker.clone()));
             }
             let r = self.tracker.process(&self.entries[i].obs);
             self.entries[i].bucket = Bucket::of(&r);
+            self.entries[i].estimate = self.tracker.estimate();
             if i == pos {
                 result = Some(r);
             }
@@ -222,6 +241,7 @@ impl History {
             key: k,
             obs,
             bucket: Bucket::of(&r),
+            estimate: self.tracker.estimate(),
         });
         self.prune();
         Ingest::Applied(r)
@@ -245,10 +265,26 @@ impl History {
             self.checkpoints.pop_front();
             let drop = (next_abs - self.base) as usize;
             for e in self.entries.drain(..drop) {
-                self.committed[bucket_index(e.bucket)] += 1;
+                self.committed.entry(e.key.1).or_insert([0; 3])[bucket_index(e.bucket)] += 1;
+                self.finalized.extend(e.estimate);
             }
             self.base = next_abs;
         }
+    }
+
+    /// Takes the final estimates of observations that left the window: the track after each
+    /// observation once no late arrival can change it any more (equal to the capture-ordered
+    /// run), in capture order.
+    pub fn take_finalized(&mut self) -> Vec<TrackEstimate> {
+        std::mem::take(&mut self.finalized)
+    }
+
+    /// [`History::take_finalized`] plus the current estimates of everything still in the
+    /// window (at shutdown).
+    pub fn take_all_estimates(&mut self) -> Vec<TrackEstimate> {
+        let mut out = self.take_finalized();
+        out.extend(self.entries.iter().filter_map(|e| e.estimate.clone()));
+        out
     }
 
     /// Observations held in the window.

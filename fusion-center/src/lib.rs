@@ -9,9 +9,11 @@ mod init;
 pub mod layout;
 pub mod motion;
 pub mod observe;
+pub mod record;
 pub mod reorder;
 pub mod replay;
 pub mod selfcheck;
+pub mod service;
 pub mod ukf;
 mod update;
 

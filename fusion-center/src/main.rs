@@ -1,5 +1,5 @@
-//! `fusion-center`: replay observation files through the augmented UKF and print the resolved
-//! configuration. (The live Zenoh service comes with the distributed runtime.)
+//! `fusion-center`: the live service over Zenoh (`run`), replay of observation files through the
+//! augmented UKF (`replay`), and the resolved configuration (`config`).
 
 use anyhow::{Context, Result};
 use clap::{Parser, Subcommand};
@@ -7,6 +7,11 @@ use fusion_center::config::FusionConfig;
 use fusion_center::replay::{replay, ReplayOptions, ReplayOutput};
 use protocol::files::{read_observations, CsvWriter};
 use std::path::{Path, PathBuf};
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::Arc;
+
+/// Where a fusion center listens when no endpoint is configured.
+const DEFAULT_LISTEN: &str = "tcp/127.0.0.1:7447";
 
 #[derive(Parser)]
 #[command(name = "fusion-center", version, about = "tiltfuse fusion center")]
@@ -16,6 +21,7 @@ struct Cli {
 }
 
 #[derive(Subcommand)]
+#[allow(clippy::large_enum_variant)] // parsed once
 enum Command {
     /// Run the filter over an observations CSV (rows in arrival order) and write estimates.
     Replay {
@@ -37,6 +43,47 @@ enum Command {
         /// Also report the paper's self-consistency error for baseline and tilt.
         #[arg(long)]
         self_consistency: bool,
+    },
+    /// Run the live fusion center over Zenoh until SIGINT/SIGTERM.
+    Run {
+        /// fusion.toml; defaults apply without it.
+        #[arg(long)]
+        config: Option<PathBuf>,
+        #[command(flatten)]
+        zenoh: protocol::transport::ZenohArgs,
+        /// Node name (status key `tiltfuse/<site>/status/<node>`).
+        #[arg(long, default_value = "fusion")]
+        node: String,
+        /// Publish the track on this key instead of `tiltfuse/<site>/track`.
+        #[arg(long)]
+        track_key: Option<String>,
+        /// Disable the tilt observations (a baseline instance for comparison).
+        #[arg(long)]
+        no_tilt: bool,
+        /// Record everything received and published to this MCAP file.
+        #[arg(long)]
+        record: Option<PathBuf>,
+        /// Write every published track to this estimates CSV.
+        #[arg(long)]
+        estimates_out: Option<PathBuf>,
+        /// Write the corrected track (each estimate once no late observation can change it).
+        #[arg(long)]
+        corrected_out: Option<PathBuf>,
+        /// Write every valid received observation (arrival order) to this observations CSV.
+        #[arg(long)]
+        observations_out: Option<PathBuf>,
+        /// Write the final status as JSON to this file at exit.
+        #[arg(long)]
+        summary_out: Option<PathBuf>,
+        /// Observations captured further than this in the future are invalid (s).
+        #[arg(long, default_value_t = 5.0)]
+        max_future_s: f64,
+        /// Stop after this many seconds.
+        #[arg(long)]
+        duration: Option<f64>,
+        /// Stop once no sample arrived for this many seconds (after the first one).
+        #[arg(long)]
+        exit_when_idle: Option<f64>,
     },
     /// Print the resolved configuration (defaults filled in) as TOML.
     Config {
@@ -87,7 +134,7 @@ fn main() -> Result<()> {
     tracing_subscriber::fmt()
         .with_env_filter(
             tracing_subscriber::EnvFilter::try_from_default_env()
-                .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("info")),
+                .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("info,zenoh=warn")),
         )
         .with_writer(std::io::stderr)
         .init();
@@ -99,6 +146,56 @@ fn main() -> Result<()> {
                 "{}",
                 toml::to_string_pretty(&cfg).context("serialising the config")?
             );
+        }
+        Command::Run {
+            config,
+            mut zenoh,
+            node,
+            track_key,
+            no_tilt,
+            record,
+            estimates_out,
+            corrected_out,
+            observations_out,
+            summary_out,
+            max_future_s,
+            duration,
+            exit_when_idle,
+        } => {
+            let mut cfg = load_config(config.as_deref())?;
+            if no_tilt {
+                cfg.filter.use_tilt = false;
+            }
+            if zenoh.listen.is_empty() && zenoh.connect.is_empty() && zenoh.zenoh_config.is_none() {
+                zenoh.listen.push(DEFAULT_LISTEN.to_string());
+            }
+            let stop = Arc::new(AtomicBool::new(false));
+            let flag = stop.clone();
+            ctrlc::set_handler(move || flag.store(true, Ordering::Relaxed))
+                .context("installing the signal handler")?;
+            let status = fusion_center::service::run(
+                fusion_center::service::ServiceOptions {
+                    config: cfg,
+                    zenoh,
+                    node,
+                    track_key,
+                    record,
+                    estimates_out,
+                    corrected_out,
+                    observations_out,
+                    summary_out,
+                    max_future_s,
+                    duration_s: duration,
+                    exit_when_idle_s: exit_when_idle,
+                },
+                stop,
+            )?;
+            for c in &status.cameras {
+                println!(
+                    "{}: received {} fused {} (soft {}) gated {} too-late {} duplicate {} invalid {}",
+                    c.camera, c.received, c.fused, c.soft, c.gated, c.too_late, c.duplicate, c.invalid
+                );
+            }
         }
         Command::Replay {
             observations,

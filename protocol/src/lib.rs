@@ -6,9 +6,13 @@ pub mod angle;
 pub mod files;
 pub mod geometry;
 pub mod ids;
+pub mod keys;
 pub mod observation;
+pub mod status;
 pub mod tilt;
 pub mod track;
+#[cfg(feature = "transport")]
+pub mod transport;
 pub mod wire;
 
 pub use ids::{CameraId, CaptureTime, Seq};

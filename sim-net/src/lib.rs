@@ -2,7 +2,10 @@
 //! detections, scoring against truth, and the paper's figures. It runs the fusion center's own
 //! filter and replay code; it has no private copy of the geometry or the filter.
 
+pub mod cameras;
+pub mod demo;
 pub mod figures;
+pub mod impair;
 pub mod markov;
 pub mod plots;
 pub mod run;

@@ -4,12 +4,28 @@
 use anyhow::{Context, Result};
 use clap::{Parser, Subcommand};
 use protocol::files::{read_estimates, read_truth};
+use sim_net::cameras::{run_cameras, CameraOptions};
+use sim_net::impair::ImpairmentConfig;
 use sim_net::run::{format_table, run_scenario};
 use sim_net::scenario::Scenario;
 use sim_net::score::score;
 use sim_net::truth::TruthSeries;
 use std::io::IsTerminal;
 use std::path::PathBuf;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::Arc;
+
+/// `none`, `demo` or a TOML file of an impairment configuration.
+fn load_impairment(spec: &str) -> Result<ImpairmentConfig> {
+    match spec {
+        "none" => Ok(ImpairmentConfig::default()),
+        "demo" => Ok(ImpairmentConfig::demo_profile()),
+        path => {
+            let text = std::fs::read_to_string(path).with_context(|| format!("reading {path}"))?;
+            toml::from_str(&text).with_context(|| format!("parsing {path}"))
+        }
+    }
+}
 
 #[derive(Parser)]
 #[command(name = "sim-net", version, about = "tiltfuse simulation harness")]
@@ -50,6 +66,48 @@ enum Command {
         #[arg(long, default_value_t = 10.0)]
         warmup: f64,
     },
+    /// Publish a scenario's simulated observations over Zenoh as virtual cameras.
+    Cameras {
+        /// Scenario TOML.
+        #[arg(long)]
+        scenario: PathBuf,
+        /// Playback speed (1 = real time; the fusion center works on capture time).
+        #[arg(long, default_value_t = 1.0)]
+        speed: f64,
+        /// Only this camera (one process per camera).
+        #[arg(long)]
+        camera: Option<String>,
+        /// Network impairment: `none`, `demo`, or a TOML file with an `ImpairmentConfig`.
+        #[arg(long, default_value = "none")]
+        impairment: String,
+        /// Site (key segment).
+        #[arg(long, default_value = "default")]
+        site: String,
+        /// Wait for these fusion-center nodes' status before publishing (repeatable).
+        #[arg(long)]
+        wait_for: Vec<String>,
+        /// Record injected impairment events to this MCAP file.
+        #[arg(long)]
+        record: Option<PathBuf>,
+        #[command(flatten)]
+        zenoh: protocol::transport::ZenohArgs,
+    },
+    /// The main job: fusion centers (tilt and baseline) and the three virtual cameras over Zenoh
+    /// on loopback with the default impairment; prints the table, loss accounting, latencies.
+    Demo {
+        /// Override the scenario duration (s).
+        #[arg(long)]
+        duration: Option<f64>,
+        /// Playback speed (default 4× real time).
+        #[arg(long, default_value_t = 4.0)]
+        speed: f64,
+        /// Network impairment: `none`, `demo` (default), or a TOML file.
+        #[arg(long, default_value = "demo")]
+        impairment: String,
+        /// Output folder.
+        #[arg(long, default_value = "out/demo")]
+        out: PathBuf,
+    },
     /// Print a scenario with every default filled in.
     Config {
         /// Scenario TOML.
@@ -62,7 +120,7 @@ fn main() -> Result<()> {
     tracing_subscriber::fmt()
         .with_env_filter(
             tracing_subscriber::EnvFilter::try_from_default_env()
-                .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("info")),
+                .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("info,zenoh=warn")),
         )
         .with_writer(std::io::stderr)
         .init();
@@ -114,6 +172,72 @@ fn main() -> Result<()> {
             println!("RMSE (m)         {:.3}", s.rmse);
             println!("p99 (m)          {:.3}", s.p99);
             println!("max (m)          {:.3}", s.max);
+        }
+        Command::Cameras {
+            scenario,
+            speed,
+            camera,
+            impairment,
+            site,
+            wait_for,
+            record,
+            mut zenoh,
+        } => {
+            let sc = Scenario::load(&scenario)?;
+            if zenoh.listen.is_empty() && zenoh.connect.is_empty() && zenoh.zenoh_config.is_none() {
+                zenoh.connect.push("tcp/127.0.0.1:7447".to_string());
+            }
+            let stop = Arc::new(AtomicBool::new(false));
+            let flag = stop.clone();
+            ctrlc::set_handler(move || flag.store(true, Ordering::Relaxed))
+                .context("installing the signal handler")?;
+            let opts = CameraOptions {
+                site,
+                speed,
+                only_camera: camera,
+                impairment: load_impairment(&impairment)?,
+                zenoh,
+                wait_for,
+                record,
+            };
+            for r in run_cameras(&sc, &opts, stop)? {
+                println!(
+                    "{}: sent {} on wire {} duplicated {} dropped {:?}",
+                    r.camera, r.sent, r.delivered, r.duplicated, r.dropped
+                );
+            }
+        }
+        Command::Demo {
+            duration,
+            speed,
+            impairment,
+            out,
+        } => {
+            let mut sc = sim_net::demo::default_scenario()?;
+            if let Some(d) = duration {
+                sc.duration_s = d;
+            }
+            sc.validate().map_err(anyhow::Error::msg)?;
+            anyhow::ensure!(speed > 0.0 && speed.is_finite(), "--speed must be positive");
+            eprintln!(
+                "tiltfuse demo: 2 fusion centers + {} virtual cameras over Zenoh on loopback, {:.0} s of scenario at {speed}x (about {:.0} s)",
+                sc.cameras.len(),
+                sc.duration_s,
+                sc.duration_s / speed
+            );
+            let opts = sim_net::demo::DemoOptions {
+                scenario: sc,
+                speed,
+                impairment: load_impairment(&impairment)?,
+                out: out.clone(),
+                fusion_center: sim_net::demo::sibling_fusion_center()?,
+            };
+            let report = sim_net::demo::run_demo(&opts)?;
+            print!("{}", sim_net::demo::format_demo(&report));
+            println!(
+                "\nWrote recordings (MCAP), estimates, received observations and results.txt to {}",
+                out.display()
+            );
         }
         Command::Config { scenario } => {
             let sc = Scenario::load(&scenario)?;

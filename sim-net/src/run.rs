@@ -136,7 +136,16 @@ fn false_stats(sim: &SimOutput, out: &ReplayOutput) -> FalseDetectionStats {
 pub type CameraSeries = (String, Vec<(f64, [f64; 3])>);
 
 /// A row of the table: label and how to read it from a score.
-type MetricRow = (&'static str, fn(&Score) -> f64);
+pub type MetricRow = (&'static str, fn(&Score) -> f64);
+
+/// The paper's table rows.
+pub const METRIC_ROWS: [MetricRow; 5] = [
+    ("Cumulative error E_cum (m*s)", |x| x.e_cum),
+    ("Mean error (m)", |x| x.mean),
+    ("RMSE (m)", |x| x.rmse),
+    ("p99 error (m)", |x| x.p99),
+    ("Maximum error (m)", |x| x.max),
+];
 
 /// Attitude-error estimation error per step and camera (deg), after `from_ns`.
 pub fn attitude_errors_deg(sim: &SimOutput, out: &ReplayOutput, from_ns: i64) -> Vec<CameraSeries> {
@@ -283,14 +292,8 @@ pub fn format_table(r: &RunReport) -> String {
         }
     }
     let _ = writeln!(s);
-    let rows: [MetricRow; 5] = [
-        ("Cumulative error E_cum (m*s)", |x| x.e_cum),
-        ("Mean error (m)", |x| x.mean),
-        ("RMSE (m)", |x| x.rmse),
-        ("p99 error (m)", |x| x.p99),
-        ("Maximum error (m)", |x| x.max),
-    ];
-    for (label, f) in rows {
+
+    for (label, f) in METRIC_ROWS {
         let _ = write!(s, "{label:<36}");
         for (i, v) in r.variants.iter().enumerate() {
             let _ = write!(s, " {:>14.3}", f(&v.score));

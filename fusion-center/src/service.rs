@@ -1,0 +1,424 @@
+//! The live fusion center: subscribes to every camera of a site over Zenoh, records each sample
+//! before anything can lose it, validates, fuses through the roll-back history, publishes the
+//! track after every update and a status once a second.
+
+use crate::config::FusionConfig;
+use crate::filter::{StepOutcome, Tracker};
+use crate::history::{History, Ingest};
+use crate::GateDecision;
+use protocol::files::{CsvWriter, EstimateRow, ObservationRecord};
+use protocol::keys::{camera_of_obs_key, obs_subscription, status_key, track_key};
+use protocol::status::{CameraStatus, FusionStatus};
+use protocol::transport::ZenohArgs;
+use protocol::wire::{decode_observation, encode};
+use protocol::CameraId;
+use std::collections::BTreeMap;
+use std::path::PathBuf;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::Arc;
+use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};
+use zenoh::qos::{CongestionControl, Priority};
+use zenoh::Wait;
+
+/// Checkpoint spacing of the roll-back history (observations).
+const CHECKPOINT_EVERY: usize = 8;
+/// Most latency samples kept for the quantiles.
+const LATENCY_SAMPLES: usize = 20_000;
+
+/// How to run the service.
+#[derive(Debug, Clone)]
+pub struct ServiceOptions {
+    /// The resolved `fusion.toml`.
+    pub config: FusionConfig,
+    /// Zenoh session settings.
+    pub zenoh: ZenohArgs,
+    /// Node name (status key).
+    pub node: String,
+    /// Track key; defaults to `tiltfuse/<site>/track`.
+    pub track_key: Option<String>,
+    /// MCAP recording.
+    pub record: Option<PathBuf>,
+    /// Estimates CSV of every published track.
+    pub estimates_out: Option<PathBuf>,
+    /// Estimates CSV of the corrected track: the estimate after each observation once no late
+    /// arrival can change it (capture order; equals a replay of the received observations).
+    pub corrected_out: Option<PathBuf>,
+    /// Observations CSV of every valid received observation, in arrival order.
+    pub observations_out: Option<PathBuf>,
+    /// JSON summary written at exit.
+    pub summary_out: Option<PathBuf>,
+    /// Observations captured more than this far in the future of the local clock are invalid (s).
+    pub max_future_s: f64,
+    /// Stop after this long (s).
+    pub duration_s: Option<f64>,
+    /// Stop once nothing arrived for this long, after the first sample (s).
+    pub exit_when_idle_s: Option<f64>,
+}
+
+fn now_ns() -> i64 {
+    SystemTime::now()
+        .duration_since(UNIX_EPOCH)
+        .map_or(0, |d| d.as_nanos().min(i64::MAX as u128) as i64)
+}
+
+#[derive(Default)]
+struct Counters {
+    received: u64,
+    duplicate: u64,
+    too_late: u64,
+    invalid_pre: u64,
+    soft: u64,
+    last_capture_ns: i64,
+}
+
+struct Latency {
+    processing_us: Vec<f64>,
+    age_ms: Vec<f64>,
+}
+
+fn quantile(v: &[f64], q: f64) -> f64 {
+    if v.is_empty() {
+        return 0.0;
+    }
+    let mut s = v.to_vec();
+    s.sort_by(f64::total_cmp);
+    s[((q * s.len() as f64).ceil() as usize).clamp(1, s.len()) - 1]
+}
+
+fn push_bounded(v: &mut Vec<f64>, x: f64) {
+    if v.len() >= LATENCY_SAMPLES {
+        v.remove(0);
+    }
+    v.push(x);
+}
+
+/// The service's state outside Zenoh, so that it can be driven by tests directly.
+pub struct Fusion {
+    site: String,
+    node: String,
+    max_future_ns: i64,
+    history: History,
+    counters: BTreeMap<String, Counters>,
+    latency: Latency,
+}
+
+/// What one received sample led to.
+#[derive(Debug, Clone, PartialEq)]
+pub enum SampleOutcome {
+    /// Refused before the filter (the reason is in the message).
+    Invalid(String),
+    /// Dropped as a duplicate.
+    Duplicate,
+    /// Dropped as older than the horizon.
+    TooLate,
+    /// Went through the filter; the track to publish, if one exists.
+    Processed(Option<protocol::TrackEstimate>),
+}
+
+impl Fusion {
+    /// A fusion center for a configuration.
+    pub fn new(cfg: &FusionConfig, node: &str, max_future_s: f64) -> Result<Self, String> {
+        let tracker = Tracker::new(cfg.filter.clone())?;
+        Ok(Self {
+            site: cfg.site.clone(),
+            node: node.to_string(),
+            max_future_ns: (max_future_s * 1e9) as i64,
+            history: History::new(tracker, cfg.reorder_horizon_s, CHECKPOINT_EVERY),
+            counters: BTreeMap::new(),
+            latency: Latency {
+                processing_us: Vec::new(),
+                age_ms: Vec::new(),
+            },
+        })
+    }
+
+    /// The tracker after everything received so far.
+    pub fn tracker(&self) -> &Tracker {
+        self.history.tracker()
+    }
+
+    /// Handles one received sample (key expression, payload, arrival time).
+    pub fn handle(
+        &mut self,
+        key: &str,
+        payload: &[u8],
+        arrival_ns: i64,
+    ) -> (SampleOutcome, Option<protocol::Observation>) {
+        let camera = camera_of_obs_key(&self.site, key)
+            .unwrap_or("?")
+            .to_string();
+        let c = self.counters.entry(camera.clone()).or_default();
+        c.received += 1;
+        let obs = match decode_observation(payload) {
+            Ok(o) => o,
+            Err(e) => {
+                c.invalid_pre += 1;
+                return (SampleOutcome::Invalid(format!("{key}: {e}")), None);
+            }
+        };
+        if obs.camera.as_str() != camera {
+            c.invalid_pre += 1;
+            return (
+                SampleOutcome::Invalid(format!("{key}: observation names camera `{}`", obs.camera)),
+                None,
+            );
+        }
+        if obs.t_capture.ns() > arrival_ns.saturating_add(self.max_future_ns) {
+            c.invalid_pre += 1;
+            return (
+                SampleOutcome::Invalid(format!(
+                    "{key}: capture time {} ns is in the future",
+                    obs.t_capture.ns()
+                )),
+                None,
+            );
+        }
+        c.last_capture_ns = c.last_capture_ns.max(obs.t_capture.ns());
+        let ingest = self.history.push(obs.clone());
+        let outcome = match &ingest {
+            Ingest::Duplicate => {
+                c.duplicate += 1;
+                SampleOutcome::Duplicate
+            }
+            Ingest::TooLate => {
+                c.too_late += 1;
+                SampleOutcome::TooLate
+            }
+            Ingest::Applied(r) | Ingest::Replayed { result: r, .. } => {
+                if let Ok(rep) = r {
+                    if let StepOutcome::Fused {
+                        decision: GateDecision::Soft,
+                        ..
+                    } = rep.outcome
+                    {
+                        c.soft += 1;
+                    }
+                }
+                SampleOutcome::Processed(self.history.tracker().estimate())
+            }
+        };
+        (outcome, Some(obs))
+    }
+
+    /// Records the latency of a published track.
+    pub fn record_latency(&mut self, arrival_ns: i64, capture_ns: i64) {
+        let t = now_ns();
+        push_bounded(
+            &mut self.latency.processing_us,
+            (t - arrival_ns) as f64 * 1e-3,
+        );
+        push_bounded(&mut self.latency.age_ms, (t - capture_ns) as f64 * 1e-6);
+    }
+
+    /// The current status.
+    pub fn status(&self) -> FusionStatus {
+        let tracker = self.history.tracker();
+        let buckets = self.history.buckets_by_camera();
+        let hc = self.history.counters();
+        let cameras = self
+            .counters
+            .iter()
+            .map(|(id, c)| {
+                let b = buckets
+                    .get(&CameraId::new(id.clone()))
+                    .copied()
+                    .unwrap_or([0; 3]);
+                let att = tracker
+                    .camera_index(&CameraId::new(id.clone()))
+                    .map(|i| tracker.attitude_error(i).map(f64::to_degrees))
+                    .map_or([0.0; 3], |v| [v.x, v.y, v.z]);
+                CameraStatus {
+                    camera: id.clone(),
+                    received: c.received,
+                    fused: b[0],
+                    soft: c.soft,
+                    gated: b[1],
+                    too_late: c.too_late,
+                    duplicate: c.duplicate,
+                    invalid: c.invalid_pre + b[2],
+                    last_capture_ns: c.last_capture_ns,
+                    attitude_error_deg: att,
+                }
+            })
+            .collect();
+        FusionStatus {
+            node: self.node.clone(),
+            t_ns: now_ns(),
+            has_track: tracker.has_track(),
+            cameras,
+            rollbacks: hc.rollbacks,
+            replayed: hc.replayed,
+            latency_p50_us: quantile(&self.latency.processing_us, 0.5),
+            latency_p99_us: quantile(&self.latency.processing_us, 0.99),
+            age_p50_ms: quantile(&self.latency.age_ms, 0.5),
+            age_p99_ms: quantile(&self.latency.age_ms, 0.99),
+        }
+    }
+}
+
+fn estimate_row(t: &protocol::TrackEstimate) -> EstimateRow {
+    let s = &t.state;
+    let c = &t.covariance;
+    EstimateRow {
+        t_ns: t.t_ns,
+        p: [s[0], s[1], s[2]],
+        v: [s[3], s[4], s[5]],
+        a: [s[6], s[7], s[8]],
+        pred_t_ns: t.pred_t_ns,
+        pred_p: t.pred_position,
+        sigma_p: [
+            c[0].max(0.0).sqrt(),
+            c[10].max(0.0).sqrt(),
+            c[20].max(0.0).sqrt(),
+        ],
+    }
+}
+
+/// Runs the service until `stop` is set (SIGINT/SIGTERM) or the duration has passed.
+pub fn run(opts: ServiceOptions, stop: Arc<AtomicBool>) -> anyhow::Result<FusionStatus> {
+    use anyhow::Context;
+    let site = opts.config.site.clone();
+    let mut fusion =
+        Fusion::new(&opts.config, &opts.node, opts.max_future_s).map_err(anyhow::Error::msg)?;
+    let session = opts.zenoh.open()?;
+    let subscriber = session
+        .declare_subscriber(obs_subscription(&site))
+        .with(zenoh::handlers::FifoChannel::new(65_536))
+        .wait()
+        .map_err(|e| anyhow::anyhow!("subscribing to {}: {e}", obs_subscription(&site)))?;
+    let track_pub = session
+        .declare_publisher(opts.track_key.clone().unwrap_or_else(|| track_key(&site)))
+        .congestion_control(CongestionControl::Drop)
+        .priority(Priority::InteractiveHigh)
+        .express(true)
+        .wait()
+        .map_err(|e| anyhow::anyhow!("declaring the track publisher: {e}"))?;
+    let status_pub = session
+        .declare_publisher(status_key(&site, &opts.node))
+        .congestion_control(CongestionControl::Drop)
+        .priority(Priority::DataLow)
+        .wait()
+        .map_err(|e| anyhow::anyhow!("declaring the status publisher: {e}"))?;
+    let mut recorder = match &opts.record {
+        Some(p) => Some(
+            crate::record::Recorder::create(p)
+                .with_context(|| format!("recording to {}", p.display()))?,
+        ),
+        None => None,
+    };
+    let mut estimates = opts
+        .estimates_out
+        .as_deref()
+        .map(CsvWriter::estimates)
+        .transpose()?;
+    let mut corrected = opts
+        .corrected_out
+        .as_deref()
+        .map(CsvWriter::estimates)
+        .transpose()?;
+    let mut observations = opts
+        .observations_out
+        .as_deref()
+        .map(CsvWriter::observations)
+        .transpose()?;
+    tracing::info!(site = %site, node = %opts.node, "fusion center running");
+    let started = Instant::now();
+    let mut last_status = Instant::now();
+    let mut rejected_logged = 0u64;
+    let mut last_sample: Option<Instant> = None;
+    while !stop.load(Ordering::Relaxed) {
+        if opts
+            .duration_s
+            .is_some_and(|d| started.elapsed().as_secs_f64() >= d)
+        {
+            break;
+        }
+        if let (Some(idle), Some(last)) = (opts.exit_when_idle_s, last_sample) {
+            if last.elapsed().as_secs_f64() >= idle {
+                break;
+            }
+        }
+        let sample = subscriber
+            .recv_timeout(Duration::from_millis(50))
+            .map_err(|e| anyhow::anyhow!("subscriber closed: {e}"))?;
+        if let Some(sample) = sample {
+            last_sample = Some(Instant::now());
+            let arrival = now_ns();
+            let key = sample.key_expr().as_str().to_string();
+            let payload = sample.payload().to_bytes();
+            let decoded = decode_observation(&payload).ok();
+            if let Some(r) = recorder.as_mut() {
+                r.observation(arrival.max(0) as u64, &key, &payload, decoded.as_ref())?;
+            }
+            let (outcome, obs) = fusion.handle(&key, &payload, arrival);
+            if let (Some(w), Some(o)) = (observations.as_mut(), obs.as_ref()) {
+                w.write_observation(&ObservationRecord {
+                    t_arrival_ns: arrival,
+                    observation: o.clone(),
+                })?;
+            }
+            match outcome {
+                SampleOutcome::Invalid(msg) => {
+                    rejected_logged += 1;
+                    if rejected_logged <= 10 || rejected_logged.is_power_of_two() {
+                        tracing::warn!(count = rejected_logged, "rejected sample: {msg}");
+                    }
+                }
+                SampleOutcome::Processed(Some(track)) => {
+                    track_pub
+                        .put(encode(&track))
+                        .wait()
+                        .map_err(|e| anyhow::anyhow!("publishing the track: {e}"))?;
+                    if let Some(o) = obs.as_ref() {
+                        fusion.record_latency(arrival, o.t_capture.ns());
+                    }
+                    if let Some(w) = estimates.as_mut() {
+                        w.write_estimate(&estimate_row(&track))?;
+                    }
+                    if let Some(r) = recorder.as_mut() {
+                        r.track(arrival.max(0) as u64, &track)?;
+                    }
+                }
+                _ => {}
+            }
+            if let Some(w) = corrected.as_mut() {
+                for t in fusion.history.take_finalized() {
+                    w.write_estimate(&estimate_row(&t))?;
+                }
+            }
+        }
+        if last_status.elapsed() >= Duration::from_secs(1) {
+            last_status = Instant::now();
+            let status = fusion.status();
+            status_pub
+                .put(encode(&status))
+                .wait()
+                .map_err(|e| anyhow::anyhow!("publishing the status: {e}"))?;
+            if let Some(r) = recorder.as_mut() {
+                r.status(now_ns().max(0) as u64, &serde_json::to_value(&status)?)?;
+            }
+        }
+    }
+    let status = fusion.status();
+    if let Some(mut w) = corrected {
+        for t in fusion.history.take_all_estimates() {
+            w.write_estimate(&estimate_row(&t))?;
+        }
+        w.finish()?;
+    }
+    if let Some(r) = recorder {
+        r.finish()?;
+    }
+    if let Some(w) = estimates {
+        w.finish()?;
+    }
+    if let Some(w) = observations {
+        w.finish()?;
+    }
+    if let Some(p) = &opts.summary_out {
+        std::fs::write(p, serde_json::to_string_pretty(&status)?)
+            .with_context(|| format!("writing {}", p.display()))?;
+    }
+    tracing::info!("fusion center stopped");
+    Ok(status)
+}

@@ -1,0 +1,54 @@
+//! Periodic status of a fusion center (`tiltfuse/<site>/status/<node>`, once a second).
+
+use serde::{Deserialize, Serialize};
+
+/// Counters of one camera at the fusion center. The accounting identity holds per camera:
+/// `received = fused + gated + too_late + duplicate + invalid` (soft-gated ones are in `fused`).
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+pub struct CameraStatus {
+    /// Camera id (`?` for samples whose key names no valid camera).
+    pub camera: String,
+    /// Samples received on the camera's key.
+    pub received: u64,
+    /// Observations in the filter's timeline (fused, soft-fused, empty frames, track start).
+    pub fused: u64,
+    /// Of `fused`, soft-gated (inflated covariance).
+    pub soft: u64,
+    /// Rejected by the hard gate.
+    pub gated: u64,
+    /// Older than the roll-back horizon.
+    pub too_late: u64,
+    /// Already received.
+    pub duplicate: u64,
+    /// Undecodable, invalid, spoofed key, absurd time, or refused by the filter.
+    pub invalid: u64,
+    /// Capture time of the newest observation (ns).
+    pub last_capture_ns: i64,
+    /// Estimated attitude error (roll, pitch, yaw; deg).
+    pub attitude_error_deg: [f64; 3],
+}
+
+/// Status of a fusion center.
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+pub struct FusionStatus {
+    /// Node name.
+    pub node: String,
+    /// Wall-clock time of the status (ns).
+    pub t_ns: i64,
+    /// Whether a confirmed track exists.
+    pub has_track: bool,
+    /// Per-camera counters.
+    pub cameras: Vec<CameraStatus>,
+    /// Roll-backs performed for late observations.
+    pub rollbacks: u64,
+    /// Observations re-applied by roll-backs.
+    pub replayed: u64,
+    /// Arrival → track published, median (µs).
+    pub latency_p50_us: f64,
+    /// Arrival → track published, 99th percentile (µs).
+    pub latency_p99_us: f64,
+    /// Capture → track published (includes the network), median (ms).
+    pub age_p50_ms: f64,
+    /// Capture → track published, 99th percentile (ms).
+    pub age_p99_ms: f64,
+}
