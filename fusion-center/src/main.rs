@@ -4,6 +4,7 @@
 use anyhow::{Context, Result};
 use clap::{Parser, Subcommand};
 use fusion_center::config::FusionConfig;
+
 use fusion_center::replay::{replay, ReplayOptions, ReplayOutput};
 use protocol::files::{read_observations, CsvWriter};
 use std::path::{Path, PathBuf};
@@ -26,8 +27,12 @@ enum Command {
     /// Run the filter over an observations CSV (rows in arrival order) and write estimates.
     Replay {
         /// Observations CSV.
+        #[arg(long, required_unless_present = "mcap", conflicts_with = "mcap")]
+        observations: Option<PathBuf>,
+        /// A fusion-center MCAP recording: re-run its received samples in arrival order and
+        /// check that the recorded tracks are reproduced exactly (use the run's --config/--no-tilt).
         #[arg(long)]
-        observations: PathBuf,
+        mcap: Option<PathBuf>,
         /// Estimates CSV to write.
         #[arg(long)]
         out: PathBuf,
@@ -199,6 +204,7 @@ fn main() -> Result<()> {
         }
         Command::Replay {
             observations,
+            mcap,
             out,
             no_tilt,
             horizon,
@@ -213,6 +219,10 @@ fn main() -> Result<()> {
             if no_tilt {
                 cfg.filter.use_tilt = false;
             }
+            if let Some(path) = mcap {
+                return replay_mcap(&path, &out, &cfg);
+            }
+            let observations = observations.context("--observations or --mcap is required")?;
             let records = read_observations(&observations)?;
             let opts = ReplayOptions {
                 reorder_horizon_s: cfg.reorder_horizon_s,
@@ -246,6 +256,54 @@ fn main() -> Result<()> {
             println!("wrote {}", out.display());
         }
     }
+    Ok(())
+}
+
+/// Re-runs a recording's samples through the service logic and compares the tracks.
+fn replay_mcap(path: &Path, out: &Path, cfg: &FusionConfig) -> Result<()> {
+    let rec = fusion_center::record::read_recording(path)?;
+    if rec.truncated {
+        eprintln!(
+            "note: {} ends early (process killed?); replaying what is complete",
+            path.display()
+        );
+    }
+    let mut fusion =
+        fusion_center::service::Fusion::new(cfg, "replay", 5.0).map_err(anyhow::Error::msg)?;
+    let mut tracks = Vec::new();
+    for (t, key, raw) in &rec.observations {
+        if let (fusion_center::service::SampleOutcome::Processed(Some(track)), _) =
+            fusion.handle(key, raw, *t as i64)
+        {
+            tracks.push(track);
+        }
+    }
+    let mut w = CsvWriter::estimates(out)?;
+    for t in &tracks {
+        w.write_estimate(&fusion_center::service::estimate_row(t))?;
+    }
+    w.finish()?;
+    let recorded: Vec<_> = rec.tracks.iter().map(|(_, t)| t).collect();
+    let same = recorded.len() == tracks.len()
+        && recorded
+            .iter()
+            .zip(&tracks)
+            .all(|(a, b)| protocol::wire::encode(*a) == protocol::wire::encode(b));
+    println!(
+        "replayed {} samples: {} tracks, recorded {}: {}",
+        rec.observations.len(),
+        tracks.len(),
+        recorded.len(),
+        if same {
+            "reproduced exactly"
+        } else {
+            "DIFFERENT"
+        }
+    );
+    anyhow::ensure!(
+        same || rec.truncated,
+        "the replay does not reproduce the recorded tracks"
+    );
     Ok(())
 }
 

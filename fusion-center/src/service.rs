@@ -100,6 +100,10 @@ pub struct Fusion {
     history: History,
     counters: BTreeMap<String, Counters>,
     latency: Latency,
+    /// Gate decision of the last processed observation, for the recording.
+    pub last_gate: Option<crate::record::GateRecord>,
+    /// Latest nominal position of every camera, for the 3-D scene.
+    pub camera_positions: BTreeMap<String, [f64; 3]>,
 }
 
 /// What one received sample led to.
@@ -129,6 +133,8 @@ impl Fusion {
                 processing_us: Vec::new(),
                 age_ms: Vec::new(),
             },
+            last_gate: None,
+            camera_positions: BTreeMap::new(),
         })
     }
 
@@ -256,7 +262,8 @@ impl Fusion {
     }
 }
 
-fn estimate_row(t: &protocol::TrackEstimate) -> EstimateRow {
+/// The estimates-file row of a published track.
+pub fn estimate_row(t: &protocol::TrackEstimate) -> EstimateRow {
     let s = &t.state;
     let c = &t.covariance;
     EstimateRow {
@@ -326,6 +333,7 @@ pub fn run(opts: ServiceOptions, stop: Arc<AtomicBool>) -> anyhow::Result<Fusion
     let mut last_status = Instant::now();
     let mut rejected_logged = 0u64;
     let mut last_sample: Option<Instant> = None;
+    let mut last_scene = Instant::now();
     while !stop.load(Ordering::Relaxed) {
         if opts
             .duration_s
@@ -365,6 +373,25 @@ pub fn run(opts: ServiceOptions, stop: Arc<AtomicBool>) -> anyhow::Result<Fusion
                     }
                 }
                 SampleOutcome::Processed(Some(track)) => {
+                    if let (Some(r), Some(o)) = (recorder.as_mut(), obs.as_ref()) {
+                        if let Some(g) = fusion.last_gate.take() {
+                            r.gate(arrival.max(0) as u64, &g)?;
+                        }
+                        if last_scene.elapsed() >= Duration::from_millis(100) {
+                            last_scene = Instant::now();
+                            let cams: Vec<(String, [f64; 3])> = fusion
+                                .camera_positions
+                                .iter()
+                                .map(|(k, v)| (k.clone(), *v))
+                                .collect();
+                            r.scene(
+                                o.t_capture.ns().max(0) as u64,
+                                [track.state[0], track.state[1], track.state[2]],
+                                track.pred_position,
+                                &cams,
+                            )?;
+                        }
+                    }
                     track_pub
                         .put(encode(&track))
                         .wait()
@@ -389,6 +416,10 @@ pub fn run(opts: ServiceOptions, stop: Arc<AtomicBool>) -> anyhow::Result<Fusion
         }
         if last_status.elapsed() >= Duration::from_secs(1) {
             last_status = Instant::now();
+            if let Some(r) = recorder.as_mut() {
+                // Input may pause: close the chunk so a killed process loses at most a second.
+                r.flush_chunk()?;
+            }
             let status = fusion.status();
             status_pub
                 .put(encode(&status))

@@ -35,6 +35,8 @@ pub struct CameraOptions {
     pub wait_for: Vec<String>,
     /// Harness MCAP of injected events.
     pub record: Option<PathBuf>,
+    /// Start this many seconds into the scenario (a camera restarted mid-run resumes there).
+    pub skip_s: f64,
 }
 
 /// What one link did.
@@ -126,6 +128,9 @@ pub fn run_cameras(
             continue;
         };
         let t_send = o.t_capture.seconds_since(t0);
+        if t_send < opts.skip_s {
+            continue;
+        }
         report.sent += 1;
         let mut obs = o.clone();
         let skew = link.camera_clock(t_send) - t_send;
@@ -161,7 +166,7 @@ pub fn run_cameras(
         if stop.load(Ordering::Relaxed) {
             break;
         }
-        let due = Duration::from_secs_f64((t / speed).max(0.0));
+        let due = Duration::from_secs_f64(((t - opts.skip_s) / speed).max(0.0));
         if let Some(wait) = due.checked_sub(start.elapsed()) {
             std::thread::sleep(wait);
         }

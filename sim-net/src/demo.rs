@@ -130,6 +130,7 @@ pub fn run_demo(opts: &DemoOptions) -> anyhow::Result<DemoReport> {
         zenoh: ZenohArgs::loopback(&[], &connect),
         wait_for: names.iter().map(|s| s.to_string()).collect(),
         record: Some(opts.out.join("harness.mcap")),
+        skip_s: 0.0,
     };
     let links = run_cameras(&opts.scenario, &cam_opts, Arc::new(AtomicBool::new(false)));
     for c in &mut children {

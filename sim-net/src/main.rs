@@ -89,6 +89,9 @@ enum Command {
         /// Record injected impairment events to this MCAP file.
         #[arg(long)]
         record: Option<PathBuf>,
+        /// Start this many seconds into the scenario (resume after a restart).
+        #[arg(long, default_value_t = 0.0)]
+        skip: f64,
         #[command(flatten)]
         zenoh: protocol::transport::ZenohArgs,
     },
@@ -181,6 +184,7 @@ fn main() -> Result<()> {
             site,
             wait_for,
             record,
+            skip,
             mut zenoh,
         } => {
             let sc = Scenario::load(&scenario)?;
@@ -199,6 +203,7 @@ fn main() -> Result<()> {
                 zenoh,
                 wait_for,
                 record,
+                skip_s: skip,
             };
             for r in run_cameras(&sc, &opts, stop)? {
                 println!(

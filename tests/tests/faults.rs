@@ -1,0 +1,131 @@
+//! Faults: a virtual camera killed and restarted mid-run is fused again; a fusion center
+//! killed with SIGKILL leaves a recording readable up to its last complete chunk.
+
+use integration_tests::{binary, free_port, tmpdir};
+use std::path::Path;
+use std::process::{Child, Command, Stdio};
+use std::time::{Duration, Instant};
+
+fn scenario() -> String {
+    Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("../sim-net/scenarios/default.toml")
+        .display()
+        .to_string()
+}
+
+fn fusion(port: u16, dir: &Path, extra: &[&str]) -> Child {
+    Command::new(binary("fusion-center"))
+        .args([
+            "run",
+            "--listen",
+            &format!("tcp/127.0.0.1:{port}"),
+            "--no-multicast-scouting",
+            "--record",
+        ])
+        .arg(dir.join("fusion.mcap"))
+        .arg("--observations-out")
+        .arg(dir.join("received.csv"))
+        .arg("--summary-out")
+        .arg(dir.join("summary.json"))
+        .args(extra)
+        .stdout(Stdio::null())
+        .stderr(Stdio::null())
+        .spawn()
+        .expect("starting fusion-center")
+}
+
+fn cameras(port: u16, camera: &str, skip: f64) -> Child {
+    Command::new(binary("sim-net"))
+        .args([
+            "cameras",
+            "--scenario",
+            &scenario(),
+            "--speed",
+            "4",
+            "--camera",
+            camera,
+        ])
+        .args([
+            "--skip",
+            &skip.to_string(),
+            "--wait-for",
+            "fusion",
+            "--no-multicast-scouting",
+        ])
+        .args(["--connect", &format!("tcp/127.0.0.1:{port}")])
+        .stdout(Stdio::null())
+        .stderr(Stdio::null())
+        .spawn()
+        .expect("starting sim-net cameras")
+}
+
+fn kill(child: &mut Child) {
+    let _ = child.kill();
+    let _ = child.wait();
+}
+
+#[test]
+fn restarted_camera_is_fused_again() {
+    let dir = tmpdir("restart");
+    let port = free_port();
+    let mut fc = fusion(port, &dir, &["--duration", "20"]);
+    let mut others = cameras(port, "cam2", 0.0);
+    let mut cam1 = cameras(port, "cam1", 0.0);
+    let started = Instant::now();
+    std::thread::sleep(Duration::from_secs(5));
+    kill(&mut cam1);
+    std::thread::sleep(Duration::from_secs(2));
+    // Resume where the scenario is now (4× speed), with a margin.
+    let resume_at = started.elapsed().as_secs_f64() * 4.0 + 2.0;
+    let mut cam1 = cameras(port, "cam1", resume_at);
+    std::thread::sleep(Duration::from_secs(6));
+    kill(&mut cam1);
+    kill(&mut others);
+    let _ = fc.wait();
+    let received = protocol::files::read_observations(&dir.join("received.csv")).unwrap();
+    let start = received
+        .iter()
+        .map(|r| r.observation.t_capture.ns())
+        .min()
+        .unwrap();
+    let late_cam1 = received
+        .iter()
+        .filter(|r| r.observation.camera.as_str() == "cam1")
+        .filter(|r| {
+            r.observation
+                .t_capture
+                .seconds_since(protocol::CaptureTime(start))
+                > resume_at - 1.0
+        })
+        .count();
+    assert!(
+        late_cam1 > 50,
+        "cam1 was fused again after its restart: {late_cam1} observations"
+    );
+    let summary = std::fs::read_to_string(dir.join("summary.json")).unwrap();
+    assert!(
+        summary.contains("cam1") && summary.contains("cam2"),
+        "{summary}"
+    );
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn recording_survives_sigkill() {
+    let dir = tmpdir("sigkill");
+    let port = free_port();
+    let mut fc = fusion(port, &dir, &[]);
+    let mut cams = cameras(port, "cam1", 0.0);
+    std::thread::sleep(Duration::from_secs(6));
+    kill(&mut fc); // SIGKILL: no chance to finish the file
+    kill(&mut cams);
+    let rec = fusion_center::record::read_recording(&dir.join("fusion.mcap")).expect("readable");
+    assert!(rec.truncated, "no footer after SIGKILL");
+    assert!(
+        rec.observations.len() > 100,
+        "{} observations survived",
+        rec.observations.len()
+    );
+    assert!(!rec.tracks.is_empty());
+    let _ = std::fs::remove_dir_all(&dir);
+}
