@@ -8,7 +8,7 @@ use protocol::observation::quaternion_to_wxyz;
 use protocol::tilt::{image_tilt, thrust_direction};
 use protocol::{CameraId, CaptureTime, Detection, Measured, Observation, Seq};
 
-const T0: i64 = 1_800_000_000_000_000_000;
+pub const T0: i64 = 1_800_000_000_000_000_000;
 
 pub fn observation(cam: usize, seq: u64, t_ns: i64, p: &Vector3<f64>) -> Observation {
     let centre = Vector3::new(0.0, 0.0, -30.0);
@@ -46,6 +46,7 @@ pub fn observation(cam: usize, seq: u64, t_ns: i64, p: &Vector3<f64>) -> Observa
     }
 }
 
+#[allow(dead_code)] // used by the update benchmark only
 pub fn warmed_up(cfg: FilterConfig) -> (Tracker, i64) {
     let mut tr = Tracker::new(cfg).expect("valid config");
     let mut t = T0;
