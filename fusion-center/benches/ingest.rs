@@ -1,5 +1,5 @@
-//! The fusion center's ingest path without the network: decode + validate + roll-back history
-//! + filter for each received sample (throughput), and the cost of one late observation as a
+//! The fusion center's ingest path without the network: decode, validation, roll-back history
+//! and filter for each received sample (throughput), and the cost of one late observation as a
 //! function of how far back it rolls the history.
 
 use criterion::{criterion_group, criterion_main, BatchSize, Criterion};
@@ -18,7 +18,11 @@ fn samples(n: usize) -> Vec<(String, Vec<u8>, i64)> {
             let t = fixture::T0 + k as i64 * 11_111_111;
             let p = Vector3::new(0.1 * k as f64 / 3.0, 0.0, -30.0);
             let obs = fixture::observation(k % 3, (k / 3) as u64, t, &p);
-            (format!("tiltfuse/default/obs/cam{}", k % 3), encode(&obs), t)
+            (
+                format!("tiltfuse/default/obs/cam{}", k % 3),
+                encode(&obs),
+                t,
+            )
         })
         .collect()
 }

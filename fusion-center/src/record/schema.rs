@@ -1,0 +1,485 @@
+//! JSON schemas of the recording's channels and the `foxglove.SceneUpdate` messages.
+
+use super::*;
+
+// JSON Schemas
+// ---------------------------------------------------------------------------------------------
+
+pub(super) const JSON_SCHEMA_DIALECT: &str = "https://json-schema.org/draft/2020-12/schema";
+
+pub(super) fn number(description: &str) -> Value {
+    json!({ "type": "number", "description": description })
+}
+
+pub(super) fn integer(description: &str) -> Value {
+    json!({ "type": "integer", "description": description })
+}
+
+pub(super) fn string(description: &str) -> Value {
+    json!({ "type": "string", "description": description })
+}
+
+pub(super) fn number_array(len: usize, description: &str) -> Value {
+    json!({
+        "type": "array",
+        "items": { "type": "number" },
+        "minItems": len,
+        "maxItems": len,
+        "description": description,
+    })
+}
+
+pub(super) fn measured(description: &str) -> Value {
+    json!({
+        "type": "object",
+        "description": description,
+        "properties": {
+            "value": number("The measurement (SI units, rad or m)"),
+            "sigma": number("Its one-sigma standard deviation (same unit, > 0)"),
+        },
+        "required": ["value", "sigma"],
+    })
+}
+
+pub(super) fn observation_schema() -> Value {
+    json!({
+        "$schema": JSON_SCHEMA_DIALECT,
+        "title": "tiltfuse.Observation",
+        "description":
+            "Everything one camera reports about one processed frame (decoded and validated)",
+        "type": "object",
+        "properties": {
+            "camera": string("Camera that produced it"),
+            "seq": { "type": "integer", "minimum": 0, "description": "Per-camera sequence number" },
+            "t_capture": integer("Capture time of the frame (ns since the Unix epoch)"),
+            "cam_position": number_array(3, "Nominal camera centre at capture time (world NED, m)"),
+            "world_from_cam":
+                number_array(4, "Nominal world_from_cam unit quaternion [w, x, y, z]"),
+            "detections": {
+                "type": "array",
+                "description": "Detections in this frame (possibly none)",
+                "items": {
+                    "type": "object",
+                    "properties": {
+                        "az": measured("Azimuth in the camera frame (rad)"),
+                        "el": measured("Elevation in the camera frame (rad)"),
+                        "range": measured("Range (m); absent when not measured"),
+                        "roll": measured("Image roll (rad, pi-periodic); absent when not measured"),
+                        "pitch": measured("Image pitch (rad); absent when not measured"),
+                        "confidence": {
+                            "type": "number",
+                            "minimum": 0,
+                            "maximum": 1,
+                            "description": "Detector confidence",
+                        },
+                    },
+                    "required": ["az", "el", "confidence"],
+                },
+            },
+        },
+        "required": ["camera", "seq", "t_capture", "cam_position", "world_from_cam", "detections"],
+    })
+}
+
+pub(super) fn track_schema() -> Value {
+    json!({
+        "$schema": JSON_SCHEMA_DIALECT,
+        "title": "tiltfuse.TrackEstimate",
+        "description": concat!(
+            "Fused target state, its covariance and the prediction tau ahead ",
+            "(non-finite numbers appear as null)",
+        ),
+        "type": "object",
+        "properties": {
+            "t_ns": integer(
+                "Time of the estimate: capture time of the last applied observation (ns)",
+            ),
+            "state": number_array(9, "Target state [p, v, a] in world NED (m, m/s, m/s^2)"),
+            "covariance": number_array(81, "Covariance of state, row-major 9x9"),
+            "pred_t_ns": integer("Time the prediction refers to (t_ns + tau, ns)"),
+            "pred_position": number_array(3, "Predicted position at pred_t_ns (world NED, m)"),
+            "pred_covariance":
+                number_array(9, "Covariance of the predicted position, row-major 3x3"),
+        },
+        "required": [
+            "t_ns", "state", "covariance", "pred_t_ns", "pred_position", "pred_covariance",
+        ],
+    })
+}
+
+pub(super) fn status_schema() -> Value {
+    json!({
+        "$schema": JSON_SCHEMA_DIALECT,
+        "title": "tiltfuse.Status",
+        "description": concat!(
+            "Periodic fusion-center status; free-form object ",
+            "(a non-object status is wrapped as {\"value\": ...})",
+        ),
+        "type": "object",
+        "properties": {
+            "value": { "description": "The status, when it was not an object" },
+        },
+        "additionalProperties": true,
+    })
+}
+
+pub(super) fn gate_schema() -> Value {
+    json!({
+        "$schema": JSON_SCHEMA_DIALECT,
+        "title": "tiltfuse.GateRecord",
+        "description": "A gate decision on one observation",
+        "type": "object",
+        "properties": {
+            "camera": string("Camera whose observation was gated"),
+            "seq": {
+                "type": "integer",
+                "minimum": 0,
+                "description": "Its per-camera sequence number",
+            },
+            "t_capture_ns": integer("Its capture time (ns since the Unix epoch)"),
+            "outcome": string("The decision"),
+            "d2": {
+                "type": "number",
+                "minimum": 0,
+                "description": concat!(
+                    "Mahalanobis distance^2 of the innovation; ",
+                    "absent when none was computed",
+                ),
+            },
+        },
+        "required": ["camera", "seq", "t_capture_ns", "outcome"],
+    })
+}
+
+pub(super) fn impairment_schema() -> Value {
+    json!({
+        "$schema": JSON_SCHEMA_DIALECT,
+        "title": "tiltfuse.Impairment",
+        "description": concat!(
+            "A network impairment the harness injected; free-form object ",
+            "(a non-object event is wrapped as {\"value\": ...})",
+        ),
+        "type": "object",
+        "properties": {
+            "value": { "description": "The event, when it was not an object" },
+        },
+        "additionalProperties": true,
+    })
+}
+
+pub(super) fn time_schema(title: &str, description: &str) -> Value {
+    let sec = if title == "time" {
+        json!({ "type": "integer", "minimum": 0 })
+    } else {
+        json!({ "type": "integer" })
+    };
+    json!({
+        "type": "object",
+        "title": title,
+        "description": description,
+        "properties": {
+            "sec": sec,
+            "nsec": { "type": "integer", "minimum": 0, "maximum": 999_999_999 },
+        },
+    })
+}
+
+pub(super) fn vector3_schema(description: &str) -> Value {
+    json!({
+        "title": "foxglove.Vector3",
+        "description": description,
+        "type": "object",
+        "properties": {
+            "x": number("x coordinate length"),
+            "y": number("y coordinate length"),
+            "z": number("z coordinate length"),
+        },
+        "required": ["x", "y", "z"],
+    })
+}
+
+pub(super) fn color_schema(description: &str) -> Value {
+    json!({
+        "title": "foxglove.Color",
+        "description": description,
+        "type": "object",
+        "properties": {
+            "r": number("Red value between 0 and 1"),
+            "g": number("Green value between 0 and 1"),
+            "b": number("Blue value between 0 and 1"),
+            "a": number("Alpha value between 0 and 1"),
+        },
+        "required": ["r", "g", "b", "a"],
+    })
+}
+
+pub(super) fn pose_schema(description: &str) -> Value {
+    json!({
+        "title": "foxglove.Pose",
+        "description": description,
+        "type": "object",
+        "properties": {
+            "position": vector3_schema("Point denoting position in 3D space"),
+            "orientation": {
+                "title": "foxglove.Quaternion",
+                "description": "Quaternion denoting orientation in 3D space",
+                "type": "object",
+                "properties": {
+                    "x": number("x value"),
+                    "y": number("y value"),
+                    "z": number("z value"),
+                    "w": number("w value"),
+                },
+                "required": ["x", "y", "z", "w"],
+            },
+        },
+        "required": ["position", "orientation"],
+    })
+}
+
+pub(super) fn primitive_schema(title: &str, description: &str, shape: &str) -> Value {
+    json!({
+        "title": title,
+        "description": description,
+        "type": "object",
+        "properties": {
+            "pose": pose_schema(&format!(
+                "Position of the center of the {shape} and orientation of the {shape}"
+            )),
+            "size": vector3_schema(&format!("Size of the {shape} along each axis")),
+            "color": color_schema(&format!("Color of the {shape}")),
+        },
+        "required": ["pose", "size", "color"],
+    })
+}
+
+pub(super) fn unused_array(description: &str) -> Value {
+    json!({
+        "type": "array",
+        "description": format!("{description} (always empty in tiltfuse recordings)"),
+    })
+}
+
+/// The subset of Foxglove's `foxglove.SceneUpdate` JSON Schema this recorder uses (field names
+/// and nesting as in foxglove-sdk `schemas/jsonschema/SceneUpdate.json`).
+pub(super) fn scene_update_schema() -> Value {
+    json!({
+        "$schema": JSON_SCHEMA_DIALECT,
+        "title": "foxglove.SceneUpdate",
+        "description": "An update to the entities displayed in a 3D scene",
+        "type": "object",
+        "properties": {
+            "deletions": {
+                "type": "array",
+                "description": "Scene entities to delete",
+                "items": {
+                    "title": "foxglove.SceneEntityDeletion",
+                    "description": "Command to remove previously published entities",
+                    "type": "object",
+                    "properties": {
+                        "timestamp": time_schema("time", concat!(
+                            "Timestamp of the deletion. Only matching entities earlier than ",
+                            "this timestamp will be deleted.",
+                        )),
+                        "type": {
+                            "title": "foxglove.SceneEntityDeletionType",
+                            "description": "Type of deletion action to perform",
+                            "oneOf": [
+                                {
+                                    "title": "MATCHING_ID",
+                                    "const": 0,
+                                    "description": concat!(
+                                        "Delete the existing entity on the same topic ",
+                                        "that has the provided `id`",
+                                    ),
+                                },
+                                {
+                                    "title": "ALL",
+                                    "const": 1,
+                                    "description":
+                                        "Delete all existing entities on the same topic",
+                                },
+                            ],
+                        },
+                        "id": string("Identifier which must match if `type` is `MATCHING_ID`."),
+                    },
+                    "required": ["timestamp", "type", "id"],
+                },
+            },
+            "entities": {
+                "type": "array",
+                "description": "Scene entities to add or replace",
+                "items": {
+                    "title": "foxglove.SceneEntity",
+                    "description": concat!(
+                        "A visual element in a 3D scene. An entity may be composed of ",
+                        "multiple primitives which all share the same frame of reference.",
+                    ),
+                    "type": "object",
+                    "properties": {
+                        "timestamp": time_schema("time", "Timestamp of the entity"),
+                        "frame_id": string("Frame of reference"),
+                        "id": string(concat!(
+                            "Identifier for the entity. A entity will replace any prior ",
+                            "entity on the same topic with the same `id`.",
+                        )),
+                        "lifetime": time_schema("duration", concat!(
+                            "Length of time (relative to `timestamp`) after which the entity ",
+                            "should be automatically removed. Zero value indicates the entity ",
+                            "should remain visible until it is replaced or deleted.",
+                        )),
+                        "frame_locked": {
+                            "type": "boolean",
+                            "description": concat!(
+                                "Whether the entity should keep its location in the fixed ",
+                                "frame (false) or follow the frame specified in `frame_id` ",
+                                "as it moves relative to the fixed frame (true)",
+                            ),
+                        },
+                        "metadata": {
+                            "type": "array",
+                            "description": concat!(
+                                "Additional user-provided metadata associated with the ",
+                                "entity. Keys must be unique.",
+                            ),
+                            "items": {
+                                "title": "foxglove.KeyValuePair",
+                                "description": "A key with its associated value",
+                                "type": "object",
+                                "properties": { "key": string("Key"), "value": string("Value") },
+                                "required": ["key", "value"],
+                            },
+                        },
+                        "arrows": unused_array("Arrow primitives"),
+                        "cubes": {
+                            "type": "array",
+                            "description": "Cube primitives",
+                            "items": primitive_schema(
+                                "foxglove.CubePrimitive",
+                                "A primitive representing a cube or rectangular prism",
+                                "cube",
+                            ),
+                        },
+                        "spheres": {
+                            "type": "array",
+                            "description": "Sphere primitives",
+                            "items": primitive_schema(
+                                "foxglove.SpherePrimitive",
+                                "A primitive representing a sphere or ellipsoid",
+                                "sphere",
+                            ),
+                        },
+                        "cylinders": unused_array("Cylinder primitives"),
+                        "lines": unused_array("Line primitives"),
+                        "triangles": unused_array("Triangle list primitives"),
+                        "texts": unused_array("Text primitives"),
+                        "models": unused_array("Model primitives"),
+                    },
+                    "required": [
+                        "timestamp", "frame_id", "id", "lifetime", "frame_locked", "metadata",
+                        "arrows", "cubes", "spheres", "cylinders", "lines", "triangles",
+                        "texts", "models",
+                    ],
+                },
+            },
+        },
+        "required": ["deletions", "entities"],
+    })
+}
+
+// ---------------------------------------------------------------------------------------------
+// Scene messages
+// ---------------------------------------------------------------------------------------------
+
+pub(super) fn foxglove_time(ns: u64) -> Value {
+    json!({ "sec": ns / 1_000_000_000, "nsec": ns % 1_000_000_000 })
+}
+
+/// A sphere or cube primitive at `p` with identity orientation.
+pub(super) fn primitive(p: [f64; 3], size: f64, rgba: [f64; 4]) -> Value {
+    json!({
+        "pose": {
+            "position": { "x": p[0], "y": p[1], "z": p[2] },
+            "orientation": { "x": 0.0, "y": 0.0, "z": 0.0, "w": 1.0 },
+        },
+        "size": { "x": size, "y": size, "z": size },
+        "color": { "r": rgba[0], "g": rgba[1], "b": rgba[2], "a": rgba[3] },
+    })
+}
+
+pub(super) fn entity(
+    timestamp: &Value,
+    id: &str,
+    spheres: Vec<Value>,
+    cubes: Vec<Value>,
+    metadata: Vec<Value>,
+) -> Value {
+    json!({
+        "timestamp": timestamp,
+        "frame_id": SCENE_FRAME,
+        "id": id,
+        "lifetime": { "sec": 0, "nsec": 0 },
+        "frame_locked": false,
+        "metadata": metadata,
+        "arrows": [],
+        "cubes": cubes,
+        "spheres": spheres,
+        "cylinders": [],
+        "lines": [],
+        "triangles": [],
+        "texts": [],
+        "models": [],
+    })
+}
+
+pub(super) fn scene_update(
+    log_time_ns: u64,
+    target: [f64; 3],
+    prediction: [f64; 3],
+    cameras: &[(String, [f64; 3])],
+) -> Value {
+    const RED: [f64; 4] = [1.0, 0.0, 0.0, 1.0];
+    const ORANGE_HALF: [f64; 4] = [1.0, 0.55, 0.0, 0.5];
+    const BLUE: [f64; 4] = [0.2, 0.4, 1.0, 1.0];
+    let ts = foxglove_time(log_time_ns);
+    let finite = |p: &[f64; 3]| p.iter().all(|c| c.is_finite());
+    let mut entities = Vec::new();
+    let mut deletions = Vec::new();
+    let mut add = |id: String, p: &[f64; 3], make: &dyn Fn(&Value, &str) -> Value| {
+        if finite(p) {
+            entities.push(make(&ts, &id));
+        } else {
+            deletions.push(json!({ "timestamp": ts, "type": 0, "id": id }));
+        }
+    };
+    add("target".to_string(), &target, &|ts, id| {
+        entity(
+            ts,
+            id,
+            vec![primitive(target, TARGET_SPHERE_M, RED)],
+            vec![],
+            vec![],
+        )
+    });
+    add("prediction".to_string(), &prediction, &|ts, id| {
+        entity(
+            ts,
+            id,
+            vec![primitive(prediction, PREDICTION_SPHERE_M, ORANGE_HALF)],
+            vec![],
+            vec![],
+        )
+    });
+    for (name, position) in cameras {
+        add(format!("camera/{name}"), position, &|ts, id| {
+            entity(
+                ts,
+                id,
+                vec![],
+                vec![primitive(*position, CAMERA_CUBE_M, BLUE)],
+                vec![json!({ "key": "camera", "value": name })],
+            )
+        });
+    }
+    json!({ "deletions": deletions, "entities": entities })
+}
