@@ -77,5 +77,10 @@ fn bench_ingest(c: &mut Criterion) {
     drop(base);
 }
 
-criterion_group!(benches, bench_ingest);
+criterion_group! {
+    name = benches;
+    // Each sample needs a warmed-up history (2000 observations): keep the sample count small.
+    config = Criterion::default().sample_size(10);
+    targets = bench_ingest
+}
 criterion_main!(benches);

@@ -359,12 +359,7 @@ pub fn run(opts: ServiceOptions, stop: Arc<AtomicBool>) -> anyhow::Result<Fusion
                 r.observation(arrival.max(0) as u64, &key, &payload, decoded.as_ref())?;
             }
             let (outcome, obs) = fusion.handle(&key, &payload, arrival);
-            if let (Some(w), Some(o)) = (observations.as_mut(), obs.as_ref()) {
-                w.write_observation(&ObservationRecord {
-                    t_arrival_ns: arrival,
-                    observation: o.clone(),
-                })?;
-            }
+            let duplicate = outcome == SampleOutcome::Duplicate;
             match outcome {
                 SampleOutcome::Invalid(msg) => {
                     rejected_logged += 1;
@@ -373,6 +368,13 @@ pub fn run(opts: ServiceOptions, stop: Arc<AtomicBool>) -> anyhow::Result<Fusion
                     }
                 }
                 SampleOutcome::Processed(Some(track)) => {
+                    track_pub
+                        .put(encode(&track))
+                        .wait()
+                        .map_err(|e| anyhow::anyhow!("publishing the track: {e}"))?;
+                    if let Some(o) = obs.as_ref() {
+                        fusion.record_latency(arrival, o.t_capture.ns());
+                    }
                     if let (Some(r), Some(o)) = (recorder.as_mut(), obs.as_ref()) {
                         if let Some(g) = fusion.last_gate.take() {
                             r.gate(arrival.max(0) as u64, &g)?;
@@ -392,13 +394,6 @@ pub fn run(opts: ServiceOptions, stop: Arc<AtomicBool>) -> anyhow::Result<Fusion
                             )?;
                         }
                     }
-                    track_pub
-                        .put(encode(&track))
-                        .wait()
-                        .map_err(|e| anyhow::anyhow!("publishing the track: {e}"))?;
-                    if let Some(o) = obs.as_ref() {
-                        fusion.record_latency(arrival, o.t_capture.ns());
-                    }
                     if let Some(w) = estimates.as_mut() {
                         w.write_estimate(&estimate_row(&track))?;
                     }
@@ -407,6 +402,14 @@ pub fn run(opts: ServiceOptions, stop: Arc<AtomicBool>) -> anyhow::Result<Fusion
                     }
                 }
                 _ => {}
+            }
+            // Duplicates are left out: the CSV format cannot tell a repeated frame from the
+            // rows of one frame (they are counted in the status).
+            if let (Some(w), Some(o), false) = (observations.as_mut(), obs.as_ref(), duplicate) {
+                w.write_observation(&ObservationRecord {
+                    t_arrival_ns: arrival,
+                    observation: o.clone(),
+                })?;
             }
             if let Some(w) = corrected.as_mut() {
                 for t in fusion.history.take_finalized() {
