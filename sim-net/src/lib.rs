@@ -8,6 +8,7 @@ pub mod figures;
 pub mod impair;
 pub mod markov;
 pub mod plots;
+pub mod proxy;
 pub mod run;
 pub mod scenario;
 pub mod score;

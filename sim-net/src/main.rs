@@ -95,6 +95,26 @@ enum Command {
         #[command(flatten)]
         zenoh: protocol::transport::ZenohArgs,
     },
+    /// Apply the harness's network impairment to real traffic: `<from>/**` → `<to>/**`.
+    Proxy {
+        /// Key prefix to subscribe under, e.g. `tiltfuse/raw`.
+        #[arg(long)]
+        from: String,
+        /// Key prefix to re-publish under, e.g. `tiltfuse/default`.
+        #[arg(long)]
+        to: String,
+        /// Network impairment: `none`, `demo`, or a TOML file.
+        #[arg(long, default_value = "demo")]
+        impairment: String,
+        /// Seed of the impairment.
+        #[arg(long, default_value_t = 1)]
+        seed: u64,
+        /// Stop after this many seconds.
+        #[arg(long)]
+        duration: Option<f64>,
+        #[command(flatten)]
+        zenoh: protocol::transport::ZenohArgs,
+    },
     /// The main job: fusion centers (tilt and baseline) and the three virtual cameras over Zenoh
     /// on loopback with the default impairment; prints the table, loss accounting, latencies.
     Demo {
@@ -208,6 +228,33 @@ fn main() -> Result<()> {
             for r in run_cameras(&sc, &opts, stop)? {
                 println!(
                     "{}: sent {} on wire {} duplicated {} dropped {:?}",
+                    r.camera, r.sent, r.delivered, r.duplicated, r.dropped
+                );
+            }
+        }
+        Command::Proxy {
+            from,
+            to,
+            impairment,
+            seed,
+            duration,
+            zenoh,
+        } => {
+            let stop = Arc::new(AtomicBool::new(false));
+            let flag = stop.clone();
+            ctrlc::set_handler(move || flag.store(true, Ordering::Relaxed))
+                .context("installing the signal handler")?;
+            let opts = sim_net::proxy::ProxyOptions {
+                from,
+                to,
+                impairment: load_impairment(&impairment)?,
+                seed,
+                zenoh,
+                duration_s: duration,
+            };
+            for r in sim_net::proxy::run_proxy(&opts, stop)? {
+                println!(
+                    "{}: received {} forwarded {} duplicated {} dropped {:?}",
                     r.camera, r.sent, r.delivered, r.duplicated, r.dropped
                 );
             }

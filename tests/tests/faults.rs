@@ -129,3 +129,65 @@ fn recording_survives_sigkill() {
     assert!(!rec.tracks.is_empty());
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+#[test]
+fn proxy_impairs_real_traffic_on_its_way_to_the_fusion_center() {
+    let dir = tmpdir("proxy");
+    let (fc_port, proxy_port) = (free_port(), free_port());
+    let mut fc = fusion(fc_port, &dir, &["--duration", "12"]);
+    let proxy = Command::new(binary("sim-net"))
+        .args([
+            "proxy",
+            "--from",
+            "tiltfuse/raw",
+            "--to",
+            "tiltfuse/default",
+            "--impairment",
+            "demo",
+        ])
+        .args(["--duration", "11", "--no-multicast-scouting"])
+        .args(["--listen", &format!("tcp/127.0.0.1:{proxy_port}")])
+        .args(["--connect", &format!("tcp/127.0.0.1:{fc_port}")])
+        .stdout(Stdio::piped())
+        .stderr(Stdio::null())
+        .spawn()
+        .expect("starting the proxy");
+    std::thread::sleep(Duration::from_secs(2));
+    let mut cams = Command::new(binary("sim-net"))
+        .args([
+            "cameras",
+            "--scenario",
+            &scenario(),
+            "--speed",
+            "4",
+            "--site",
+            "raw",
+            "--no-multicast-scouting",
+        ])
+        .args(["--connect", &format!("tcp/127.0.0.1:{proxy_port}")])
+        .stdout(Stdio::null())
+        .stderr(Stdio::null())
+        .spawn()
+        .expect("starting sim-net cameras");
+    std::thread::sleep(Duration::from_secs(8));
+    kill(&mut cams);
+    let out = proxy.wait_with_output().expect("proxy output");
+    let _ = fc.wait();
+    let report = String::from_utf8_lossy(&out.stdout);
+    assert!(
+        report.contains("forwarded") && report.contains("dropped"),
+        "{report}"
+    );
+    let summary: protocol::status::FusionStatus =
+        serde_json::from_str(&std::fs::read_to_string(dir.join("summary.json")).unwrap()).unwrap();
+    let received: u64 = summary.cameras.iter().map(|c| c.received).sum();
+    assert!(
+        received > 300,
+        "the fusion center got traffic through the proxy: {summary:?}"
+    );
+    assert!(
+        summary.cameras.iter().any(|c| c.duplicate > 0),
+        "duplication reached the fusion center"
+    );
+    let _ = std::fs::remove_dir_all(&dir);
+}

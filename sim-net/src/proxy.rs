@@ -1,0 +1,146 @@
+//! `sim-net proxy`: the harness's network impairment applied to real traffic. Every sample on
+//! `<from>/**` is re-published on `<to>/<same suffix>` through a seeded impairment per source
+//! key (delay, jitter, loss, duplication, late messages, rate limit, outages); observation
+//! payloads also get the link's camera clock offset and drift.
+
+use crate::cameras::LinkReport;
+use crate::impair::{DropReason, Fate, ImpairmentConfig, Link};
+use crate::simulate::derive_seed;
+use protocol::transport::ZenohArgs;
+use protocol::wire::{decode_observation, encode};
+use std::cmp::Reverse;
+use std::collections::{BTreeMap, BinaryHeap};
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::Arc;
+use std::time::{Duration, Instant};
+use zenoh::Wait;
+
+/// How to run the proxy.
+#[derive(Debug, Clone)]
+pub struct ProxyOptions {
+    /// Key prefix to subscribe under (`<from>/**`).
+    pub from: String,
+    /// Key prefix to re-publish under.
+    pub to: String,
+    /// Impairment of every source key's link.
+    pub impairment: ImpairmentConfig,
+    /// Seed of the links.
+    pub seed: u64,
+    /// Zenoh settings.
+    pub zenoh: ZenohArgs,
+    /// Stop after this long (s).
+    pub duration_s: Option<f64>,
+}
+
+fn stable_hash(s: &str) -> u64 {
+    s.bytes().fold(0xcbf2_9ce4_8422_2325u64, |h, b| {
+        (h ^ u64::from(b)).wrapping_mul(0x0100_0000_01b3)
+    })
+}
+
+/// Runs until `stop` or the duration; returns one report per source key.
+pub fn run_proxy(opts: &ProxyOptions, stop: Arc<AtomicBool>) -> anyhow::Result<Vec<LinkReport>> {
+    anyhow::ensure!(
+        opts.from != opts.to,
+        "--from and --to must differ (the proxy would feed itself)"
+    );
+    let session = opts.zenoh.open()?;
+    let sub = session
+        .declare_subscriber(format!("{}/**", opts.from))
+        .with(zenoh::handlers::FifoChannel::new(65_536))
+        .wait()
+        .map_err(|e| anyhow::anyhow!("subscribing to {}/**: {e}", opts.from))?;
+    let start = Instant::now();
+    let mut links: BTreeMap<String, (Link, LinkReport)> = BTreeMap::new();
+    let mut queue: BinaryHeap<Reverse<(Duration, u64, String, Vec<u8>)>> = BinaryHeap::new();
+    let mut order = 0u64;
+    loop {
+        if stop.load(Ordering::Relaxed)
+            || opts
+                .duration_s
+                .is_some_and(|d| start.elapsed().as_secs_f64() >= d)
+        {
+            break;
+        }
+        while let Some(Reverse((due, _, _, _))) = queue.peek() {
+            if *due > start.elapsed() {
+                break;
+            }
+            if let Some(Reverse((_, _, key, payload))) = queue.pop() {
+                session
+                    .put(&key, payload)
+                    .wait()
+                    .map_err(|e| anyhow::anyhow!("publishing on {key}: {e}"))?;
+            }
+        }
+        let wait = queue
+            .peek()
+            .map_or(Duration::from_millis(20), |Reverse((due, ..))| {
+                due.saturating_sub(start.elapsed())
+            })
+            .min(Duration::from_millis(20));
+        let Some(sample) = sub
+            .recv_timeout(wait)
+            .map_err(|e| anyhow::anyhow!("subscriber closed: {e}"))?
+        else {
+            continue;
+        };
+        let key = sample.key_expr().as_str().to_string();
+        let Some(suffix) = key.strip_prefix(&opts.from) else {
+            continue;
+        };
+        let t = start.elapsed().as_secs_f64();
+        let (link, report) = match links.entry(suffix.to_string()) {
+            std::collections::btree_map::Entry::Occupied(e) => e.into_mut(),
+            std::collections::btree_map::Entry::Vacant(e) => {
+                let link = Link::new(
+                    &opts.impairment,
+                    derive_seed(opts.seed, stable_hash(suffix)),
+                )?;
+                e.insert((
+                    link,
+                    LinkReport {
+                        camera: suffix.trim_start_matches('/').to_string(),
+                        ..Default::default()
+                    },
+                ))
+            }
+        };
+        report.sent += 1;
+        let mut payload = sample.payload().to_bytes().into_owned();
+        if let Ok(mut obs) = decode_observation(&payload) {
+            let skew = link.camera_clock(t) - t;
+            if skew != 0.0 {
+                obs.t_capture = obs.t_capture.plus_seconds(skew);
+                payload = encode(&obs);
+            }
+        }
+        match link.transmit(t) {
+            Fate::Delivered(delays) => {
+                if delays.len() > 1 {
+                    report.duplicated += 1;
+                }
+                for d in delays {
+                    report.delivered += 1;
+                    order += 1;
+                    let due = Duration::from_secs_f64((t + d).max(0.0));
+                    queue.push(Reverse((
+                        due,
+                        order,
+                        format!("{}{suffix}", opts.to),
+                        payload.clone(),
+                    )));
+                }
+            }
+            Fate::Dropped(why) => {
+                let name = match why {
+                    DropReason::Loss => "loss",
+                    DropReason::Outage => "outage",
+                    DropReason::RateLimit => "rate_limit",
+                };
+                *report.dropped.entry(name.to_string()).or_default() += 1;
+            }
+        }
+    }
+    Ok(links.into_values().map(|(_, r)| r).collect())
+}
