@@ -32,6 +32,9 @@ pub struct ProxyOptions {
     pub duration_s: Option<f64>,
 }
 
+/// A delivery waiting for its time: (due since start, arrival order, key, payload).
+type Pending = Reverse<(Duration, u64, String, Vec<u8>)>;
+
 fn stable_hash(s: &str) -> u64 {
     s.bytes().fold(0xcbf2_9ce4_8422_2325u64, |h, b| {
         (h ^ u64::from(b)).wrapping_mul(0x0100_0000_01b3)
@@ -52,7 +55,7 @@ pub fn run_proxy(opts: &ProxyOptions, stop: Arc<AtomicBool>) -> anyhow::Result<V
         .map_err(|e| anyhow::anyhow!("subscribing to {}/**: {e}", opts.from))?;
     let start = Instant::now();
     let mut links: BTreeMap<String, (Link, LinkReport)> = BTreeMap::new();
-    let mut queue: BinaryHeap<Reverse<(Duration, u64, String, Vec<u8>)>> = BinaryHeap::new();
+    let mut queue: BinaryHeap<Pending> = BinaryHeap::new();
     let mut order = 0u64;
     loop {
         if stop.load(Ordering::Relaxed)
