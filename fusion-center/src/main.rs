@@ -280,7 +280,7 @@ fn replay_mcap(path: &Path, out: &Path, cfg: &FusionConfig) -> Result<()> {
     }
     let mut w = CsvWriter::estimates(out)?;
     for t in &tracks {
-        w.write_estimate(&fusion_center::service::estimate_row(t))?;
+        w.write_estimate(&protocol::files::EstimateRow::from(t))?;
     }
     w.finish()?;
     let recorded: Vec<_> = rec.tracks.iter().map(|(_, t)| t).collect();

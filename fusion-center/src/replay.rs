@@ -67,7 +67,6 @@ pub struct ReplayOutput {
 
 fn step_record(tracker: &Tracker, camera: usize, outcome: StepOutcome) -> Option<StepRecord> {
     let est = tracker.estimate()?;
-    let s = &est.state;
     let c = &est.covariance;
     let mut pos_cov = [0.0; 9];
     for i in 0..3 {
@@ -76,15 +75,7 @@ fn step_record(tracker: &Tracker, camera: usize, outcome: StepOutcome) -> Option
         }
     }
     Some(StepRecord {
-        row: EstimateRow {
-            t_ns: est.t_ns,
-            p: [s[0], s[1], s[2]],
-            v: [s[3], s[4], s[5]],
-            a: [s[6], s[7], s[8]],
-            pred_t_ns: est.pred_t_ns,
-            pred_p: est.pred_position,
-            sigma_p: [c[0].sqrt(), c[10].sqrt(), c[20].sqrt()],
-        },
+        row: EstimateRow::from(&est),
         pos_cov,
         camera,
         outcome,

@@ -262,25 +262,6 @@ impl Fusion {
     }
 }
 
-/// The estimates-file row of a published track.
-pub fn estimate_row(t: &protocol::TrackEstimate) -> EstimateRow {
-    let s = &t.state;
-    let c = &t.covariance;
-    EstimateRow {
-        t_ns: t.t_ns,
-        p: [s[0], s[1], s[2]],
-        v: [s[3], s[4], s[5]],
-        a: [s[6], s[7], s[8]],
-        pred_t_ns: t.pred_t_ns,
-        pred_p: t.pred_position,
-        sigma_p: [
-            c[0].max(0.0).sqrt(),
-            c[10].max(0.0).sqrt(),
-            c[20].max(0.0).sqrt(),
-        ],
-    }
-}
-
 /// Runs the service until `stop` is set (SIGINT/SIGTERM) or the duration has passed.
 pub fn run(opts: ServiceOptions, stop: Arc<AtomicBool>) -> anyhow::Result<FusionStatus> {
     use anyhow::Context;
@@ -395,7 +376,7 @@ pub fn run(opts: ServiceOptions, stop: Arc<AtomicBool>) -> anyhow::Result<Fusion
                         }
                     }
                     if let Some(w) = estimates.as_mut() {
-                        w.write_estimate(&estimate_row(&track))?;
+                        w.write_estimate(&EstimateRow::from(&track))?;
                     }
                     if let Some(r) = recorder.as_mut() {
                         r.track(arrival.max(0) as u64, &track)?;
@@ -413,7 +394,7 @@ pub fn run(opts: ServiceOptions, stop: Arc<AtomicBool>) -> anyhow::Result<Fusion
             }
             if let Some(w) = corrected.as_mut() {
                 for t in fusion.history.take_finalized() {
-                    w.write_estimate(&estimate_row(&t))?;
+                    w.write_estimate(&EstimateRow::from(&t))?;
                 }
             }
         }
@@ -436,7 +417,7 @@ pub fn run(opts: ServiceOptions, stop: Arc<AtomicBool>) -> anyhow::Result<Fusion
     let status = fusion.status();
     if let Some(mut w) = corrected {
         for t in fusion.history.take_all_estimates() {
-            w.write_estimate(&estimate_row(&t))?;
+            w.write_estimate(&EstimateRow::from(&t))?;
         }
         w.finish()?;
     }

@@ -146,6 +146,23 @@ pub struct EstimateRow {
     pub sigma_p: [f64; 3],
 }
 
+impl From<&crate::TrackEstimate> for EstimateRow {
+    /// The estimates-file row of a track: state, prediction and position standard deviations.
+    fn from(t: &crate::TrackEstimate) -> Self {
+        let (s, c) = (&t.state, &t.covariance);
+        let sd = |k: usize| c.get(k).copied().unwrap_or(f64::NAN).max(0.0).sqrt();
+        EstimateRow {
+            t_ns: t.t_ns,
+            p: [s[0], s[1], s[2]],
+            v: [s[3], s[4], s[5]],
+            a: [s[6], s[7], s[8]],
+            pred_t_ns: t.pred_t_ns,
+            pred_p: t.pred_position,
+            sigma_p: [sd(0), sd(10), sd(20)],
+        }
+    }
+}
+
 struct RowReader<'a> {
     path: &'a Path,
     line: u64,
