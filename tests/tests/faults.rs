@@ -191,3 +191,27 @@ fn proxy_impairs_real_traffic_on_its_way_to_the_fusion_center() {
     );
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+#[test]
+fn cameras_reconnect_to_a_restarted_fusion_center() {
+    let dir = tmpdir("fc-restart");
+    let port = free_port();
+    let mut fc = fusion(port, &dir, &[]);
+    let mut cams = cameras(port, "cam1", 0.0);
+    std::thread::sleep(Duration::from_secs(4));
+    kill(&mut fc);
+    std::thread::sleep(Duration::from_secs(1));
+    let dir2 = dir.join("second");
+    std::fs::create_dir_all(&dir2).unwrap();
+    let mut fc2 = fusion(port, &dir2, &["--duration", "8"]);
+    let _ = fc2.wait();
+    kill(&mut cams);
+    let summary: protocol::status::FusionStatus =
+        serde_json::from_str(&std::fs::read_to_string(dir2.join("summary.json")).unwrap()).unwrap();
+    let received: u64 = summary.cameras.iter().map(|c| c.received).sum();
+    assert!(
+        received > 100,
+        "the camera reconnected to the new fusion center: {summary:?}"
+    );
+    let _ = std::fs::remove_dir_all(&dir);
+}
