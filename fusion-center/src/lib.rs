@@ -10,6 +10,7 @@ pub mod layout;
 pub mod motion;
 pub mod observe;
 pub mod record;
+pub mod recorder_thread;
 pub mod reorder;
 pub mod replay;
 pub mod selfcheck;

@@ -5,6 +5,7 @@
 use crate::config::FusionConfig;
 use crate::filter::{StepOutcome, Tracker};
 use crate::history::{History, Ingest};
+use crate::recorder_thread::Item;
 use crate::GateDecision;
 use protocol::files::{CsvWriter, EstimateRow, ObservationRecord};
 use protocol::keys::{camera_of_obs_key, obs_subscription, status_key, track_key};
@@ -287,9 +288,9 @@ pub fn run(opts: ServiceOptions, stop: Arc<AtomicBool>) -> anyhow::Result<Fusion
         .priority(Priority::DataLow)
         .wait()
         .map_err(|e| anyhow::anyhow!("declaring the status publisher: {e}"))?;
-    let mut recorder = match &opts.record {
+    let recorder = match &opts.record {
         Some(p) => Some(
-            crate::record::Recorder::create(p)
+            crate::recorder_thread::RecorderThread::start(p)
                 .with_context(|| format!("recording to {}", p.display()))?,
         ),
         None => None,
@@ -335,9 +336,12 @@ pub fn run(opts: ServiceOptions, stop: Arc<AtomicBool>) -> anyhow::Result<Fusion
             let arrival = now_ns();
             let key = sample.key_expr().as_str().to_string();
             let payload = sample.payload().to_bytes();
-            let decoded = decode_observation(&payload).ok();
-            if let Some(r) = recorder.as_mut() {
-                r.observation(arrival.max(0) as u64, &key, &payload, decoded.as_ref())?;
+            if let Some(r) = recorder.as_ref() {
+                r.send(Item::Observation(
+                    arrival.max(0) as u64,
+                    key.clone(),
+                    payload.to_vec(),
+                ))?;
             }
             let (outcome, obs) = fusion.handle(&key, &payload, arrival);
             let duplicate = outcome == SampleOutcome::Duplicate;
@@ -356,9 +360,9 @@ pub fn run(opts: ServiceOptions, stop: Arc<AtomicBool>) -> anyhow::Result<Fusion
                     if let Some(o) = obs.as_ref() {
                         fusion.record_latency(arrival, o.t_capture.ns());
                     }
-                    if let (Some(r), Some(o)) = (recorder.as_mut(), obs.as_ref()) {
+                    if let (Some(r), Some(o)) = (recorder.as_ref(), obs.as_ref()) {
                         if let Some(g) = fusion.last_gate.take() {
-                            r.gate(arrival.max(0) as u64, &g)?;
+                            r.send(Item::Gate(arrival.max(0) as u64, g))?;
                         }
                         if last_scene.elapsed() >= Duration::from_millis(100) {
                             last_scene = Instant::now();
@@ -367,19 +371,19 @@ pub fn run(opts: ServiceOptions, stop: Arc<AtomicBool>) -> anyhow::Result<Fusion
                                 .iter()
                                 .map(|(k, v)| (k.clone(), *v))
                                 .collect();
-                            r.scene(
+                            r.send(Item::Scene(
                                 o.t_capture.ns().max(0) as u64,
                                 [track.state[0], track.state[1], track.state[2]],
                                 track.pred_position,
-                                &cams,
-                            )?;
+                                cams,
+                            ))?;
                         }
                     }
                     if let Some(w) = estimates.as_mut() {
                         w.write_estimate(&EstimateRow::from(&track))?;
                     }
-                    if let Some(r) = recorder.as_mut() {
-                        r.track(arrival.max(0) as u64, &track)?;
+                    if let Some(r) = recorder.as_ref() {
+                        r.send(Item::Track(arrival.max(0) as u64, track))?;
                     }
                 }
                 _ => {}
@@ -400,17 +404,20 @@ pub fn run(opts: ServiceOptions, stop: Arc<AtomicBool>) -> anyhow::Result<Fusion
         }
         if last_status.elapsed() >= Duration::from_secs(1) {
             last_status = Instant::now();
-            if let Some(r) = recorder.as_mut() {
+            if let Some(r) = recorder.as_ref() {
                 // Input may pause: close the chunk so a killed process loses at most a second.
-                r.flush_chunk()?;
+                r.send(Item::Flush)?;
             }
             let status = fusion.status();
             status_pub
                 .put(encode(&status))
                 .wait()
                 .map_err(|e| anyhow::anyhow!("publishing the status: {e}"))?;
-            if let Some(r) = recorder.as_mut() {
-                r.status(now_ns().max(0) as u64, &serde_json::to_value(&status)?)?;
+            if let Some(r) = recorder.as_ref() {
+                r.send(Item::Status(
+                    now_ns().max(0) as u64,
+                    serde_json::to_value(&status)?,
+                ))?;
             }
         }
     }

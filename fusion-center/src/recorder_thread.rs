@@ -1,0 +1,86 @@
+//! The MCAP recorder on its own thread: JSON encoding and chunk compression never delay a
+//! published track. Items are queued in arrival order (a full queue blocks: the recording must
+//! not lose what was received) and written by the thread.
+
+use crate::record::{GateRecord, RecordError, Recorder};
+use protocol::wire::decode_observation;
+use protocol::TrackEstimate;
+use std::path::Path;
+use std::sync::mpsc::{sync_channel, SyncSender};
+use std::thread::JoinHandle;
+
+/// Queue length between the service loop and the recorder thread.
+const QUEUE: usize = 100_000;
+
+/// One thing to record.
+pub enum Item {
+    /// A received sample: log time, key expression, raw payload.
+    Observation(u64, String, Vec<u8>),
+    /// A published track.
+    Track(u64, TrackEstimate),
+    /// A status (JSON).
+    Status(u64, serde_json::Value),
+    /// A gate decision.
+    Gate(u64, GateRecord),
+    /// A 3-D scene update: target, prediction, cameras.
+    Scene(u64, [f64; 3], [f64; 3], Vec<(String, [f64; 3])>),
+    /// Close the current chunk.
+    Flush,
+}
+
+/// Handle of the recorder thread.
+pub struct RecorderThread {
+    tx: Option<SyncSender<Item>>,
+    handle: Option<JoinHandle<Result<(), RecordError>>>,
+}
+
+impl RecorderThread {
+    /// Creates the file (errors here are immediate) and starts the thread.
+    pub fn start(path: &Path) -> Result<Self, RecordError> {
+        let mut rec = Recorder::create(path)?;
+        let (tx, rx) = sync_channel::<Item>(QUEUE);
+        let handle = std::thread::Builder::new()
+            .name("mcap-recorder".into())
+            .spawn(move || {
+                for item in rx {
+                    match item {
+                        Item::Observation(t, key, raw) => {
+                            let decoded = decode_observation(&raw).ok();
+                            rec.observation(t, &key, &raw, decoded.as_ref())?
+                        }
+                        Item::Track(t, track) => rec.track(t, &track)?,
+                        Item::Status(t, v) => rec.status(t, &v)?,
+                        Item::Gate(t, g) => rec.gate(t, &g)?,
+                        Item::Scene(t, target, pred, cams) => rec.scene(t, target, pred, &cams)?,
+                        Item::Flush => rec.flush_chunk()?,
+                    }
+                }
+                rec.finish()
+            })
+            .map_err(|e| RecordError::Mcap(format!("starting the recorder thread: {e}")))?;
+        Ok(Self {
+            tx: Some(tx),
+            handle: Some(handle),
+        })
+    }
+
+    /// Queues an item; fails when the thread stopped on an error (see [`RecorderThread::finish`]).
+    pub fn send(&self, item: Item) -> Result<(), RecordError> {
+        match &self.tx {
+            Some(tx) => tx
+                .send(item)
+                .map_err(|_| RecordError::Mcap("the recorder thread stopped".into())),
+            None => Ok(()),
+        }
+    }
+
+    /// Writes everything queued, finishes the file and returns the thread's first error.
+    pub fn finish(mut self) -> Result<(), RecordError> {
+        self.tx = None;
+        match self.handle.take().map(JoinHandle::join) {
+            Some(Ok(result)) => result,
+            Some(Err(_)) => Err(RecordError::Mcap("the recorder thread panicked".into())),
+            None => Ok(()),
+        }
+    }
+}
