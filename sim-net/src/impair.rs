@@ -238,7 +238,7 @@ impl ImpairmentConfig {
     pub fn validate(&self) -> Result<(), ImpairmentError> {
         non_negative("delay_ms", self.delay_ms)?;
         non_negative("jitter_ms", self.jitter_ms)?;
-        unit_interval("correlation", self.correlation)?;
+        in_unit_interval("correlation", self.correlation, "")?;
         match self.loss {
             LossModel::None => {}
             LossModel::Bernoulli { p } => probability("loss.p", p)?,
@@ -344,25 +344,18 @@ fn non_negative(field: &'static str, v: f64) -> Result<(), ImpairmentError> {
     }
 }
 
-/// Requires `v` in `[0, 1]` (a probability).
-fn probability(field: &'static str, v: f64) -> Result<(), ImpairmentError> {
+/// Requires `v` in `[0, 1]`; `what` names the kind of value in the error.
+fn in_unit_interval(field: &'static str, v: f64, what: &str) -> Result<(), ImpairmentError> {
     if (0.0..=1.0).contains(&v) {
         Ok(())
     } else {
-        Err(invalid(
-            field,
-            format!("must be a probability in [0, 1], got {v}"),
-        ))
+        Err(invalid(field, format!("must be {what}in [0, 1], got {v}")))
     }
 }
 
-/// Requires `v` in `[0, 1]` (a correlation coefficient).
-fn unit_interval(field: &'static str, v: f64) -> Result<(), ImpairmentError> {
-    if (0.0..=1.0).contains(&v) {
-        Ok(())
-    } else {
-        Err(invalid(field, format!("must be in [0, 1], got {v}")))
-    }
+/// Requires `v` in `[0, 1]` (a probability).
+fn probability(field: &'static str, v: f64) -> Result<(), ImpairmentError> {
+    in_unit_interval(field, v, "a probability ")
 }
 
 /// What happened to one message.
