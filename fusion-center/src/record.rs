@@ -151,11 +151,12 @@ pub struct ChunkPolicy {
 }
 
 impl Default for ChunkPolicy {
-    /// 64 KiB or 1 s: at ~100 observations/s a SIGKILL loses at most about a second of data,
-    /// while chunks stay large enough for zstd to compress well.
+    /// 256 KiB or 1 s: at ~100 observations/s (≈ 170 KiB/s of messages) a SIGKILL loses at
+    /// most about a second of data; under load, chunks stay large enough that per-chunk
+    /// compression set-up does not dominate.
     fn default() -> Self {
         Self {
-            target_bytes: 64 * 1024,
+            target_bytes: 256 * 1024,
             max_age: Duration::from_secs(1),
         }
     }
@@ -258,6 +259,9 @@ impl Recorder {
         let file = File::create(path).map_err(|e| io_error(path, e))?;
         let options = WriteOptions::new()
             .compression(Some(mcap::Compression::Zstd))
+            // zstd level 1: most of the payload is f64 bits that no level compresses much,
+            // and the default level's matcher was the recorder's main cost at high rates.
+            .compression_level(1)
             // The recorder closes chunks itself so that it can flush the file each time.
             .chunk_size(None)
             // Buffer each chunk in memory and write it out whole when it closes: the file then
@@ -326,7 +330,7 @@ impl Recorder {
     /// Non-finite numbers appear as `null` in the JSON (JSON cannot hold them); the raw
     /// channel keeps them exactly.
     pub fn track(&mut self, log_time_ns: u64, track: &TrackEstimate) -> Result<(), RecordError> {
-        let data = self.json_bytes(TOPIC_TRACK, track)?;
+        let data = self.json_bytes_direct(TOPIC_TRACK, track)?;
         self.write(self.channels.track, log_time_ns, &data)?;
         let raw = encode(track);
         self.write(self.channels.track_raw, log_time_ns, &raw)
@@ -341,7 +345,7 @@ impl Recorder {
 
     /// Gate decision on [`TOPIC_GATE`].
     pub fn gate(&mut self, log_time_ns: u64, g: &GateRecord) -> Result<(), RecordError> {
-        let data = self.json_bytes(TOPIC_GATE, g)?;
+        let data = self.json_bytes_direct(TOPIC_GATE, g)?;
         self.write(self.channels.gate, log_time_ns, &data)
     }
 
@@ -446,6 +450,20 @@ impl Recorder {
             .map_err(|e| mcap_error(&self.path, e))?;
         self.overflow_channel = Some(id);
         Ok(RawChannel::Overflow(id))
+    }
+
+    /// Serialises a value that has no optional members (or skips them itself) as JSON in one
+    /// pass; non-finite numbers become `null`, as in [`Recorder::json_bytes`].
+    fn json_bytes_direct<T: Serialize + ?Sized>(
+        &self,
+        topic: &'static str,
+        value: &T,
+    ) -> Result<Vec<u8>, RecordError> {
+        serde_json::to_vec(value).map_err(|source| RecordError::Json {
+            path: self.path.clone(),
+            topic,
+            source,
+        })
     }
 
     /// Serialises `value` as JSON, absent optional members omitted.

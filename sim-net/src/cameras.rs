@@ -69,12 +69,24 @@ fn reason(r: DropReason) -> &'static str {
     }
 }
 
-/// Publishes the scenario's observations until done or `stop`; returns one report per camera.
+/// What a run of the virtual cameras did.
+#[derive(Debug, Clone)]
+pub struct CamerasRun {
+    /// One report per camera link.
+    pub links: Vec<LinkReport>,
+    /// When the first observation was put on the wire.
+    pub first_put: Option<Instant>,
+    /// When the last one was.
+    pub last_put: Option<Instant>,
+}
+
+/// Publishes the scenario's observations until done or `stop`; returns one report per camera
+/// and when publishing began and ended.
 pub fn run_cameras(
     sc: &Scenario,
     opts: &CameraOptions,
     stop: Arc<AtomicBool>,
-) -> anyhow::Result<Vec<LinkReport>> {
+) -> anyhow::Result<CamerasRun> {
     let sim = simulate(sc, |_| {});
     let session = opts.zenoh.open()?;
     let mut recorder = opts.record.as_deref().map(Recorder::create).transpose()?;
@@ -162,6 +174,7 @@ pub fn run_cameras(
     events.sort_by(|a, b| a.0.total_cmp(&b.0));
     let start = Instant::now();
     let speed = opts.speed.max(1e-3);
+    let (mut first_put, mut last_put) = (None, None);
     for (t, camera, payload) in events {
         if stop.load(Ordering::Relaxed) {
             break;
@@ -174,12 +187,19 @@ pub fn run_cameras(
             p.put(payload)
                 .wait()
                 .map_err(|e| anyhow::anyhow!("publishing for {camera}: {e}"))?;
+            let now = Instant::now();
+            first_put.get_or_insert(now);
+            last_put = Some(now);
         }
     }
     if let Some(r) = recorder {
         r.finish()?;
     }
-    Ok(reports.into_values().collect())
+    Ok(CamerasRun {
+        links: reports.into_values().collect(),
+        first_put,
+        last_put,
+    })
 }
 
 /// Waits until every named fusion-center node has published a status (its subscription is

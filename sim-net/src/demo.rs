@@ -139,7 +139,7 @@ pub fn run_demo(opts: &DemoOptions) -> anyhow::Result<DemoReport> {
         }
         let _ = c.wait();
     }
-    let links = links?;
+    let links = links?.links;
     let sim = simulate(&opts.scenario, |_| {});
     let mut w = CsvWriter::truth(&opts.out.join("truth.csv"))?;
     for s in sim.truth.samples() {

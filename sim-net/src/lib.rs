@@ -13,5 +13,6 @@ pub mod run;
 pub mod scenario;
 pub mod score;
 pub mod simulate;
+pub mod throughput;
 pub mod trajectory;
 pub mod truth;

@@ -131,6 +131,25 @@ enum Command {
         #[arg(long, default_value = "out/demo")]
         out: PathBuf,
     },
+    /// Sustained observations per second one fusion-center process absorbs with no loss, end
+    /// to end over Zenoh on loopback (recording on), at each playback speed.
+    Throughput {
+        /// Scenario TOML (default: the built-in default scenario).
+        #[arg(long)]
+        scenario: Option<PathBuf>,
+        /// Override the scenario duration (s of capture time).
+        #[arg(long, default_value_t = 3600.0)]
+        duration: f64,
+        /// Playback speeds, comma-separated (one fusion-center run each).
+        #[arg(long, value_delimiter = ',', default_value = "100,300,600,900")]
+        speeds: Vec<f64>,
+        /// Run the fusion center without its MCAP recording.
+        #[arg(long)]
+        no_record: bool,
+        /// Output folder.
+        #[arg(long, default_value = "out/throughput")]
+        out: PathBuf,
+    },
     /// Print a scenario with every default filled in.
     Config {
         /// Scenario TOML.
@@ -225,7 +244,7 @@ fn main() -> Result<()> {
                 record,
                 skip_s: skip,
             };
-            for r in run_cameras(&sc, &opts, stop)? {
+            for r in run_cameras(&sc, &opts, stop)?.links {
                 println!(
                     "{}: sent {} on wire {} duplicated {} dropped {:?}",
                     r.camera, r.sent, r.delivered, r.duplicated, r.dropped
@@ -290,6 +309,32 @@ fn main() -> Result<()> {
                 "\nWrote recordings (MCAP), estimates, received observations and results.txt to {}",
                 out.display()
             );
+        }
+        Command::Throughput {
+            scenario,
+            duration,
+            speeds,
+            no_record,
+            out,
+        } => {
+            let mut sc = match scenario {
+                Some(p) => Scenario::load(&p)?,
+                None => sim_net::demo::default_scenario()?,
+            };
+            sc.duration_s = duration;
+            sc.validate().map_err(anyhow::Error::msg)?;
+            let opts = sim_net::throughput::ThroughputOptions {
+                scenario: sc,
+                speeds,
+                out: out.clone(),
+                fusion_center: sim_net::demo::sibling_fusion_center()?,
+                record: !no_record,
+            };
+            let rows = sim_net::throughput::run_throughput(&opts)?;
+            let table = sim_net::throughput::format_throughput(&rows);
+            print!("{table}");
+            std::fs::write(out.join("throughput.txt"), &table)
+                .with_context(|| format!("writing {}", out.display()))?;
         }
         Command::Config { scenario } => {
             let sc = Scenario::load(&scenario)?;
