@@ -5,5 +5,6 @@
 # Extra arguments go to `sim-net demo` (e.g. --duration 60 --speed 8).
 set -euo pipefail
 cd "$(dirname "$0")/.."
+eval "$(./scripts/setup.sh)"
 cargo build --release --locked -p sim-net -p fusion-center
 exec ./target/release/sim-net demo --out out/demo "$@"

@@ -1,8 +1,10 @@
 #!/usr/bin/env bash
 # Runs every test of the workspace (debug profile), plus format and lint checks.
-# Installs nothing beyond the Rust toolchain the machine already has.
+# Installs what the build needs first (scripts/setup.sh: OpenCV and clang from Debian, the
+# ONNX Runtime library from its PyPI wheel).
 set -euo pipefail
 cd "$(dirname "$0")/.."
+eval "$(./scripts/setup.sh)"
 cargo fmt --all -- --check
 cargo clippy --workspace --all-targets --locked -- -D warnings
 cargo test --workspace --locked

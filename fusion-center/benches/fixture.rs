@@ -41,6 +41,7 @@ pub fn observation(cam: usize, seq: u64, t_ns: i64, p: &Vector3<f64>) -> Observa
             range: Some(Measured::new(b.range, 2.0)),
             roll: Some(Measured::new(tilt.roll, 0.035)),
             pitch: Some(Measured::new(tilt.pitch, 0.035)),
+            pitch_abs: None,
             confidence: 0.9,
         }],
     }

@@ -6,7 +6,7 @@ use crate::gate::{GateDecision, GateThresholds};
 use crate::init::{InitialFix, Initialiser};
 use crate::layout::{StateLayout, ACC, POS, TARGET_DIM, VEL};
 use crate::motion::{propagate, MotionModel};
-use crate::observe::{components, Component, ComponentMeasurement};
+use crate::observe::{components, pitch_magnitude_mode, Component, ComponentMeasurement};
 use crate::update::{block_stats, gate_d2, kalman_update, BlockContext, Masked};
 use nalgebra::{DMatrix, DVector, Matrix3, Vector3};
 use protocol::{CameraId, CaptureTime, Observation, TrackEstimate, ValidationError};
@@ -411,7 +411,8 @@ impl Tracker {
             && obs
                 .detections
                 .iter()
-                .any(|d| d.roll.is_some() || d.pitch.is_some());
+                .any(|d| d.roll.is_some() || d.pitch.is_some() || d.pitch_abs.is_some());
+        let pitch_abs = with_tilt && pitch_magnitude_mode(&obs.detections);
         let mut report = StepReport {
             camera: c,
             outcome: StepOutcome::NumericFailure,
@@ -423,6 +424,7 @@ impl Tracker {
             with_tilt,
             has_drag: self.layout.drag().is_some(),
             has_bias: self.layout.has_bias(),
+            pitch_abs,
             ukf: &self.cfg.ukf,
         };
         let stats = self
@@ -449,7 +451,7 @@ impl Tracker {
             .detections
             .iter()
             .map(|d| {
-                let comps = components(d, use_tilt);
+                let comps = components(d, use_tilt, pitch_abs);
                 let masked = Masked::new(&comps);
                 (comps, masked)
             })
@@ -478,7 +480,7 @@ impl Tracker {
             self.cameras[c].counters.numeric_failures += 1;
             return report;
         };
-        report.innovation = comps.iter().map(|m| nu[m.component as usize]).collect();
+        report.innovation = comps.iter().map(|m| nu[m.component.slot()]).collect();
         report.components = comps.iter().map(|m| m.component).collect();
         let counters = &mut self.cameras[c].counters;
         match decision {

@@ -253,6 +253,7 @@ mod tests {
             range: with_range.then(|| Measured::new(b.range, 1.0)),
             roll: None,
             pitch: None,
+            pitch_abs: None,
             confidence: 1.0,
         }
     }

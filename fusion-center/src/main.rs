@@ -29,8 +29,9 @@ enum Command {
         /// Observations CSV.
         #[arg(long, required_unless_present = "mcap", conflicts_with = "mcap")]
         observations: Option<PathBuf>,
-        /// A fusion-center MCAP recording: re-run its received samples in arrival order and
-        /// check that the recorded tracks are reproduced exactly (use the run's --config/--no-tilt).
+        /// A fusion-center MCAP recording: re-run its received samples in arrival order, with
+        /// the configuration recorded in it, and check that the recorded tracks are reproduced
+        /// exactly (--config, --no-tilt or --horizon replace the recorded configuration).
         #[arg(long)]
         mcap: Option<PathBuf>,
         /// Estimates CSV to write.
@@ -211,6 +212,25 @@ fn main() -> Result<()> {
             config,
             self_consistency,
         } => {
+            if let Some(path) = mcap {
+                // The recording carries its configuration; command-line settings override it.
+                let given = config.is_some() || no_tilt || horizon.is_some();
+                let mut cfg = if given {
+                    Some(load_config(config.as_deref())?)
+                } else {
+                    None
+                };
+                if let Some(c) = cfg.as_mut() {
+                    if let Some(h) = horizon {
+                        anyhow::ensure!((0.0..60.0).contains(&h), "--horizon must be in [0, 60) s");
+                        c.filter.tau_s = h;
+                    }
+                    if no_tilt {
+                        c.filter.use_tilt = false;
+                    }
+                }
+                return replay_mcap(&path, &out, cfg);
+            }
             let mut cfg = load_config(config.as_deref())?;
             if let Some(h) = horizon {
                 anyhow::ensure!((0.0..60.0).contains(&h), "--horizon must be in [0, 60) s");
@@ -218,9 +238,6 @@ fn main() -> Result<()> {
             }
             if no_tilt {
                 cfg.filter.use_tilt = false;
-            }
-            if let Some(path) = mcap {
-                return replay_mcap(&path, &out, &cfg);
             }
             let observations = observations.context("--observations or --mcap is required")?;
             let records = read_observations(&observations)?;
@@ -260,7 +277,9 @@ fn main() -> Result<()> {
 }
 
 /// Re-runs a recording's samples through the service logic and compares the tracks.
-fn replay_mcap(path: &Path, out: &Path, cfg: &FusionConfig) -> Result<()> {
+/// Without `cfg`, the configuration recorded in the file is used (`--config` is then not
+/// needed); a recording made before configurations were recorded falls back to the defaults.
+fn replay_mcap(path: &Path, out: &Path, cfg: Option<FusionConfig>) -> Result<()> {
     let rec = fusion_center::record::read_recording(path)?;
     if rec.truncated {
         eprintln!(
@@ -268,8 +287,28 @@ fn replay_mcap(path: &Path, out: &Path, cfg: &FusionConfig) -> Result<()> {
             path.display()
         );
     }
-    let mut fusion =
-        fusion_center::service::Fusion::new(cfg, "replay", 5.0).map_err(anyhow::Error::msg)?;
+    let recorded = rec
+        .config
+        .as_ref()
+        .map(fusion_center::service::config_from_recording)
+        .transpose()
+        .with_context(|| format!("reading the configuration recorded in {}", path.display()))?;
+    let (cfg, max_future_s) = match (cfg, recorded) {
+        (Some(c), recorded) => (c, recorded.map_or(5.0, |r| r.1)),
+        (None, Some(r)) => {
+            eprintln!("using the configuration recorded in {}", path.display());
+            r
+        }
+        (None, None) => {
+            eprintln!(
+                "note: {} carries no configuration; using the defaults",
+                path.display()
+            );
+            (FusionConfig::default(), 5.0)
+        }
+    };
+    let mut fusion = fusion_center::service::Fusion::new(&cfg, "replay", max_future_s)
+        .map_err(anyhow::Error::msg)?;
     let mut tracks = Vec::new();
     for (t, key, raw) in &rec.observations {
         if let (fusion_center::service::SampleOutcome::Processed(Some(track)), _) =

@@ -20,9 +20,19 @@ pub enum Component {
     Roll = 3,
     /// Image pitch (rad).
     Pitch = 4,
+    /// Magnitude of the image pitch (rad): a detector that cannot tell its sign. Shares the
+    /// pitch slot of the block; an observation that carries it predicts `|pitch|` there.
+    PitchAbs = 5,
 }
 
 impl Component {
+    /// Index of the component in the block's `[az, el, range, roll, pitch]` vector.
+    pub fn slot(self) -> usize {
+        match self {
+            Component::PitchAbs => 4,
+            c => c as usize,
+        }
+    }
     /// Wraps a difference of two values of this component to its principal range.
     pub fn wrap(self, d: f64) -> f64 {
         match self {
@@ -52,8 +62,23 @@ pub struct ComponentMeasurement {
     pub sigma: f64,
 }
 
-/// The components of a detection that the filter uses, geometric ones first.
-pub fn components(det: &Detection, use_tilt: bool) -> Vec<ComponentMeasurement> {
+/// Whether an observation's pitch slot holds magnitudes: some detection gives `|pitch|`
+/// without a signed pitch. In that case every detection of the observation contributes a
+/// magnitude (a signed pitch is folded to its absolute value) so that one prediction serves
+/// them all.
+pub fn pitch_magnitude_mode(detections: &[Detection]) -> bool {
+    detections
+        .iter()
+        .any(|d| d.pitch.is_none() && d.pitch_abs.is_some())
+}
+
+/// The components of a detection that the filter uses, geometric ones first; `pitch_abs_mode`
+/// from [`pitch_magnitude_mode`] of the detection's observation.
+pub fn components(
+    det: &Detection,
+    use_tilt: bool,
+    pitch_abs_mode: bool,
+) -> Vec<ComponentMeasurement> {
     let mut out = Vec::with_capacity(5);
     let mut push = |component, m: Option<&protocol::Measured>| {
         if let Some(m) = m {
@@ -69,7 +94,16 @@ pub fn components(det: &Detection, use_tilt: bool) -> Vec<ComponentMeasurement> 
     push(Component::Range, det.range.as_ref());
     if use_tilt {
         push(Component::Roll, det.roll.as_ref());
-        push(Component::Pitch, det.pitch.as_ref());
+        if !pitch_abs_mode {
+            push(Component::Pitch, det.pitch.as_ref());
+        } else if let Some(p) = det.pitch {
+            push(
+                Component::PitchAbs,
+                Some(&protocol::Measured::new(p.value.abs(), p.sigma)),
+            );
+        } else {
+            push(Component::PitchAbs, det.pitch_abs.as_ref());
+        }
     }
     out
 }

@@ -13,7 +13,7 @@
 //!   draws the target, its prediction and the cameras, so Foxglove opens the file directly.
 //!
 //! Crash safety: chunks are closed (and the file buffer flushed) at least every
-//! [`ChunkPolicy::max_age`] (1 s by default) or every [`ChunkPolicy::target_bytes`] (64 KiB by
+//! [`ChunkPolicy::max_age`] (1 s by default) or every [`ChunkPolicy::target_bytes`] (256 KiB by
 //! default) of messages, whichever comes first; see [`Recorder::flush_chunk`]. A process killed
 //! with SIGKILL therefore loses at most the open chunk, and [`read_recording`] returns
 //! everything up to the last complete chunk of such a file with [`Recording::truncated`] set.
@@ -51,6 +51,9 @@ pub const TOPIC_GATE: &str = "/tiltfuse/gate";
 pub const TOPIC_IMPAIRMENT: &str = "/tiltfuse/impairment";
 /// `foxglove.SceneUpdate` messages (JSON) drawing target, prediction and cameras.
 pub const TOPIC_SCENE: &str = "/tiltfuse/scene";
+/// The recording process's resolved configuration (JSON, written first), so a replay needs
+/// no separate config file.
+pub const TOPIC_CONFIG: &str = "/tiltfuse/config";
 
 /// Message encoding of the raw channels: `protocol::wire` payloads (version byte + postcard).
 pub const RAW_ENCODING: &str = "tiltfuse-postcard";
@@ -172,6 +175,7 @@ struct Channels {
     gate: u16,
     impairment: u16,
     scene: u16,
+    config: u16,
 }
 
 /// Writes an MCAP file with zstd chunks and JSON-schema channels (Foxglove opens it).
@@ -356,6 +360,15 @@ impl Recorder {
         self.write(self.channels.impairment, log_time_ns, &data)
     }
 
+    /// The resolved configuration of the recording process (any JSON object) on
+    /// [`TOPIC_CONFIG`], with its chunk closed at once so even a process killed right after
+    /// start leaves it readable.
+    pub fn config(&mut self, log_time_ns: u64, config: &Value) -> Result<(), RecordError> {
+        let data = self.json_bytes(TOPIC_CONFIG, as_object(config).as_ref())?;
+        self.write(self.channels.config, log_time_ns, &data)?;
+        self.flush_chunk()
+    }
+
     /// A `foxglove.SceneUpdate` (JSON encoding, schema `foxglove.SceneUpdate`) on
     /// [`TOPIC_SCENE`], frame id [`SCENE_FRAME`]: entity `target` with a red sphere, entity
     /// `prediction` with an orange semi-transparent sphere, and one entity `camera/<name>`
@@ -533,6 +546,7 @@ fn add_fixed_channels(writer: &mut Writer<BufWriter<File>>) -> Result<Channels, 
     let gate = json_channel(TOPIC_GATE, "tiltfuse.GateRecord", gate_schema())?;
     let impairment = json_channel(TOPIC_IMPAIRMENT, "tiltfuse.Impairment", impairment_schema())?;
     let scene = json_channel(TOPIC_SCENE, "foxglove.SceneUpdate", scene_update_schema())?;
+    let config = json_channel(TOPIC_CONFIG, "tiltfuse.Config", config_schema())?;
     let raw_meta = BTreeMap::from([("schema_version".to_string(), SCHEMA_VERSION.to_string())]);
     let track_raw = writer.add_channel(0, TOPIC_TRACK_RAW, RAW_ENCODING, &raw_meta)?;
     Ok(Channels {
@@ -543,6 +557,7 @@ fn add_fixed_channels(writer: &mut Writer<BufWriter<File>>) -> Result<Channels, 
         gate,
         impairment,
         scene,
+        config,
     })
 }
 
@@ -561,6 +576,8 @@ pub struct Recording {
     pub observations: Vec<(u64, String, Vec<u8>)>,
     /// Recorded tracks, decoded from `/tiltfuse/track_raw`.
     pub tracks: Vec<(u64, TrackEstimate)>,
+    /// The recording process's configuration from [`TOPIC_CONFIG`] (the first one), if any.
+    pub config: Option<Value>,
     /// Number of messages per topic.
     pub counts: BTreeMap<String, u64>,
     /// True when the file ended early (no footer, e.g. after kill -9); what was read up to the
@@ -642,6 +659,11 @@ pub fn read_recording(path: &Path) -> Result<Recording, RecordError> {
                         .observations
                         .push((message.log_time, key, message.data.to_vec()));
                 }
+            }
+            TOPIC_CONFIG if recording.config.is_none() => {
+                let value: Value = serde_json::from_slice(&message.data)
+                    .map_err(|e| decode_error(e.to_string()))?;
+                recording.config = Some(value);
             }
             TOPIC_TRACK_RAW => {
                 let track = decode_track(&message.data).map_err(|e| decode_error(e.to_string()))?;

@@ -24,6 +24,8 @@ pub enum Item {
     Gate(u64, GateRecord),
     /// A 3-D scene update: target, prediction, cameras.
     Scene(u64, [f64; 3], [f64; 3], Vec<(String, [f64; 3])>),
+    /// The resolved configuration (JSON), recorded once at start.
+    Config(u64, serde_json::Value),
     /// Close the current chunk.
     Flush,
 }
@@ -52,6 +54,7 @@ impl RecorderThread {
                         Item::Status(t, v) => rec.status(t, &v)?,
                         Item::Gate(t, g) => rec.gate(t, &g)?,
                         Item::Scene(t, target, pred, cams) => rec.scene(t, target, pred, &cams)?,
+                        Item::Config(t, v) => rec.config(t, &v)?,
                         Item::Flush => rec.flush_chunk()?,
                     }
                 }

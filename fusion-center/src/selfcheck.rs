@@ -3,7 +3,7 @@
 
 use crate::layout::StateLayout;
 use crate::motion::MotionModel;
-use crate::observe::{components, predict_block, BlockState};
+use crate::observe::{components, pitch_magnitude_mode, predict_block, BlockState, Component};
 use nalgebra::DVector;
 use protocol::{CaptureTime, Observation};
 use std::collections::VecDeque;
@@ -78,11 +78,15 @@ impl SelfConsistency {
             .detections
             .iter()
             .map(|d| {
-                let comps = components(d, true);
+                let comps = components(d, true, pitch_magnitude_mode(&obs.detections));
                 let r: Vec<(f64, f64)> = comps
                     .iter()
                     .map(|m| {
-                        let r = m.component.wrap(z[m.component as usize] - m.value);
+                        let predicted = match m.component {
+                            Component::PitchAbs => z[4].abs(),
+                            c => z[c.slot()],
+                        };
+                        let r = m.component.wrap(predicted - m.value);
                         (r, r / m.sigma)
                     })
                     .collect();

@@ -7,6 +7,7 @@ use crate::filter::{StepOutcome, Tracker};
 use crate::history::{History, Ingest};
 use crate::recorder_thread::Item;
 use crate::GateDecision;
+use anyhow::Context as _;
 use protocol::files::{CsvWriter, EstimateRow, ObservationRecord};
 use protocol::keys::{camera_of_obs_key, obs_subscription, status_key, track_key};
 use protocol::status::{CameraStatus, FusionStatus};
@@ -295,6 +296,12 @@ pub fn run(opts: ServiceOptions, stop: Arc<AtomicBool>) -> anyhow::Result<Fusion
         ),
         None => None,
     };
+    if let Some(r) = recorder.as_ref() {
+        r.send(Item::Config(
+            now_ns().max(0) as u64,
+            recorded_config(&opts.node, opts.max_future_s, &opts.config)?,
+        ))?;
+    }
     let mut estimates = opts
         .estimates_out
         .as_deref()
@@ -443,4 +450,32 @@ pub fn run(opts: ServiceOptions, stop: Arc<AtomicBool>) -> anyhow::Result<Fusion
     }
     tracing::info!("fusion center stopped");
     Ok(status)
+}
+
+/// The configuration a recording carries on `/tiltfuse/config`: everything a replay needs to
+/// re-run the same logic (see [`config_from_recording`]).
+pub fn recorded_config(
+    node: &str,
+    max_future_s: f64,
+    config: &FusionConfig,
+) -> anyhow::Result<serde_json::Value> {
+    Ok(serde_json::json!({
+        "node": node,
+        "max_future_s": max_future_s,
+        "fusion": serde_json::to_value(config).context("encoding the configuration")?,
+    }))
+}
+
+/// The fusion configuration and future-time limit recorded by [`recorded_config`].
+pub fn config_from_recording(value: &serde_json::Value) -> anyhow::Result<(FusionConfig, f64)> {
+    let fusion = value
+        .get("fusion")
+        .context("the recorded configuration has no `fusion` member")?;
+    let config: FusionConfig = serde_json::from_value(fusion.clone())
+        .context("the recorded configuration does not parse as this version's fusion.toml")?;
+    let max_future_s = value
+        .get("max_future_s")
+        .and_then(serde_json::Value::as_f64)
+        .context("the recorded configuration has no `max_future_s`")?;
+    Ok((config, max_future_s))
 }

@@ -55,6 +55,8 @@ pub(crate) struct BlockContext<'a> {
     pub with_tilt: bool,
     pub has_drag: bool,
     pub has_bias: bool,
+    /// The pitch slot predicts `|pitch|` (see [`crate::observe::pitch_magnitude_mode`]).
+    pub pitch_abs: bool,
     pub ukf: &'a UkfConfig,
 }
 
@@ -83,11 +85,15 @@ pub(crate) fn block_stats<const NS: usize>(
     let w = Weights::new(NS, ctx.ukf);
     let model = BlockModel::new(ctx.pose);
     let h = |s: &SVector<f64, NS>, r_err: &Matrix3<f64>| {
-        Vector5::from(model.predict_with_error_rotation(
+        let mut z = Vector5::from(model.predict_with_error_rotation(
             &BlockState::from_slice(s.as_slice(), ctx.has_drag, ctx.has_bias),
             r_err,
             ctx.with_tilt,
-        ))
+        ));
+        if ctx.pitch_abs {
+            z[4] = z[4].abs();
+        }
+        z
     };
     // The attitude-error angles are block states 9..12; sin/cos(m ± d) from sin/cos of m and d.
     let sc_mean: [(f64, f64); 3] = std::array::from_fn(|k| mean[9 + k].sin_cos());
@@ -150,7 +156,7 @@ impl Masked {
             sigma: [1.0; 5],
         };
         for c in comps {
-            let k = c.component as usize;
+            let k = c.component.slot();
             m.present[k] = true;
             m.value[k] = c.value;
             m.sigma[k] = c.sigma;

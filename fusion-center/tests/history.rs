@@ -62,6 +62,7 @@ fn observations(n_frames: u64, seed: u64) -> Vec<Observation> {
                         0.03,
                     )),
                     pitch: Some(Measured::new(tilt.pitch + g(&mut rng, 0.03), 0.03)),
+                    pitch_abs: None,
                     confidence: 0.9,
                 });
             }
@@ -72,6 +73,7 @@ fn observations(n_frames: u64, seed: u64) -> Vec<Observation> {
                     range: Some(Measured::new(60.0, 1.0)),
                     roll: None,
                     pitch: None,
+                    pitch_abs: None,
                     confidence: 0.5,
                 });
             }

@@ -1,7 +1,7 @@
 //! Behaviour of the augmented UKF on hand-made observations: the update against an
 //! independent EKF computation, gating (defect 4), detection choice, track loss, bad input.
 
-use fusion_center::observe::{predict_block, BlockState};
+use fusion_center::observe::{predict_block, BlockState, Component};
 use fusion_center::{FilterConfig, GateDecision, StepError, StepOutcome, Tracker};
 use nalgebra::{DMatrix, DVector, Vector3};
 use protocol::angle::{wrap_half_pi, wrap_pi};
@@ -45,6 +45,7 @@ fn detection(pose: &CameraPose, p: &Vector3<f64>, a: &Vector3<f64>) -> Detection
         range: Some(Measured::new(b.range, SIG[2])),
         roll: Some(Measured::new(wrap_half_pi(tilt.roll), SIG[3])),
         pitch: Some(Measured::new(tilt.pitch, SIG[4])),
+        pitch_abs: None,
         confidence: 1.0,
     }
 }
@@ -143,6 +144,7 @@ fn ukf_update_matches_an_ekf_in_the_linear_regime() {
         range: Some(Measured::new(z[2], SIG[2])),
         roll: Some(Measured::new(z[3], SIG[3])),
         pitch: Some(Measured::new(z[4], SIG[4])),
+        pitch_abs: None,
         confidence: 1.0,
     };
     let rep = tr.process(&observation(cam, 9, t, vec![det])).unwrap();
@@ -236,6 +238,33 @@ fn nearest_detection_is_chosen_and_a_far_one_alone_is_rejected() {
         );
         assert_eq!(tr.camera_counters(2).unwrap().rejected, 1);
     }
+}
+
+#[test]
+fn a_pitch_magnitude_is_compared_with_the_predicted_magnitude() {
+    let p = Vector3::new(1.0, 1.0, -30.0);
+    let cams = cameras();
+    let mut tr = started(FilterConfig::default(), &p);
+    let mut d = detection(&cams[2], &p, &Vector3::zeros());
+    let signed = d.pitch.take().unwrap();
+    // A level target above the camera reads a clearly negative pitch: taking the magnitude
+    // matters.
+    assert!(signed.value < -0.1, "{}", signed.value);
+    d.pitch_abs = Some(Measured::new(signed.value.abs(), signed.sigma));
+    let rep = tr
+        .process(&observation(2, 1, T0 + 50_000_000, vec![d]))
+        .unwrap();
+    let k = rep
+        .components
+        .iter()
+        .position(|c| *c == Component::PitchAbs)
+        .expect("the magnitude is fused");
+    assert!(
+        rep.innovation[k].abs() < 0.02,
+        "innovation {} against |pitch| {}",
+        rep.innovation[k],
+        signed.value.abs()
+    );
 }
 
 #[test]

@@ -10,7 +10,9 @@ use std::io::{BufWriter, Write};
 use std::path::{Path, PathBuf};
 use thiserror::Error;
 
-/// Header of the observations CSV (one row per detection, rows in arrival order).
+/// Header of the observations CSV (one row per detection, rows in arrival order). Files are
+/// written with the two trailing [`OBSERVATION_PITCH_ABS_COLUMNS`]; files without them (the
+/// original 22 columns) stay valid input.
 pub const OBSERVATION_HEADER: [&str; 22] = [
     "t_capture_ns",
     "t_arrival_ns",
@@ -35,6 +37,19 @@ pub const OBSERVATION_HEADER: [&str; 22] = [
     "sigma_pitch_rad",
     "confidence",
 ];
+
+/// Optional trailing columns of the observations CSV: the magnitude-only image pitch.
+pub const OBSERVATION_PITCH_ABS_COLUMNS: [&str; 2] = ["pitch_abs_rad", "sigma_pitch_abs_rad"];
+
+/// The observations header as written: [`OBSERVATION_HEADER`] then
+/// [`OBSERVATION_PITCH_ABS_COLUMNS`].
+pub fn observation_header_written() -> Vec<&'static str> {
+    OBSERVATION_HEADER
+        .iter()
+        .chain(OBSERVATION_PITCH_ABS_COLUMNS.iter())
+        .copied()
+        .collect()
+}
 
 /// Header of the truth CSV.
 pub const TRUTH_HEADER: [&str; 10] = [
@@ -220,6 +235,14 @@ impl RowReader<'_> {
 }
 
 fn open_reader(path: &Path, header: &[&str]) -> Result<csv::Reader<File>, FileError> {
+    open_reader_any(path, &[header]).map(|(r, _)| r)
+}
+
+/// Opens a CSV whose header must be one of `headers`; returns which one it is.
+fn open_reader_any(
+    path: &Path,
+    headers: &[&[&str]],
+) -> Result<(csv::Reader<File>, usize), FileError> {
     let file = File::open(path).map_err(|source| FileError::Io {
         path: path.to_path_buf(),
         source,
@@ -236,22 +259,30 @@ fn open_reader(path: &Path, header: &[&str]) -> Result<csv::Reader<File>, FileEr
         })?
         .clone();
     let found_fields: Vec<&str> = found.iter().map(str::trim).collect();
-    if found_fields != header {
-        return Err(FileError::Header {
+    match headers.iter().position(|h| found_fields == *h) {
+        Some(k) => Ok((reader, k)),
+        None => Err(FileError::Header {
             path: path.to_path_buf(),
-            expected: header.join(","),
+            expected: headers.last().map(|h| h.join(",")).unwrap_or_default(),
             found: found_fields.join(","),
-        });
+        }),
     }
-    Ok(reader)
 }
 
 fn for_each_row(
     path: &Path,
     header: &[&str],
+    f: impl FnMut(&RowReader) -> Result<(), FileError>,
+) -> Result<(), FileError> {
+    for_each_row_of(path, open_reader(path, header)?, header, f)
+}
+
+fn for_each_row_of(
+    path: &Path,
+    mut reader: csv::Reader<File>,
+    header: &[&str],
     mut f: impl FnMut(&RowReader) -> Result<(), FileError>,
 ) -> Result<(), FileError> {
-    let mut reader = open_reader(path, header)?;
     let mut record = csv::StringRecord::new();
     loop {
         match reader.read_record(&mut record) {
@@ -278,7 +309,14 @@ fn for_each_row(
 /// one observation, in file (arrival) order. Rows are validated as observations.
 pub fn read_observations(path: &Path) -> Result<Vec<ObservationRecord>, FileError> {
     let mut out: Vec<ObservationRecord> = Vec::new();
-    for_each_row(path, &OBSERVATION_HEADER, |r| {
+    let extended = observation_header_written();
+    let (reader, which) = open_reader_any(path, &[&OBSERVATION_HEADER, &extended])?;
+    let header: &[&str] = if which == 1 {
+        &extended
+    } else {
+        &OBSERVATION_HEADER
+    };
+    for_each_row_of(path, reader, header, |r| {
         let t_capture = CaptureTime(r.i64(0)?);
         let t_arrival_ns = r.i64(1)?;
         let camera = CameraId::new(r.raw(2));
@@ -291,6 +329,11 @@ pub fn read_observations(path: &Path) -> Result<Vec<ObservationRecord>, FileErro
         let roll = r.measured(14, 19)?;
         let pitch = r.measured(15, 20)?;
         let confidence = r.opt_f64(21)?;
+        let pitch_abs = if which == 1 {
+            r.measured(22, 23)?
+        } else {
+            None
+        };
         let detection = match (az, el) {
             (Some(az), Some(el)) => Some(Detection {
                 az,
@@ -298,9 +341,14 @@ pub fn read_observations(path: &Path) -> Result<Vec<ObservationRecord>, FileErro
                 range,
                 roll,
                 pitch,
+                pitch_abs,
                 confidence: confidence.unwrap_or(1.0),
             }),
-            (None, None) if range.is_none() && roll.is_none() && pitch.is_none() => None,
+            (None, None)
+                if range.is_none() && roll.is_none() && pitch.is_none() && pitch_abs.is_none() =>
+            {
+                None
+            }
             (None, _) => return Err(r.err(11, "a detection needs az and el")),
             (Some(_), None) => return Err(r.err(12, "a detection needs az and el")),
         };
@@ -375,7 +423,7 @@ impl CsvWriter {
     }
     /// Opens an observations CSV for writing.
     pub fn observations(path: &Path) -> Result<Self, FileError> {
-        Self::create(path, &OBSERVATION_HEADER)
+        Self::create(path, &observation_header_written())
     }
     /// Opens a truth CSV for writing.
     pub fn truth(path: &Path) -> Result<Self, FileError> {
@@ -403,13 +451,13 @@ impl CsvWriter {
             o.world_from_cam[3]
         );
         if o.detections.is_empty() {
-            return self.line(&format!("{prefix},,,,,,,,,,,"));
+            return self.line(&format!("{prefix},,,,,,,,,,,,,"));
         }
         for d in &o.detections {
             let v = |m: &Option<Measured>| opt(m.map(|m| m.value));
             let s = |m: &Option<Measured>| opt(m.map(|m| m.sigma));
             let row = format!(
-                "{prefix},{},{},{},{},{},{},{},{},{},{},{}",
+                "{prefix},{},{},{},{},{},{},{},{},{},{},{},{},{}",
                 d.az.value,
                 d.el.value,
                 v(&d.range),
@@ -420,7 +468,9 @@ impl CsvWriter {
                 s(&d.range),
                 s(&d.roll),
                 s(&d.pitch),
-                d.confidence
+                d.confidence,
+                v(&d.pitch_abs),
+                s(&d.pitch_abs)
             );
             self.line(&row)?;
         }
@@ -540,6 +590,7 @@ mod tests {
                         range: (i == 0).then(|| Measured::new(100.0, 2.0)),
                         roll: Some(Measured::new(0.3, 0.03)),
                         pitch: None,
+                        pitch_abs: None,
                         confidence: 0.75,
                     })
                     .collect(),
@@ -552,6 +603,40 @@ mod tests {
         let path = tmp("obs.csv");
         let recs = vec![record(1, 1), record(2, 0), record(3, 2)];
         write_observations(&path, &recs).unwrap();
+        assert_eq!(read_observations(&path).unwrap(), recs);
+    }
+
+    #[test]
+    fn pitch_magnitude_round_trips_in_the_trailing_columns() {
+        let path = tmp("obs-abs.csv");
+        let mut rec = record(4, 2);
+        rec.observation.detections[1].pitch_abs = Some(Measured::new(0.25, 0.05));
+        write_observations(&path, std::slice::from_ref(&rec)).unwrap();
+        let text = std::fs::read_to_string(&path).unwrap();
+        assert!(text
+            .lines()
+            .next()
+            .unwrap()
+            .ends_with(",confidence,pitch_abs_rad,sigma_pitch_abs_rad"));
+        assert_eq!(read_observations(&path).unwrap(), vec![rec]);
+    }
+
+    #[test]
+    fn files_without_the_pitch_magnitude_columns_stay_valid() {
+        let path = tmp("obs-legacy.csv");
+        let recs = vec![record(1, 1), record(2, 0), record(3, 2)];
+        write_observations(&path, &recs).unwrap();
+        // Drop the two trailing columns, as a file written before they existed.
+        let legacy: String = std::fs::read_to_string(&path)
+            .unwrap()
+            .lines()
+            .map(|l| {
+                let cols: Vec<&str> = l.split(',').collect();
+                assert_eq!(cols.len(), 24, "{l}");
+                format!("{}\n", cols[..22].join(","))
+            })
+            .collect();
+        std::fs::write(&path, legacy).unwrap();
         assert_eq!(read_observations(&path).unwrap(), recs);
     }
 

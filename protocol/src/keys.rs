@@ -16,6 +16,16 @@ pub fn track_key(site: &str) -> String {
     format!("tiltfuse/{site}/track")
 }
 
+/// Key of a mobile camera's carrier pose samples (odometry + gimbal).
+pub fn pose_key(site: &str, camera: &str) -> String {
+    format!("tiltfuse/{site}/pose/{camera}")
+}
+
+/// Status node name of a camera's edge node.
+pub fn edge_node_name(camera: &str) -> String {
+    format!("edge-{camera}")
+}
+
 /// Key of a process's periodic status.
 pub fn status_key(site: &str, node: &str) -> String {
     format!("tiltfuse/{site}/status/{node}")

@@ -8,6 +8,7 @@ pub mod geometry;
 pub mod ids;
 pub mod keys;
 pub mod observation;
+pub mod pose;
 pub mod status;
 pub mod tilt;
 pub mod track;

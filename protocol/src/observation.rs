@@ -37,8 +37,11 @@ pub struct Detection {
     pub range: Option<Measured>,
     /// Image roll (rad, π-periodic), when the detector gives it.
     pub roll: Option<Measured>,
-    /// Image pitch (rad), when the detector gives it.
+    /// Image pitch (rad), when the detector gives it with its sign.
     pub pitch: Option<Measured>,
+    /// Magnitude of the image pitch `|pitch|` (rad, in `[0, π/2]`), when the detector knows
+    /// it without the sign (an oriented box's aspect ratio does). Ignored when `pitch` is set.
+    pub pitch_abs: Option<Measured>,
     /// Detector confidence in `[0, 1]`.
     pub confidence: f64,
 }
@@ -159,6 +162,9 @@ impl Detection {
         if let Some(p) = &self.pitch {
             check_measured("pitch", p, -FRAC_PI_2..=FRAC_PI_2)?;
         }
+        if let Some(p) = &self.pitch_abs {
+            check_measured("pitch_abs", p, 0.0..=FRAC_PI_2)?;
+        }
         check_finite("confidence", self.confidence)?;
         if !(0.0..=1.0).contains(&self.confidence) {
             return Err(ValidationError::OutOfRange {
@@ -232,6 +238,7 @@ mod tests {
                 range: Some(Measured::new(80.0, 2.0)),
                 roll: Some(Measured::new(0.2, 0.03)),
                 pitch: None,
+                pitch_abs: None,
                 confidence: 0.9,
             }],
         }

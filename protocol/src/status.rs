@@ -52,3 +52,34 @@ pub struct FusionStatus {
     /// Capture → track published, 99th percentile (ms).
     pub age_p99_ms: f64,
 }
+
+/// Status of an edge node (`tiltfuse/<site>/status/edge-<camera>`, once a second).
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+pub struct EdgeStatus {
+    /// Camera id.
+    pub camera: String,
+    /// Wall-clock time of the status (ns).
+    pub t_ns: i64,
+    /// Frames grabbed from the source.
+    pub frames_grabbed: u64,
+    /// Frames processed (detector run, observation published).
+    pub frames_processed: u64,
+    /// Frames dropped because detection was slower than the camera.
+    pub frames_dropped: u64,
+    /// Frames skipped for want of a camera pose at their capture time.
+    pub frames_without_pose: u64,
+    /// Frames the source failed to deliver (read errors, truncated file).
+    pub read_errors: u64,
+    /// Pose samples rejected (undecodable or invalid).
+    pub poses_rejected: u64,
+    /// Detections published.
+    pub detections: u64,
+    /// Processed frames per second over the last period.
+    pub fps: f64,
+    /// Mean detector time per frame over the last period (ms).
+    pub detect_ms: f64,
+    /// Whether the source is still delivering frames.
+    pub source_alive: bool,
+    /// The last source or detector error, if any.
+    pub last_error: Option<String>,
+}

@@ -9,7 +9,7 @@ use serde::{de::DeserializeOwned, Serialize};
 use thiserror::Error;
 
 /// Current schema version of every tiltfuse payload.
-pub const SCHEMA_VERSION: u8 = 1;
+pub const SCHEMA_VERSION: u8 = 2;
 
 /// Why a payload could not be decoded.
 #[derive(Debug, Error)]
@@ -86,6 +86,7 @@ mod tests {
                 range: Some(Measured::new(120.0, 3.0)),
                 roll: Some(Measured::new(-0.3, 0.035)),
                 pitch: Some(Measured::new(0.1, 0.035)),
+                pitch_abs: None,
                 confidence: 0.8,
             }],
         }

@@ -9,6 +9,7 @@ pub mod impair;
 pub mod markov;
 pub mod plots;
 pub mod proxy;
+pub mod render;
 pub mod run;
 pub mod scenario;
 pub mod score;

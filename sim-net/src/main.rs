@@ -150,6 +150,39 @@ enum Command {
         #[arg(long, default_value = "out/throughput")]
         out: PathBuf,
     },
+    /// Render what one camera of a scenario sees to an MJPG video plus its truth, camera
+    /// description and poses (inputs of the edge-node detector tests).
+    Render {
+        /// Scenario TOML.
+        #[arg(long)]
+        scenario: PathBuf,
+        /// Camera id in the scenario.
+        #[arg(long)]
+        camera: String,
+        /// Output folder: `<ID>.avi`, `<ID>-truth.csv`, `<ID>-camera.json`, `<ID>-pose.csv`,
+        /// `truth.csv`.
+        #[arg(long)]
+        out: PathBuf,
+        /// Image width (px).
+        #[arg(long, default_value_t = 640)]
+        width: u32,
+        /// Image height (px).
+        #[arg(long, default_value_t = 360)]
+        height: u32,
+        /// Override the scenario duration (s).
+        #[arg(long)]
+        duration: Option<f64>,
+        /// Physical span of the drone (m): the long side of its box.
+        #[arg(long, default_value_t = 1.0)]
+        span_m: f64,
+        /// Override the scenario seed (trajectory and appearance).
+        #[arg(long)]
+        seed: Option<u64>,
+        /// Hide the drone in a capture-time window `START_S:END_S` after the scenario start
+        /// (repeatable).
+        #[arg(long)]
+        occlude: Vec<sim_net::render::Occlusion>,
+    },
     /// Print a scenario with every default filled in.
     Config {
         /// Scenario TOML.
@@ -335,6 +368,40 @@ fn main() -> Result<()> {
             print!("{table}");
             std::fs::write(out.join("throughput.txt"), &table)
                 .with_context(|| format!("writing {}", out.display()))?;
+        }
+        Command::Render {
+            scenario,
+            camera,
+            out,
+            width,
+            height,
+            duration,
+            span_m,
+            seed,
+            occlude,
+        } => {
+            let mut sc = Scenario::load(&scenario)?;
+            if let Some(d) = duration {
+                sc.duration_s = d;
+            }
+            if let Some(s) = seed {
+                sc.seed = s;
+            }
+            sc.validate()
+                .map_err(anyhow::Error::msg)
+                .context("after command-line overrides")?;
+            let opts = sim_net::render::RenderOptions {
+                camera,
+                out,
+                width,
+                height,
+                span_m,
+                occlusions: occlude,
+                show_progress: std::io::stderr().is_terminal(),
+            };
+            let report = sim_net::render::render(&sc, &opts)
+                .with_context(|| format!("rendering {}", scenario.display()))?;
+            print!("{}", sim_net::render::format_report(&report));
         }
         Command::Config { scenario } => {
             let sc = Scenario::load(&scenario)?;

@@ -294,6 +294,10 @@ pub struct CameraConfig {
     /// Detector tilt bias of the camera (roll, pitch; deg).
     #[serde(default)]
     pub tilt_bias_deg: [f64; 2],
+    /// Whether the detector knows the sign of the image pitch; without it the camera reports
+    /// the pitch magnitude only (an oriented box's aspect ratio gives |pitch|).
+    #[serde(default = "default_true")]
+    pub pitch_sign_known: bool,
     /// Whether the camera measures range.
     #[serde(default = "default_true")]
     pub range: bool,

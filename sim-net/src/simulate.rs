@@ -190,6 +190,9 @@ impl<'a> CameraSim<'a> {
             n.pitch_sigma_deg.to_radians(),
         );
         let limit = std::f64::consts::FRAC_PI_2 - 1e-6;
+        // Roll's noise is drawn before pitch's (the seeded streams depend on the order).
+        let roll_m = Measured::new(wrap_half_pi(roll + sr * gauss(&mut self.rng)), sr);
+        let pitch_m = Measured::new((pitch + sp * gauss(&mut self.rng)).clamp(-limit, limit), sp);
         Some(Detection {
             az: Measured::new(az_m, n.pixel_sigma * rx),
             el: Measured::new(el_m.clamp(-limit, limit), n.pixel_sigma * ry),
@@ -197,14 +200,10 @@ impl<'a> CameraSim<'a> {
                 .cam
                 .range
                 .then(|| Measured::new(range_m, range_frac * range_m)),
-            roll: Some(Measured::new(
-                wrap_half_pi(roll + sr * gauss(&mut self.rng)),
-                sr,
-            )),
-            pitch: Some(Measured::new(
-                (pitch + sp * gauss(&mut self.rng)).clamp(-limit, limit),
-                sp,
-            )),
+            roll: Some(roll_m),
+            pitch: self.cam.pitch_sign_known.then_some(pitch_m),
+            // A detector that cannot tell the pitch's sign reports its magnitude only.
+            pitch_abs: (!self.cam.pitch_sign_known).then(|| Measured::new(pitch_m.value.abs(), sp)),
             confidence: 0.9,
         })
     }

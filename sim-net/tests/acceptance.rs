@@ -53,6 +53,24 @@ fn default_scenario_reproduces_the_papers_gain() {
 }
 
 #[test]
+fn magnitude_only_pitch_keeps_the_gain() {
+    // An oriented-box detector knows |pitch| but not its sign: the filter's magnitude-only
+    // pitch observation must still carry the tilt gain (roll + |pitch| as the edge node gives).
+    let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("scenarios/default.toml");
+    let mut sc = Scenario::load(&path).unwrap();
+    sc.duration_s = 120.0;
+    for c in &mut sc.cameras {
+        c.pitch_sign_known = false;
+    }
+    let r = run_scenario(&sc, None, false).unwrap();
+    let (base, tilt) = (&r.variants[0], &r.variants[1]);
+    let e = reduction(base.score.e_cum, tilt.score.e_cum);
+    println!("magnitude-only pitch: E_cum -{e:.1}%");
+    assert!(e >= 45.0, "E_cum reduction {e:.1}%");
+    assert_eq!(tilt.false_detections.accepted, 0);
+}
+
+#[test]
 fn physical_scenario_needs_the_drag_and_bias_states() {
     let r = run("physical");
     let names: Vec<&str> = r.variants.iter().map(|v| v.name.as_str()).collect();

@@ -59,22 +59,23 @@ fn demo_over_zenoh_matches_in_process_replay_and_accounts_for_every_message() {
     for d in diffs {
         assert!(d.abs() <= 2.0, "corrected track vs replay: {d}%\n{results}");
     }
-    // The recording reproduces the published tracks exactly.
-    for (name, extra) in [("tilt", None), ("baseline", Some("--no-tilt"))] {
-        let mut cmd = Command::new(binary("fusion-center"));
-        cmd.args(["replay", "--mcap"])
+    // The recording reproduces the published tracks exactly, with the configuration it
+    // carries: the baseline's `--no-tilt` is not repeated here.
+    for name in ["tilt", "baseline"] {
+        let r = Command::new(binary("fusion-center"))
+            .args(["replay", "--mcap"])
             .arg(out.join(format!("fusion-{name}.mcap")))
             .arg("--out")
-            .arg(out.join(format!("replayed-{name}.csv")));
-        if let Some(e) = extra {
-            cmd.arg(e);
-        }
-        let r = cmd.output().unwrap();
+            .arg(out.join(format!("replayed-{name}.csv")))
+            .output()
+            .unwrap();
         let text = String::from_utf8_lossy(&r.stdout);
+        let err = String::from_utf8_lossy(&r.stderr);
         assert!(
-            r.status.success() && text.contains("reproduced exactly"),
-            "{name}: {text}{}",
-            String::from_utf8_lossy(&r.stderr)
+            r.status.success()
+                && text.contains("reproduced exactly")
+                && err.contains("using the configuration recorded"),
+            "{name}: {text}{err}"
         );
     }
     let _ = std::fs::remove_dir_all(&out);

@@ -215,3 +215,66 @@ fn cameras_reconnect_to_a_restarted_fusion_center() {
     );
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+fn router(port: u16) -> Child {
+    Command::new(binary("zrouter"))
+        .args(["--listen", &format!("tcp/127.0.0.1:{port}")])
+        .arg("--no-multicast-scouting")
+        .stdout(Stdio::null())
+        .stderr(Stdio::null())
+        .spawn()
+        .expect("starting zrouter")
+}
+
+#[test]
+fn fusion_resumes_after_the_router_between_processes_restarts() {
+    let dir = tmpdir("router-restart");
+    let port = free_port();
+    let mut r = router(port);
+    std::thread::sleep(Duration::from_millis(500));
+    let connect = format!("tcp/127.0.0.1:{port}");
+    let mut fc = Command::new(binary("fusion-center"))
+        .args(["run", "--mode", "client", "--connect", &connect])
+        .arg("--no-multicast-scouting")
+        .arg("--observations-out")
+        .arg(dir.join("received.csv"))
+        .arg("--summary-out")
+        .arg(dir.join("summary.json"))
+        .args(["--duration", "16"])
+        .stdout(Stdio::null())
+        .stderr(Stdio::null())
+        .spawn()
+        .expect("starting fusion-center");
+    let mut cams = Command::new(binary("sim-net"))
+        .args(["cameras", "--scenario", &scenario(), "--speed", "4"])
+        .args(["--camera", "cam2", "--wait-for", "fusion"])
+        .args(["--mode", "client", "--connect", &connect])
+        .arg("--no-multicast-scouting")
+        .stdout(Stdio::null())
+        .stderr(Stdio::null())
+        .spawn()
+        .expect("starting sim-net cameras");
+    std::thread::sleep(Duration::from_secs(5));
+    kill(&mut r);
+    std::thread::sleep(Duration::from_secs(1));
+    let restarted = std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .map(|d| d.as_nanos() as i64)
+        .unwrap_or(0);
+    let mut r = router(port);
+    let _ = fc.wait();
+    kill(&mut cams);
+    kill(&mut r);
+    let received = protocol::files::read_observations(&dir.join("received.csv")).unwrap();
+    let before = received
+        .iter()
+        .filter(|o| o.t_arrival_ns < restarted)
+        .count();
+    let after = received.len() - before;
+    assert!(before > 100, "fused before the restart: {before}");
+    assert!(
+        after > 100,
+        "fused again through the restarted router: {after} (before: {before})"
+    );
+    let _ = std::fs::remove_dir_all(&dir);
+}

@@ -66,6 +66,7 @@ pub(super) fn observation_schema() -> Value {
                         "range": measured("Range (m); absent when not measured"),
                         "roll": measured("Image roll (rad, pi-periodic); absent when not measured"),
                         "pitch": measured("Image pitch (rad); absent when not measured"),
+                        "pitch_abs": measured("Magnitude of the image pitch (rad) from a detector that cannot tell its sign; absent when not measured"),
                         "confidence": {
                             "type": "number",
                             "minimum": 0,
@@ -162,6 +163,21 @@ pub(super) fn impairment_schema() -> Value {
         "type": "object",
         "properties": {
             "value": { "description": "The event, when it was not an object" },
+        },
+        "additionalProperties": true,
+    })
+}
+
+pub(super) fn config_schema() -> Value {
+    json!({
+        "$schema": JSON_SCHEMA_DIALECT,
+        "title": "tiltfuse.Config",
+        "description": "The recording process's resolved configuration, written once at start",
+        "type": "object",
+        "properties": {
+            "node": { "type": "string", "description": "Node name of the fusion center" },
+            "max_future_s": { "type": "number", "description": "Capture times further ahead of arrival are rejected (s)" },
+            "fusion": { "type": "object", "description": "The resolved fusion.toml (FusionConfig)" },
         },
         "additionalProperties": true,
     })

@@ -37,6 +37,7 @@ fn observation(camera: &str, seq: u64) -> Observation {
             range: Some(Measured::new(80.0, 2.0)),
             roll: None,
             pitch: Some(Measured::new(0.1, 0.03)),
+            pitch_abs: None,
             confidence: 0.9,
         }],
     }
@@ -295,4 +296,26 @@ fn non_mcap_files_are_errors() {
     assert!(missing.to_string().contains("/nonexistent/dir/x.mcap"));
     let unwritable = Recorder::create(Path::new("/nonexistent/dir/y.mcap")).unwrap_err();
     assert!(unwritable.to_string().contains("y.mcap"), "{unwritable}");
+}
+
+#[test]
+fn the_configuration_is_readable_from_a_recording_killed_right_after_start() {
+    let tmp = TempPath::new("config.mcap");
+    let mut cfg = crate::config::FusionConfig::default();
+    cfg.filter.use_tilt = false;
+    cfg.filter.tau_s = 0.7;
+    let value = crate::service::recorded_config("baseline", 3.5, &cfg).unwrap();
+    let mut rec = Recorder::create(&tmp.0).unwrap();
+    rec.config(T0, &value).unwrap();
+    // Still open, as if killed now: the configuration's chunk is already on disk.
+    let read = read_recording(&tmp.0).unwrap();
+    let (back, max_future_s) =
+        crate::service::config_from_recording(read.config.as_ref().unwrap()).unwrap();
+    assert_eq!(back, cfg);
+    assert_eq!(max_future_s, 3.5);
+    drop(rec);
+    // A configuration from another version is an error, not silently the defaults.
+    let mut bad = value.clone();
+    bad["fusion"]["filter"]["no_such_setting"] = serde_json::json!(1);
+    assert!(crate::service::config_from_recording(&bad).is_err());
 }

@@ -1,0 +1,271 @@
+//! Pixels to bearings: the configured camera model, with lens distortion removed first for a
+//! calibrated pinhole camera (the shared `protocol::geometry` models are distortion-free).
+
+use crate::config::CameraModelConfig;
+use anyhow::Context as _;
+use protocol::geometry::{CameraModel, FovModel, PinholeModel};
+use std::path::Path;
+
+/// Brown–Conrady distortion `[k1, k2, p1, p2, k3]` of a pinhole camera (OpenCV's convention).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Distortion {
+    /// Focal lengths and principal point (px).
+    pub fx: f64,
+    /// Focal length along v (px).
+    pub fy: f64,
+    /// Principal point u (px).
+    pub cx: f64,
+    /// Principal point v (px).
+    pub cy: f64,
+    /// `[k1, k2, p1, p2, k3]`.
+    pub k: [f64; 5],
+}
+
+impl Distortion {
+    /// Distorted pixel of an ideal normalised point `(x, y)` (forward model).
+    pub fn distort_normalised(&self, x: f64, y: f64) -> (f64, f64) {
+        let [k1, k2, p1, p2, k3] = self.k;
+        let r2 = x * x + y * y;
+        let radial = 1.0 + r2 * (k1 + r2 * (k2 + r2 * k3));
+        let xd = x * radial + 2.0 * p1 * x * y + p2 * (r2 + 2.0 * x * x);
+        let yd = y * radial + p1 * (r2 + 2.0 * y * y) + 2.0 * p2 * x * y;
+        (self.cx + self.fx * xd, self.cy + self.fy * yd)
+    }
+
+    /// The ideal (undistorted) pixel of a distorted one, by the fixed-point iteration OpenCV's
+    /// `undistortPoints` uses (converges for the moderate distortion of real lenses).
+    pub fn undistort_pixel(&self, u: f64, v: f64) -> (f64, f64) {
+        let [k1, k2, p1, p2, k3] = self.k;
+        let (xd, yd) = ((u - self.cx) / self.fx, (v - self.cy) / self.fy);
+        let (mut x, mut y) = (xd, yd);
+        for _ in 0..20 {
+            let r2 = x * x + y * y;
+            let radial = 1.0 + r2 * (k1 + r2 * (k2 + r2 * k3));
+            let dx = 2.0 * p1 * x * y + p2 * (r2 + 2.0 * x * x);
+            let dy = p1 * (r2 + 2.0 * y * y) + 2.0 * p2 * x * y;
+            let (nx, ny) = ((xd - dx) / radial, (yd - dy) / radial);
+            let converged = (nx - x).abs() < 1e-12 && (ny - y).abs() < 1e-12;
+            (x, y) = (nx, ny);
+            if converged {
+                break;
+            }
+        }
+        (self.cx + self.fx * x, self.cy + self.fy * y)
+    }
+}
+
+/// A camera's pixel geometry.
+pub struct CameraGeometry {
+    model: Box<dyn CameraModel + Send>,
+    distortion: Option<Distortion>,
+    rad_per_px: f64,
+    size: (u32, u32),
+}
+
+impl CameraGeometry {
+    /// Builds the geometry from the config (reading a calibration file if named).
+    pub fn from_config(cfg: &CameraModelConfig) -> anyhow::Result<Self> {
+        match cfg {
+            CameraModelConfig::Fov {
+                fov_x_deg,
+                fov_y_deg,
+                width,
+                height,
+            } => {
+                let m = FovModel {
+                    width_px: f64::from(*width),
+                    height_px: f64::from(*height),
+                    fov_x_rad: fov_x_deg.to_radians(),
+                    fov_y_rad: fov_y_deg.to_radians(),
+                };
+                let (rx, ry) = m.rad_per_px();
+                Ok(Self {
+                    model: Box::new(m),
+                    distortion: None,
+                    rad_per_px: 0.5 * (rx + ry),
+                    size: (*width, *height),
+                })
+            }
+            CameraModelConfig::Pinhole {
+                fx,
+                fy,
+                cx,
+                cy,
+                width,
+                height,
+                distortion,
+            } => Ok(Self::pinhole(
+                [*fx, *fy, *cx, *cy],
+                (*width, *height),
+                distortion,
+            )),
+            CameraModelConfig::Calibration { file } => read_calibration(file),
+        }
+    }
+
+    fn pinhole(k: [f64; 4], size: (u32, u32), distortion: &[f64]) -> Self {
+        let [fx, fy, cx, cy] = k;
+        let mut d = [0.0; 5];
+        for (slot, v) in d.iter_mut().zip(distortion) {
+            *slot = *v;
+        }
+        let m = PinholeModel {
+            fx,
+            fy,
+            cx,
+            cy,
+            width_px: f64::from(size.0),
+            height_px: f64::from(size.1),
+        };
+        Self {
+            model: Box::new(m),
+            distortion: d.iter().any(|x| *x != 0.0).then_some(Distortion {
+                fx,
+                fy,
+                cx,
+                cy,
+                k: d,
+            }),
+            rad_per_px: 2.0 / (fx + fy),
+            size,
+        }
+    }
+
+    /// Bearing `(az, el)` of a (distorted) image pixel.
+    pub fn bearing(&self, u: f64, v: f64) -> (f64, f64) {
+        let (u, v) = match &self.distortion {
+            Some(d) => d.undistort_pixel(u, v),
+            None => (u, v),
+        };
+        self.model.bearing_from_pixel(u, v)
+    }
+
+    /// Angle one pixel subtends near the image centre (rad).
+    pub fn rad_per_px(&self) -> f64 {
+        self.rad_per_px
+    }
+
+    /// Image size the model was made for (px).
+    pub fn size(&self) -> (u32, u32) {
+        self.size
+    }
+}
+
+/// Reads an OpenCV calibration file (`camera_matrix`, `distortion_coefficients`,
+/// `image_width`, `image_height`).
+fn read_calibration(path: &Path) -> anyhow::Result<CameraGeometry> {
+    use opencv::core::{FileStorage, FileStorageTraitConst, Mat, MatTraitConst};
+    use opencv::prelude::FileNodeTraitConst;
+    let name = path.display().to_string();
+    anyhow::ensure!(path.is_file(), "calibration file {name} does not exist");
+    let fs = FileStorage::new_def(&name, opencv::core::FileStorage_READ)
+        .with_context(|| format!("opening calibration file {name}"))?;
+    anyhow::ensure!(
+        fs.is_opened().unwrap_or(false),
+        "calibration file {name} could not be opened"
+    );
+    let mat = |key: &str| -> anyhow::Result<Vec<f64>> {
+        let node = fs
+            .get(key)
+            .with_context(|| format!("{name}: reading `{key}`"))?;
+        let m: Mat = node
+            .mat()
+            .with_context(|| format!("{name}: `{key}` is not a matrix"))?;
+        let mut out = Vec::new();
+        for r in 0..m.rows() {
+            for c in 0..m.cols() {
+                out.push(
+                    *m.at_2d::<f64>(r, c)
+                        .with_context(|| format!("{name}: `{key}` is not a matrix of doubles"))?,
+                );
+            }
+        }
+        Ok(out)
+    };
+    let int = |key: &str| -> anyhow::Result<u32> {
+        let node = fs
+            .get(key)
+            .with_context(|| format!("{name}: reading `{key}`"))?;
+        let v = node
+            .to_i32()
+            .with_context(|| format!("{name}: `{key}` is not an integer"))?;
+        u32::try_from(v)
+            .ok()
+            .filter(|v| *v > 0)
+            .with_context(|| format!("{name}: `{key}` must be positive, got {v}"))
+    };
+    let k = mat("camera_matrix")?;
+    anyhow::ensure!(
+        k.len() == 9,
+        "{name}: camera_matrix must be 3×3, has {} entries",
+        k.len()
+    );
+    let d = mat("distortion_coefficients")?;
+    anyhow::ensure!(
+        d.len() <= 5,
+        "{name}: only the 5-coefficient distortion model is supported ({} given)",
+        d.len()
+    );
+    let size = (int("image_width")?, int("image_height")?);
+    anyhow::ensure!(
+        k[0] > 0.0 && k[4] > 0.0,
+        "{name}: focal lengths must be positive"
+    );
+    Ok(CameraGeometry::pinhole([k[0], k[4], k[2], k[5]], size, &d))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn undistortion_inverts_the_forward_model() {
+        let d = Distortion {
+            fx: 800.0,
+            fy: 790.0,
+            cx: 320.0,
+            cy: 180.0,
+            k: [-0.28, 0.09, 0.001, -0.0005, -0.01],
+        };
+        for &(x, y) in &[(0.0, 0.0), (0.3, -0.2), (-0.35, 0.18), (0.1, 0.22)] {
+            let (u, v) = d.distort_normalised(x, y);
+            let (ui, vi) = d.undistort_pixel(u, v);
+            assert!((ui - (320.0 + 800.0 * x)).abs() < 1e-6, "{x},{y}: {ui}");
+            assert!((vi - (180.0 + 790.0 * y)).abs() < 1e-6, "{x},{y}: {vi}");
+        }
+    }
+
+    #[test]
+    fn calibration_files_are_read_and_checked() {
+        let dir = std::env::temp_dir().join(format!("tiltfuse-calib-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let good = dir.join("calib.yml");
+        std::fs::write(
+            &good,
+            "%YAML:1.0\n---\nimage_width: 640\nimage_height: 360\ncamera_matrix: !!opencv-matrix\n   rows: 3\n   cols: 3\n   dt: d\n   data: [ 800., 0., 320., 0., 790., 180., 0., 0., 1. ]\ndistortion_coefficients: !!opencv-matrix\n   rows: 1\n   cols: 5\n   dt: d\n   data: [ -0.28, 0.09, 0.001, -0.0005, -0.01 ]\n",
+        )
+        .unwrap();
+        let g =
+            CameraGeometry::from_config(&CameraModelConfig::Calibration { file: good }).unwrap();
+        assert_eq!(g.size(), (640, 360));
+        let (az, el) = g.bearing(320.0, 180.0);
+        assert!(az.abs() < 1e-12 && el.abs() < 1e-12);
+        // A pixel to the right of the centre looks right (positive azimuth).
+        assert!(g.bearing(500.0, 180.0).0 > 0.0);
+        let missing = CameraModelConfig::Calibration {
+            file: dir.join("none.yml"),
+        };
+        let err = CameraGeometry::from_config(&missing)
+            .err()
+            .unwrap()
+            .to_string();
+        assert!(err.contains("none.yml"), "{err}");
+        let broken = dir.join("broken.yml");
+        std::fs::write(&broken, "%YAML:1.0\n---\nimage_width: 640\n").unwrap();
+        let err = CameraGeometry::from_config(&CameraModelConfig::Calibration { file: broken })
+            .err()
+            .unwrap();
+        assert!(format!("{err:#}").contains("camera_matrix"), "{err:#}");
+        let _ = std::fs::remove_dir_all(&dir);
+    }
+}

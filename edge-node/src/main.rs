@@ -1,0 +1,146 @@
+//! `edge-node`: the camera-side process — capture, detect (YOLO-OBB or motion), extract tilt,
+//! publish observations over Zenoh; `config` prints the resolved configuration.
+
+use anyhow::{Context, Result};
+use clap::{Parser, Subcommand};
+use edge_node::config::EdgeConfig;
+use edge_node::node::{run, NodeOptions};
+use std::path::PathBuf;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::Arc;
+
+#[derive(Parser)]
+#[command(name = "edge-node", version, about = "tiltfuse camera-side node")]
+struct Cli {
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Subcommand)]
+enum Command {
+    /// Capture, detect and publish observations until the source ends or SIGINT/SIGTERM.
+    Run {
+        /// The node's TOML configuration.
+        #[arg(long)]
+        config: PathBuf,
+        /// Print observations as JSON lines on stdout instead of publishing them.
+        #[arg(long)]
+        dry_run: bool,
+        /// Write a video with the detections drawn.
+        #[arg(long)]
+        annotate: Option<PathBuf>,
+        /// Also write the observations to this CSV (the fusion center's replay input).
+        #[arg(long)]
+        observations_out: Option<PathBuf>,
+        /// Stop after this many processed frames.
+        #[arg(long)]
+        max_frames: Option<u64>,
+        #[command(flatten)]
+        zenoh: protocol::transport::ZenohArgs,
+    },
+    /// Score an observations CSV of a camera rendered by `sim-net render` against the
+    /// render's truth: detection rate, centre, roll and pitch-magnitude errors.
+    Evaluate {
+        /// `<ID>-camera.json` of the render.
+        #[arg(long)]
+        camera_json: PathBuf,
+        /// `<ID>-truth.csv` of the render.
+        #[arg(long)]
+        truth: PathBuf,
+        /// The edge node's `--observations-out` file.
+        #[arg(long)]
+        observations: PathBuf,
+        /// Drones spanning fewer pixels are not counted as visible.
+        #[arg(long, default_value_t = 16.0)]
+        min_span: f64,
+    },
+    /// Print the configuration with every default filled in.
+    Config {
+        /// The node's TOML configuration.
+        #[arg(long)]
+        config: PathBuf,
+    },
+}
+
+fn main() -> Result<()> {
+    tracing_subscriber::fmt()
+        .with_env_filter(
+            tracing_subscriber::EnvFilter::try_from_default_env()
+                .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("info,zenoh=warn")),
+        )
+        .with_writer(std::io::stderr)
+        .init();
+    match Cli::parse().command {
+        Command::Evaluate {
+            camera_json,
+            truth,
+            observations,
+            min_span,
+        } => {
+            let q = edge_node::evaluate::evaluate(&camera_json, &truth, &observations, min_span)?;
+            let name = camera_json
+                .file_name()
+                .map(|n| n.to_string_lossy().replace("-camera.json", ""))
+                .unwrap_or_default();
+            print!(
+                "{}",
+                edge_node::evaluate::format_quality(&name, &q, min_span)
+            );
+        }
+        Command::Config { config } => {
+            let cfg = EdgeConfig::load(&config)?;
+            print!(
+                "{}",
+                toml::to_string_pretty(&cfg).context("serialising the config")?
+            );
+        }
+        Command::Run {
+            config,
+            dry_run,
+            annotate,
+            observations_out,
+            max_frames,
+            mut zenoh,
+        } => {
+            let cfg = EdgeConfig::load(&config)?;
+            // The command line wins over the config file's Zenoh section.
+            if zenoh.zenoh_config.is_none() {
+                zenoh.zenoh_config = cfg.zenoh.config.clone();
+            }
+            if zenoh.connect.is_empty() {
+                zenoh.connect = cfg.zenoh.connect.clone();
+            }
+            if zenoh.listen.is_empty() {
+                zenoh.listen = cfg.zenoh.listen.clone();
+            }
+            if zenoh.listen.is_empty() && zenoh.connect.is_empty() && zenoh.zenoh_config.is_none() {
+                zenoh.connect.push("tcp/127.0.0.1:7447".to_string());
+            }
+            let stop = Arc::new(AtomicBool::new(false));
+            let flag = stop.clone();
+            ctrlc::set_handler(move || flag.store(true, Ordering::Relaxed))
+                .context("installing the signal handler")?;
+            let status = run(
+                &NodeOptions {
+                    config: cfg,
+                    zenoh,
+                    dry_run,
+                    annotate,
+                    observations_out,
+                    max_frames,
+                },
+                stop,
+            )?;
+            eprintln!(
+                "{}: processed {} frames ({} dropped, {} without pose, {} read errors), {} detections",
+                status.camera,
+                status.frames_processed,
+                status.frames_dropped,
+                status.frames_without_pose,
+                status.read_errors,
+                status.detections
+            );
+        }
+    }
+    Ok(())
+}

@@ -1,0 +1,177 @@
+//! From an oriented box in frame pixels to a `protocol::Detection`: bearing of the box centre
+//! through the (undistorted) camera model, image roll and pitch magnitude from the box's own
+//! sides, range from the known target span if configured, each with a σ scaled by the
+//! detector's confidence and the box size.
+
+use crate::camera::CameraGeometry;
+use crate::config::{MeasurementConfig, RangeConfig, TiltSettings};
+use crate::obb::Obb;
+use crate::obb_tilt::{tilt_from_obb, TiltConfig};
+use protocol::{Detection, Measured};
+
+/// Turns boxes into detections for one camera.
+pub struct Measurer {
+    /// The camera's pixel geometry.
+    pub camera: CameraGeometry,
+    tilt: Option<TiltConfig>,
+    range: RangeConfig,
+    measurement: MeasurementConfig,
+}
+
+impl Measurer {
+    /// A measurer from the config sections.
+    pub fn new(
+        camera: CameraGeometry,
+        tilt: &TiltSettings,
+        range: &RangeConfig,
+        measurement: &MeasurementConfig,
+    ) -> Self {
+        let tilt = tilt.enabled.then(|| TiltConfig {
+            k_w: tilt.k_w,
+            k_h: tilt.k_h,
+            sigma_roll: tilt.sigma_roll_deg.to_radians(),
+            sigma_pitch_abs: tilt.sigma_pitch_abs_deg.to_radians(),
+            sigma_px: tilt.sigma_px,
+            min_elongation: tilt.min_elongation,
+        });
+        Self {
+            camera,
+            tilt,
+            range: range.clone(),
+            measurement: measurement.clone(),
+        }
+    }
+
+    /// The detection of a box, or `None` when the box is degenerate or its bearing is not
+    /// valid (outside ±90°).
+    pub fn detection(&self, b: &Obb) -> Option<Detection> {
+        let (cx, cy, w, h) = (
+            f64::from(b.cx),
+            f64::from(b.cy),
+            f64::from(b.w),
+            f64::from(b.h),
+        );
+        if !(cx.is_finite() && cy.is_finite() && w > 0.0 && h > 0.0) {
+            return None;
+        }
+        let confidence = f64::from(b.score).clamp(0.0, 1.0);
+        let conf_scale = 1.0 / confidence.max(0.1).sqrt();
+        let size = w.max(h);
+        let size_scale = (self.measurement.reference_size_px / size).max(1.0);
+        let (az, el) = self.camera.bearing(cx, cy);
+        let limit = std::f64::consts::FRAC_PI_2;
+        if !(az.is_finite() && el.is_finite() && az.abs() < limit && el.abs() < limit) {
+            return None;
+        }
+        let sigma_bearing =
+            self.measurement.sigma_px * size_scale * conf_scale * self.camera.rad_per_px();
+        let (roll, pitch_abs) = match &self.tilt {
+            Some(cfg) => {
+                let t = tilt_from_obb(w, h, f64::from(b.angle), confidence, cfg);
+                (
+                    t.roll.map(|m| Measured::new(m.value, m.sigma)),
+                    t.pitch_abs.map(|m| Measured::new(m.value, m.sigma)),
+                )
+            }
+            None => (None, None),
+        };
+        let range = match self.range {
+            RangeConfig::None => None,
+            RangeConfig::Span {
+                span_m,
+                sigma_fraction,
+            } => {
+                let r = span_m / (w * self.camera.rad_per_px());
+                (r.is_finite() && r > 0.0)
+                    .then(|| Measured::new(r, r * sigma_fraction * conf_scale))
+            }
+        };
+        Some(Detection {
+            az: Measured::new(az, sigma_bearing),
+            el: Measured::new(el, sigma_bearing),
+            range,
+            roll,
+            pitch: None,
+            pitch_abs,
+            confidence,
+        })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::config::CameraModelConfig;
+
+    fn measurer(range: RangeConfig) -> Measurer {
+        let cam = CameraGeometry::from_config(&CameraModelConfig::Fov {
+            fov_x_deg: 40.0,
+            fov_y_deg: 22.5,
+            width: 640,
+            height: 360,
+        })
+        .unwrap();
+        Measurer::new(
+            cam,
+            &TiltSettings::default(),
+            &range,
+            &MeasurementConfig::default(),
+        )
+    }
+
+    fn obb(cx: f32, cy: f32, w: f32, h: f32, deg: f32, score: f32) -> Obb {
+        Obb {
+            cx,
+            cy,
+            w,
+            h,
+            angle: deg.to_radians(),
+            score,
+            class: 0,
+        }
+    }
+
+    #[test]
+    fn a_box_gives_bearing_roll_pitch_magnitude_and_span_range() {
+        let m = measurer(RangeConfig::Span {
+            span_m: 1.0,
+            sigma_fraction: 0.1,
+        });
+        // 30 px long, H/W = (1 + sin 30°)/3 = 0.5: pitch magnitude 30°, rolled 12°.
+        let d = m
+            .detection(&obb(480.0, 90.0, 30.0, 15.0, 12.0, 0.9))
+            .unwrap();
+        let rad_px = 40f64.to_radians() / 640.0;
+        assert!((d.az.value - 160.0 * rad_px).abs() < 1e-9);
+        assert!((d.el.value + 90.0 * 22.5f64.to_radians() / 360.0).abs() < 1e-9);
+        assert!((d.roll.unwrap().value.to_degrees() - 12.0).abs() < 1e-3);
+        assert!((d.pitch_abs.unwrap().value.to_degrees() - 30.0).abs() < 1e-3);
+        assert!(d.pitch.is_none(), "the sign is unknown");
+        let r = d.range.unwrap();
+        let rad_px_mean = 0.5 * (rad_px + 22.5f64.to_radians() / 360.0);
+        assert!((r.value - 1.0 / (30.0 * rad_px_mean)).abs() < 1e-6);
+        d.validate().unwrap();
+    }
+
+    #[test]
+    fn sigmas_grow_for_small_and_unsure_boxes() {
+        let m = measurer(RangeConfig::None);
+        let big = m
+            .detection(&obb(320.0, 180.0, 40.0, 14.0, 0.0, 0.9))
+            .unwrap();
+        let small = m.detection(&obb(320.0, 180.0, 8.0, 3.0, 0.0, 0.9)).unwrap();
+        let unsure = m
+            .detection(&obb(320.0, 180.0, 40.0, 14.0, 0.0, 0.2))
+            .unwrap();
+        assert!(small.az.sigma > big.az.sigma * 1.9);
+        assert!(unsure.az.sigma > big.az.sigma * 1.9);
+        assert!(small.roll.unwrap().sigma > big.roll.unwrap().sigma);
+        assert!(big.range.is_none());
+        assert!(m
+            .detection(&obb(320.0, 180.0, 0.0, 3.0, 0.0, 0.9))
+            .is_none());
+        assert!(m
+            .detection(&obb(f32::NAN, 180.0, 10.0, 3.0, 0.0, 0.9))
+            .is_none());
+    }
+}

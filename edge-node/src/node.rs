@@ -1,0 +1,529 @@
+//! The edge node's run loop: grab → capture time → pose → detect → measure → publish, with a
+//! status once a second. Recorded sources (files, image sequences) are processed frame by
+//! frame; a live source is grabbed on its own thread and the newest frame wins, so frames are
+//! dropped (counted) rather than queued when detection is slower than the camera.
+
+use crate::camera::CameraGeometry;
+use crate::config::{DetectorConfig, EdgeConfig, ExtrinsicsConfig, SourceConfig};
+use crate::measure::Measurer;
+use crate::motion::MotionDetector;
+use crate::obb::{corners, Obb};
+use crate::pose::PoseSource;
+use crate::yolo::{StageTimes, YoloDetector};
+use anyhow::Context as _;
+use opencv::core::{Mat, Point, Scalar, Size};
+use opencv::imgproc;
+use opencv::prelude::*;
+use opencv::videoio::{self, VideoCapture, VideoWriter};
+use protocol::files::{CsvWriter, ObservationRecord};
+use protocol::keys::{edge_node_name, obs_key, pose_key, status_key};
+use protocol::observation::MAX_DETECTIONS;
+use protocol::pose::PoseSample;
+use protocol::status::EdgeStatus;
+use protocol::transport::ZenohArgs;
+use protocol::wire::{decode, encode};
+use protocol::{CameraId, CaptureTime, Observation, Seq};
+use std::path::PathBuf;
+use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
+use std::sync::{Arc, Mutex};
+use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};
+use zenoh::qos::{CongestionControl, Priority};
+use zenoh::Wait;
+
+/// How to run the node.
+#[derive(Debug, Clone)]
+pub struct NodeOptions {
+    /// The resolved configuration.
+    pub config: EdgeConfig,
+    /// Zenoh settings (config file merged with the command line).
+    pub zenoh: ZenohArgs,
+    /// Print observations as JSON lines instead of publishing them.
+    pub dry_run: bool,
+    /// Write an annotated video here.
+    pub annotate: Option<PathBuf>,
+    /// Also write the observations to this CSV.
+    pub observations_out: Option<PathBuf>,
+    /// Stop after this many frames.
+    pub max_frames: Option<u64>,
+}
+
+/// Wall-clock now (ns since the Unix epoch).
+fn now_ns() -> i64 {
+    SystemTime::now()
+        .duration_since(UNIX_EPOCH)
+        .map_or(0, |d| d.as_nanos() as i64)
+}
+
+enum Detector {
+    Yolo(Box<YoloDetector>),
+    Motion(Box<MotionDetector>),
+}
+
+impl Detector {
+    fn from_config(cfg: &DetectorConfig) -> anyhow::Result<Self> {
+        Ok(match cfg {
+            DetectorConfig::Yolo {
+                model,
+                onnxruntime,
+                score_threshold,
+                iou_threshold,
+                max_detections,
+                threads,
+            } => Detector::Yolo(Box::new(YoloDetector::new(
+                model,
+                onnxruntime.as_deref(),
+                *threads,
+                *score_threshold,
+                *iou_threshold,
+                (*max_detections).min(MAX_DETECTIONS),
+            )?)),
+            DetectorConfig::Motion(m) => Detector::Motion(Box::new(MotionDetector::new(m)?)),
+        })
+    }
+
+    fn detect(&mut self, frame: &Mat) -> anyhow::Result<Vec<Obb>> {
+        match self {
+            Detector::Yolo(y) => y.detect(frame),
+            Detector::Motion(m) => Ok(m.detect(frame)?.into_iter().map(|b| b.obb).collect()),
+        }
+    }
+
+    fn times(&self) -> Option<StageTimes> {
+        match self {
+            Detector::Yolo(y) => Some(y.times),
+            Detector::Motion(_) => None,
+        }
+    }
+}
+
+/// Opens the configured source.
+pub fn open_source(src: &SourceConfig) -> anyhow::Result<VideoCapture> {
+    let (cap, what) = match src {
+        SourceConfig::File { path, .. } => {
+            anyhow::ensure!(
+                path.is_file(),
+                "video file {} does not exist",
+                path.display()
+            );
+            let name = path.display().to_string();
+            (
+                VideoCapture::from_file(&name, videoio::CAP_ANY)
+                    .with_context(|| format!("opening video {name}"))?,
+                name,
+            )
+        }
+        SourceConfig::Images { pattern, .. } => (
+            VideoCapture::from_file(pattern, videoio::CAP_IMAGES)
+                .with_context(|| format!("opening image sequence {pattern}"))?,
+            pattern.clone(),
+        ),
+        SourceConfig::Url { url } => (
+            VideoCapture::from_file(url, videoio::CAP_ANY)
+                .with_context(|| format!("opening stream {url}"))?,
+            url.clone(),
+        ),
+        SourceConfig::Device {
+            index,
+            width,
+            height,
+            fps,
+        } => {
+            let mut cap = VideoCapture::new(*index, videoio::CAP_V4L2)
+                .with_context(|| format!("opening /dev/video{index}"))?;
+            if let Some(w) = width {
+                cap.set(videoio::CAP_PROP_FRAME_WIDTH, f64::from(*w))?;
+            }
+            if let Some(h) = height {
+                cap.set(videoio::CAP_PROP_FRAME_HEIGHT, f64::from(*h))?;
+            }
+            if let Some(f) = fps {
+                cap.set(videoio::CAP_PROP_FPS, *f)?;
+            }
+            (cap, format!("/dev/video{index}"))
+        }
+    };
+    anyhow::ensure!(
+        cap.is_opened().unwrap_or(false),
+        "could not open {what} (unreadable or unsupported)"
+    );
+    Ok(cap)
+}
+
+/// Capture times of a recorded source: frame k at `start + k/fps`.
+struct RecordedClock {
+    start_ns: i64,
+    fps: f64,
+}
+
+impl RecordedClock {
+    fn new(src: &SourceConfig, cap: &VideoCapture) -> Option<Self> {
+        let (start, fps) = match src {
+            SourceConfig::File { start_ns, fps, .. } => (*start_ns, *fps),
+            SourceConfig::Images { start_ns, fps, .. } => (*start_ns, Some(*fps)),
+            _ => return None,
+        };
+        let fps = fps
+            .or_else(|| cap.get(videoio::CAP_PROP_FPS).ok())
+            .filter(|f| f.is_finite() && *f > 0.0)
+            .unwrap_or(30.0);
+        Some(Self {
+            start_ns: start.unwrap_or_else(now_ns),
+            fps,
+        })
+    }
+    fn at(&self, k: u64) -> i64 {
+        self.start_ns + (k as f64 * 1e9 / self.fps).round() as i64
+    }
+}
+
+/// The newest grabbed frame of a live source.
+#[derive(Default)]
+struct Mailbox {
+    frame: Option<(Mat, i64)>,
+    grabbed: u64,
+    dropped: u64,
+    read_errors: u64,
+    alive: bool,
+    last_error: Option<String>,
+}
+
+fn spawn_grabber(
+    mut cap: VideoCapture,
+    src: SourceConfig,
+    mailbox: Arc<Mutex<Mailbox>>,
+    stop: Arc<AtomicBool>,
+) -> std::thread::JoinHandle<()> {
+    std::thread::spawn(move || {
+        let mut frame = Mat::default();
+        while !stop.load(Ordering::Relaxed) {
+            let ok = cap.read(&mut frame).unwrap_or(false) && !frame.empty();
+            let t = now_ns();
+            let Ok(mut m) = mailbox.lock() else { return };
+            if ok {
+                m.grabbed += 1;
+                m.alive = true;
+                if m.frame.replace((frame.clone(), t)).is_some() {
+                    m.dropped += 1;
+                }
+                continue;
+            }
+            m.read_errors += 1;
+            m.alive = false;
+            m.last_error = Some("the source stopped delivering frames; reopening".into());
+            drop(m);
+            std::thread::sleep(Duration::from_secs(1));
+            if let Ok(c) = open_source(&src) {
+                cap = c;
+            }
+        }
+    })
+}
+
+fn observation(
+    cfg: &EdgeConfig,
+    seq: u64,
+    t_ns: i64,
+    pose: &protocol::geometry::CameraPose,
+    detections: Vec<protocol::Detection>,
+) -> Observation {
+    let q = pose.world_from_cam;
+    Observation {
+        camera: CameraId::new(&cfg.camera),
+        seq: Seq(seq),
+        t_capture: CaptureTime(t_ns),
+        cam_position: [pose.position.x, pose.position.y, pose.position.z],
+        world_from_cam: [q.w, q.i, q.j, q.k],
+        detections,
+    }
+}
+
+fn draw(frame: &mut Mat, boxes: &[Obb]) -> anyhow::Result<()> {
+    for b in boxes {
+        let c = corners(b);
+        for k in 0..4 {
+            let (a, z) = (c[k], c[(k + 1) % 4]);
+            imgproc::line(
+                frame,
+                Point::new(a.0.round() as i32, a.1.round() as i32),
+                Point::new(z.0.round() as i32, z.1.round() as i32),
+                Scalar::new(0.0, 0.0, 255.0, 0.0),
+                1,
+                imgproc::LINE_AA,
+                0,
+            )?;
+        }
+        imgproc::put_text(
+            frame,
+            &format!("{:.2}", b.score),
+            Point::new(b.cx as i32 + 6, b.cy as i32 - 6),
+            imgproc::FONT_HERSHEY_SIMPLEX,
+            0.35,
+            Scalar::new(0.0, 0.0, 255.0, 0.0),
+            1,
+            imgproc::LINE_AA,
+            false,
+        )?;
+    }
+    Ok(())
+}
+
+/// Runs until the source ends (recorded), `max_frames`, or `stop`; returns the last status.
+pub fn run(opts: &NodeOptions, stop: Arc<AtomicBool>) -> anyhow::Result<EdgeStatus> {
+    let cfg = &opts.config;
+    let geometry = CameraGeometry::from_config(&cfg.model)?;
+    let measurer = Measurer::new(geometry, &cfg.tilt, &cfg.range, &cfg.measurement);
+    let poses = Arc::new(Mutex::new(PoseSource::from_config(&cfg.extrinsics)?));
+    let mut detector = Detector::from_config(&cfg.detector)?;
+    let cap = open_source(&cfg.source)?;
+    let mobile = matches!(cfg.extrinsics, ExtrinsicsConfig::Mobile { .. });
+    let session = if !opts.dry_run || mobile {
+        Some(opts.zenoh.open()?)
+    } else {
+        None
+    };
+    let poses_rejected = Arc::new(AtomicU64::new(0));
+    let _pose_sub = match (&session, mobile) {
+        (Some(s), true) => {
+            let (p, rejected) = (poses.clone(), poses_rejected.clone());
+            Some(
+                s.declare_subscriber(pose_key(&cfg.site, &cfg.camera))
+                    .callback(move |sample| {
+                        let bytes = sample.payload().to_bytes();
+                        let accepted = decode::<PoseSample>(&bytes)
+                            .ok()
+                            .filter(|s| s.validate().is_ok())
+                            .is_some_and(|s| match p.lock() {
+                                Ok(mut g) => match &mut *g {
+                                    PoseSource::Mobile(m) => m.push(&s),
+                                    _ => false,
+                                },
+                                Err(_) => false,
+                            });
+                        if !accepted {
+                            rejected.fetch_add(1, Ordering::Relaxed);
+                        }
+                    })
+                    .wait()
+                    .map_err(|e| anyhow::anyhow!("subscribing to poses: {e}"))?,
+            )
+        }
+        _ => None,
+    };
+    let publishers = match &session {
+        Some(s) if !opts.dry_run => Some((
+            s.declare_publisher(obs_key(&cfg.site, &cfg.camera))
+                .congestion_control(CongestionControl::Drop)
+                .priority(Priority::RealTime)
+                .express(true)
+                .wait()
+                .map_err(|e| anyhow::anyhow!("declaring the observation publisher: {e}"))?,
+            s.declare_publisher(status_key(&cfg.site, &edge_node_name(&cfg.camera)))
+                .congestion_control(CongestionControl::Drop)
+                .priority(Priority::DataLow)
+                .wait()
+                .map_err(|e| anyhow::anyhow!("declaring the status publisher: {e}"))?,
+        )),
+        _ => None,
+    };
+    let mut csv = opts
+        .observations_out
+        .as_deref()
+        .map(CsvWriter::observations)
+        .transpose()?;
+    let recorded = RecordedClock::new(&cfg.source, &cap);
+    let mailbox = Arc::new(Mutex::new(Mailbox::default()));
+    let mut cap = Some(cap);
+    let grabber = if recorded.is_none() {
+        cap.take()
+            .map(|c| spawn_grabber(c, cfg.source.clone(), mailbox.clone(), stop.clone()))
+    } else {
+        None
+    };
+    let mut writer: Option<VideoWriter> = None;
+    let mut status = EdgeStatus {
+        camera: cfg.camera.clone(),
+        source_alive: true,
+        ..Default::default()
+    };
+    let (mut last_status, mut period_frames, mut period_detect) = (Instant::now(), 0u64, 0.0);
+    let mut frame = Mat::default();
+    let mut seq = 0u64;
+    let mut index = 0u64;
+    while !stop.load(Ordering::Relaxed)
+        && opts.max_frames.is_none_or(|m| status.frames_processed < m)
+    {
+        // Grab.
+        let t_ns = if let (Some(clock), Some(c)) = (&recorded, cap.as_mut()) {
+            match c.read(&mut frame) {
+                Ok(true) if !frame.empty() => {
+                    status.frames_grabbed += 1;
+                    index += 1;
+                    clock.at(index - 1)
+                }
+                Ok(_) => break, // end of the recording (or a truncated file's last frame)
+                Err(e) => {
+                    status.read_errors += 1;
+                    status.last_error = Some(format!("reading a frame: {e}"));
+                    tracing::warn!("reading a frame: {e}");
+                    break;
+                }
+            }
+        } else {
+            let next = mailbox.lock().ok().and_then(|mut m| {
+                status.frames_grabbed = m.grabbed;
+                status.frames_dropped = m.dropped;
+                status.read_errors = m.read_errors;
+                status.source_alive = m.alive;
+                if m.last_error.is_some() {
+                    status.last_error = m.last_error.clone();
+                }
+                m.frame.take()
+            });
+            match next {
+                Some((f, t)) => {
+                    frame = f;
+                    t
+                }
+                None => {
+                    std::thread::sleep(Duration::from_millis(2));
+                    publish_status(
+                        &mut status,
+                        &mut last_status,
+                        &mut period_frames,
+                        &mut period_detect,
+                        &poses_rejected,
+                        publishers.as_ref().map(|p| &p.1),
+                    );
+                    continue;
+                }
+            }
+        };
+        // Pose at the capture time.
+        let pose = poses.lock().ok().and_then(|p| p.pose_at(t_ns));
+        let Some(pose) = pose else {
+            status.frames_without_pose += 1;
+            continue;
+        };
+        // Detect and measure.
+        let t0 = Instant::now();
+        let boxes = match detector.detect(&frame) {
+            Ok(b) => b,
+            Err(e) => {
+                status.last_error = Some(format!("detector: {e:#}"));
+                tracing::warn!("detector: {e:#}");
+                Vec::new()
+            }
+        };
+        period_detect += t0.elapsed().as_secs_f64() * 1e3;
+        let detections: Vec<_> = boxes
+            .iter()
+            .filter_map(|b| measurer.detection(b))
+            .take(MAX_DETECTIONS)
+            .collect();
+        let obs = observation(cfg, seq, t_ns, &pose, detections);
+        seq += 1;
+        if let Err(e) = obs.validate() {
+            status.last_error = Some(format!("invalid observation not published: {e}"));
+            continue;
+        }
+        status.detections += obs.detections.len() as u64;
+        status.frames_processed += 1;
+        period_frames += 1;
+        if opts.dry_run {
+            println!("{}", serde_json::to_string(&obs)?);
+        } else if let Some((obs_pub, _)) = publishers.as_ref() {
+            obs_pub
+                .put(encode(&obs))
+                .wait()
+                .map_err(|e| anyhow::anyhow!("publishing an observation: {e}"))?;
+        }
+        if let Some(w) = csv.as_mut() {
+            w.write_observation(&ObservationRecord {
+                t_arrival_ns: t_ns,
+                observation: obs,
+            })?;
+        }
+        if let Some(path) = &opts.annotate {
+            if writer.is_none() {
+                let size = Size::new(frame.cols(), frame.rows());
+                let fourcc = VideoWriter::fourcc('m', 'p', '4', 'v')?;
+                let fps = recorded.as_ref().map_or(30.0, |c| c.fps);
+                let w =
+                    VideoWriter::new(path.display().to_string().as_str(), fourcc, fps, size, true)
+                        .with_context(|| format!("creating {}", path.display()))?;
+                anyhow::ensure!(
+                    w.is_opened().unwrap_or(false),
+                    "could not create the annotated video {}",
+                    path.display()
+                );
+                writer = Some(w);
+            }
+            if let Some(w) = writer.as_mut() {
+                draw(&mut frame, &boxes)?;
+                w.write(&frame)?;
+            }
+        }
+        if let Some(t) = detector.times() {
+            tracing::trace!(?t, "stage times");
+        }
+        publish_status(
+            &mut status,
+            &mut last_status,
+            &mut period_frames,
+            &mut period_detect,
+            &poses_rejected,
+            publishers.as_ref().map(|p| &p.1),
+        );
+    }
+    stop.store(true, Ordering::Relaxed);
+    if let Some(g) = grabber {
+        let _ = g.join();
+    }
+    if let Some(mut w) = writer {
+        w.release()?;
+    }
+    if let Some(w) = csv {
+        w.finish()?;
+    }
+    status.poses_rejected = poses_rejected.load(Ordering::Relaxed);
+    status.t_ns = now_ns();
+    Ok(status)
+}
+
+fn publish_status(
+    status: &mut EdgeStatus,
+    last: &mut Instant,
+    frames: &mut u64,
+    detect_ms: &mut f64,
+    poses_rejected: &AtomicU64,
+    publisher: Option<&zenoh::pubsub::Publisher<'_>>,
+) {
+    let elapsed = last.elapsed().as_secs_f64();
+    if elapsed < 1.0 {
+        return;
+    }
+    status.fps = *frames as f64 / elapsed;
+    status.detect_ms = if *frames > 0 {
+        *detect_ms / *frames as f64
+    } else {
+        0.0
+    };
+    status.poses_rejected = poses_rejected.load(Ordering::Relaxed);
+    status.t_ns = now_ns();
+    *last = Instant::now();
+    *frames = 0;
+    *detect_ms = 0.0;
+    tracing::info!(
+        fps = format!("{:.1}", status.fps),
+        detect_ms = format!("{:.1}", status.detect_ms),
+        processed = status.frames_processed,
+        dropped = status.frames_dropped,
+        detections = status.detections,
+        "status"
+    );
+    if let Some(p) = publisher {
+        if let Err(e) = p.put(encode(&*status)).wait() {
+            tracing::warn!("publishing the status: {e}");
+        }
+    }
+}

@@ -1,0 +1,287 @@
+//! Per-frame geometry of one rendered camera: capture times, nominal and true poses, where the
+//! target projects, how large it is and how it is tilted. Everything here follows
+//! `simulate()` exactly (same trajectory stream, same frame times, same poses); only the image
+//! size is the render's.
+
+use crate::scenario::{CameraConfig, Pointing, Scenario};
+use crate::simulate::derive_seed;
+use crate::trajectory;
+use crate::truth::TruthSeries;
+use nalgebra::{UnitQuaternion, Vector3};
+use protocol::angle::wrap_half_pi;
+use protocol::files::TruthSample;
+use protocol::geometry::{
+    bearing_range, world_from_cam_from_ypr, CameraModel, CameraPose, FovModel,
+};
+use protocol::tilt::{image_tilt, thrust_direction};
+use protocol::CaptureTime;
+use rand::SeedableRng;
+use rand_chacha::ChaCha8Rng;
+
+/// A capture-time window, relative to the scenario start, in which the target is hidden.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Occlusion {
+    /// Start of the window (s after the scenario start, inclusive).
+    pub start_s: f64,
+    /// End of the window (s after the scenario start, exclusive).
+    pub end_s: f64,
+}
+
+impl Occlusion {
+    /// Whether a capture time `t_rel` (s after the scenario start) lies in the window.
+    pub fn contains(&self, t_rel: f64) -> bool {
+        (self.start_s..self.end_s).contains(&t_rel)
+    }
+}
+
+impl std::str::FromStr for Occlusion {
+    type Err = String;
+
+    /// Parses `START_S:END_S`, e.g. `12.0:14.0`.
+    fn from_str(s: &str) -> Result<Self, Self::Err> {
+        let (a, b) = s
+            .split_once(':')
+            .ok_or_else(|| format!("`{s}`: expected START_S:END_S, e.g. 12.0:14.0"))?;
+        let parse = |x: &str| {
+            x.trim()
+                .parse::<f64>()
+                .map_err(|e| format!("`{s}`: `{x}` is not a number ({e})"))
+        };
+        let (start_s, end_s) = (parse(a)?, parse(b)?);
+        if !(start_s.is_finite() && end_s.is_finite() && start_s < end_s) {
+            return Err(format!("`{s}`: need finite START_S < END_S"));
+        }
+        Ok(Self { start_s, end_s })
+    }
+}
+
+/// The geometric truth of one frame.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct FrameTruth {
+    /// Frame index (the camera's sequence number in `simulate()`).
+    pub frame: u64,
+    /// Capture time (ns since the epoch).
+    pub t_ns: i64,
+    /// Capture time relative to the scenario start (s).
+    pub t_rel: f64,
+    /// Nominal camera pose (what observations carry; no attitude error).
+    pub nominal: CameraPose,
+    /// True camera pose (nominal with the scenario's attitude error), used for projecting.
+    pub true_pose: CameraPose,
+    /// Target in the true camera frame (m).
+    pub p_cam: Vector3<f64>,
+    /// Azimuth of the target in the true camera frame (rad).
+    pub az: f64,
+    /// Elevation of the target in the true camera frame (rad).
+    pub el: f64,
+    /// Range to the target (m).
+    pub range: f64,
+    /// Projected centre `(u, v)` (px); `None` when the bearing cannot be imaged.
+    pub pixel: Option<(f64, f64)>,
+    /// Apparent span of the target (px).
+    pub span_px: f64,
+    /// Image roll of the thrust (rad, `[-π, π)`; the drawn box angle is this modulo π).
+    pub roll: f64,
+    /// Image pitch of the thrust (rad, signed).
+    pub pitch: f64,
+    /// In front of the camera (more than 1 m along the optical axis, as `simulate()` requires).
+    pub in_front: bool,
+    /// Inside an `--occlude` window.
+    pub occluded: bool,
+    /// In front, centre inside the image and not occluded.
+    pub visible: bool,
+}
+
+impl FrameTruth {
+    /// The box angle: the image roll modulo π, in `[-π/2, π/2)`.
+    pub fn box_angle(&self) -> f64 {
+        wrap_half_pi(self.roll)
+    }
+
+    /// Whether the drone is drawn in this frame (it may be drawn partly outside the image).
+    pub fn drawn(&self) -> bool {
+        self.in_front && !self.occluded && self.pixel.is_some() && self.span_px.is_finite()
+    }
+}
+
+/// Everything needed to render one camera.
+#[derive(Debug, Clone)]
+pub struct CameraPlan {
+    /// Index of the camera in the scenario.
+    pub index: usize,
+    /// The render's camera model (the scenario camera's FOV over the render size).
+    pub model: FovModel,
+    /// Frame rate (Hz).
+    pub fps: f64,
+    /// Per-frame truth, in capture order.
+    pub frames: Vec<FrameTruth>,
+    /// The scenario's target truth at its truth rate (as `sim-net run` writes `truth.csv`).
+    pub truth: TruthSeries,
+}
+
+/// Position of a camera at `t` seconds after the start (looping its path at constant speed).
+///
+/// Copy of the private `simulate::camera_position`; `tests::poses_match_simulate` checks that
+/// the two agree frame by frame.
+fn camera_position(cam: &CameraConfig, t: f64) -> Vector3<f64> {
+    let start = Vector3::from(cam.position);
+    if cam.path.is_empty() {
+        return start;
+    }
+    let mut pts: Vec<Vector3<f64>> = vec![start];
+    pts.extend(cam.path.iter().map(|p| Vector3::from(*p)));
+    pts.push(start);
+    let lengths: Vec<f64> = pts.windows(2).map(|w| (w[1] - w[0]).norm()).collect();
+    let total: f64 = lengths.iter().sum();
+    if total <= 0.0 {
+        return start;
+    }
+    let mut s = (cam.path_speed_mps * t).rem_euclid(total);
+    for (i, len) in lengths.iter().enumerate() {
+        if s <= *len && *len > 0.0 {
+            return pts[i] + (pts[i + 1] - pts[i]) * (s / len);
+        }
+        s -= len;
+    }
+    start
+}
+
+/// Copy of the private `simulate::look_at`.
+fn look_at(from: &Vector3<f64>, to: &Vector3<f64>, roll: f64) -> UnitQuaternion<f64> {
+    let d = to - from;
+    world_from_cam_from_ypr(d.y.atan2(d.x), (-d.z).atan2(d.x.hypot(d.y)), roll)
+}
+
+/// Nominal pose of a camera frame by frame, with the gimbal's lag state.
+///
+/// Copy of the private `CameraSim::nominal_pose` in `simulate.rs`.
+struct NominalPoses<'a> {
+    cam: &'a CameraConfig,
+    aim: Option<Vector3<f64>>,
+}
+
+impl NominalPoses<'_> {
+    fn next(&mut self, t_rel: f64, dt: f64, target: &Vector3<f64>) -> CameraPose {
+        let position = camera_position(self.cam, t_rel);
+        let roll = self.cam.roll_deg.to_radians();
+        let q = match self.cam.pointing {
+            Pointing::Fixed => world_from_cam_from_ypr(
+                self.cam.yaw_deg.to_radians(),
+                self.cam.pitch_deg.to_radians(),
+                roll,
+            ),
+            Pointing::Track => {
+                let decay = (-dt / self.cam.gimbal_lag_s).exp();
+                let aim = match self.aim {
+                    Some(a) => target + (a - target) * decay,
+                    None => *target,
+                };
+                self.aim = Some(aim);
+                look_at(&position, &aim, roll)
+            }
+        };
+        CameraPose::new(position, q)
+    }
+}
+
+/// Decimates a fine truth series to `rate_hz`.
+///
+/// Copy of the private `simulate::decimate`; `tests::truth_matches_simulate` checks that the
+/// result equals `simulate(sc).truth`.
+fn decimate(fine: &TruthSeries, t0_ns: i64, duration_s: f64, rate_hz: f64) -> TruthSeries {
+    let n = (duration_s * rate_hz).floor() as i64;
+    let samples: Vec<TruthSample> = (0..=n)
+        .filter_map(|k| {
+            let t_ns = t0_ns + (k as f64 * 1e9 / rate_hz).round() as i64;
+            fine.at(t_ns).map(|kin| TruthSample {
+                t_ns,
+                p: kin.p.into(),
+                v: kin.v.into(),
+                a: kin.a.into(),
+            })
+        })
+        .collect();
+    TruthSeries::new(samples)
+}
+
+/// Pixels per radian of a linear FOV model: the mean of its two axes (equal for square
+/// pixels, which `render` warns about otherwise).
+pub fn px_per_rad(model: &FovModel) -> f64 {
+    let (rx, ry) = model.rad_per_px();
+    2.0 / (rx + ry)
+}
+
+/// Computes the per-frame truth of camera `index` of `sc` imaged at `width`×`height` pixels.
+pub fn plan_camera(
+    sc: &Scenario,
+    index: usize,
+    width: u32,
+    height: u32,
+    span_m: f64,
+    occlusions: &[Occlusion],
+) -> CameraPlan {
+    let cam = &sc.cameras[index];
+    let model = FovModel {
+        width_px: f64::from(width),
+        height_px: f64::from(height),
+        fov_x_rad: cam.fov_x_deg.to_radians(),
+        fov_y_rad: cam.fov_y_deg.to_radians(),
+    };
+    let scale = px_per_rad(&model);
+    // The trajectory stream and its use are those of `simulate()`.
+    let mut rng = ChaCha8Rng::seed_from_u64(derive_seed(sc.seed, 1));
+    let fine = trajectory::generate(&sc.trajectory, sc.start_time_ns, sc.duration_s, &mut rng);
+    let att_err = Vector3::from(cam.attitude_error_deg.map(f64::to_radians));
+    let mut poses = NominalPoses { cam, aim: None };
+    let dt = 1.0 / cam.frame_rate_hz;
+    let mut frames = Vec::new();
+    let mut k = 0u64;
+    loop {
+        let t_rel = cam.phase_s + k as f64 * dt;
+        if t_rel > sc.duration_s {
+            break;
+        }
+        let t_ns = CaptureTime(sc.start_time_ns).plus_seconds(t_rel).ns();
+        let Some(kin) = fine.at(t_ns) else { break };
+        let nominal = poses.next(t_rel, dt, &kin.p);
+        let true_pose = nominal.with_attitude_error(&att_err);
+        let p_cam = true_pose.cam_from_world(&kin.p);
+        let b = bearing_range(&p_cam);
+        let pixel = model.pixel_from_bearing(b.az, b.el);
+        let n_cam = true_pose.dir_cam_from_world(&thrust_direction(
+            &kin.a,
+            &kin.v,
+            sc.tilt_truth.drag_per_s,
+        ));
+        let tilt = image_tilt(&n_cam, &p_cam);
+        let in_front = p_cam.x > 1.0;
+        let occluded = occlusions.iter().any(|o| o.contains(t_rel));
+        let visible = in_front && !occluded && pixel.is_some_and(|(u, v)| model.in_image(u, v));
+        frames.push(FrameTruth {
+            frame: k,
+            t_ns,
+            t_rel,
+            nominal,
+            true_pose,
+            p_cam,
+            az: b.az,
+            el: b.el,
+            range: b.range,
+            pixel,
+            span_px: span_m * scale / b.range,
+            roll: tilt.roll,
+            pitch: tilt.pitch,
+            in_front,
+            occluded,
+            visible,
+        });
+        k += 1;
+    }
+    CameraPlan {
+        index,
+        model,
+        fps: cam.frame_rate_hz,
+        frames,
+        truth: decimate(&fine, sc.start_time_ns, sc.duration_s, sc.truth_rate_hz),
+    }
+}
