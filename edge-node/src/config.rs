@@ -252,8 +252,11 @@ pub enum DetectorConfig {
     Motion(MotionConfig),
 }
 
+/// 0.6: on the rendered test scenes the committed model keeps ≥ 96 % of the drones and drops
+/// nearly every bird; at 0.5 the false alarms next to the target were enough to capture the
+/// baseline filter's track.
 fn default_score() -> f32 {
-    0.35
+    0.6
 }
 fn default_iou() -> f32 {
     0.5
@@ -581,5 +584,13 @@ kind = "motion"
         let bad_id: EdgeConfig =
             toml::from_str(&FILE_CONFIG.replace("\"cam1\"\n", "\"cam/1\"\n")).unwrap();
         assert!(bad_id.validate().is_err());
+    }
+
+    #[test]
+    fn the_deployed_example_config_is_valid() {
+        let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("../deploy/edge/cam1.toml");
+        let cfg = EdgeConfig::load(&path).unwrap();
+        assert!(matches!(cfg.source, SourceConfig::Device { index: 0, .. }));
+        assert!(matches!(cfg.detector, DetectorConfig::Yolo { .. }));
     }
 }

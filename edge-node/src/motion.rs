@@ -88,7 +88,16 @@ impl MotionDetector {
             border,
         )
         .context("dilation")?;
-        blobs_of_mask(&self.mask, &self.cfg)
+        // Each 3×3 dilation grows a blob by one pixel on every side (the opening before it is
+        // size-neutral): take that growth off the box, or its aspect ratio — the pitch
+        // magnitude — reads too square.
+        let grow = 2.0 * self.cfg.dilate_iterations.max(0) as f32;
+        let mut blobs = blobs_of_mask(&self.mask, &self.cfg)?;
+        for b in &mut blobs {
+            b.obb.w = (b.obb.w - grow).max(1.0);
+            b.obb.h = (b.obb.h - grow).max(1.0);
+        }
+        Ok(blobs)
     }
 }
 

@@ -9,7 +9,7 @@ use opencv::core::{Mat, Size};
 use opencv::imgproc;
 use opencv::prelude::*;
 use ort::session::Session;
-use ort::value::Tensor;
+use ort::value::TensorRef;
 use std::path::{Path, PathBuf};
 use std::sync::OnceLock;
 use std::time::Instant;
@@ -173,7 +173,7 @@ impl YoloDetector {
         lb.fill_chw(bytes, stride, &mut self.input)?;
         let t1 = Instant::now();
         let shape = [1usize, 3, self.input_h as usize, self.input_w as usize];
-        let tensor = Tensor::from_array((shape, self.input.clone()))
+        let tensor = TensorRef::from_array_view((shape, self.input.as_slice()))
             .map_err(|e| anyhow::anyhow!("building the input tensor: {e}"))?;
         let outputs = self
             .session

@@ -322,12 +322,15 @@ fn replay_mcap(path: &Path, out: &Path, cfg: Option<FusionConfig>) -> Result<()>
         w.write_estimate(&protocol::files::EstimateRow::from(t))?;
     }
     w.finish()?;
+    // Under load the service publishes only the newest of several queued updates, so the
+    // recorded tracks are the replay's tracks or an ordered subset of them, bit for bit.
     let recorded: Vec<_> = rec.tracks.iter().map(|(_, t)| t).collect();
-    let same = recorded.len() == tracks.len()
-        && recorded
-            .iter()
-            .zip(&tracks)
-            .all(|(a, b)| protocol::wire::encode(*a) == protocol::wire::encode(b));
+    let mut replayed = tracks.iter().map(protocol::wire::encode);
+    let same = recorded.iter().all(|r| {
+        let want = protocol::wire::encode(*r);
+        replayed.any(|t| t == want)
+    }) && recorded.last().map(|r| protocol::wire::encode(*r))
+        == tracks.last().map(protocol::wire::encode);
     println!(
         "replayed {} samples: {} tracks, recorded {}: {}",
         rec.observations.len(),

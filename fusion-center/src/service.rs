@@ -57,6 +57,11 @@ pub struct ServiceOptions {
     pub exit_when_idle_s: Option<f64>,
 }
 
+/// Most consecutive updates whose track is not published while samples queue up.
+const OUTPUT_COALESCE_MAX: usize = 64;
+/// Longest time without a published track while samples queue up.
+const OUTPUT_COALESCE_AGE: Duration = Duration::from_millis(10);
+
 fn now_ns() -> i64 {
     SystemTime::now()
         .duration_since(UNIX_EPOCH)
@@ -106,6 +111,10 @@ pub struct Fusion {
     pub last_gate: Option<crate::record::GateRecord>,
     /// Latest nominal position of every camera, for the 3-D scene.
     pub camera_positions: BTreeMap<String, [f64; 3]>,
+    /// When set, [`Fusion::handle`] does not compute the track (it returns
+    /// `Processed(None)`); the caller asks [`Fusion::track`] when it publishes. The service
+    /// sets it while samples are queued behind the current one (see [`run`]).
+    pub defer_track: bool,
 }
 
 /// What one received sample led to.
@@ -137,6 +146,7 @@ impl Fusion {
             },
             last_gate: None,
             camera_positions: BTreeMap::new(),
+            defer_track: false,
         })
     }
 
@@ -202,10 +212,19 @@ impl Fusion {
                         c.soft += 1;
                     }
                 }
-                SampleOutcome::Processed(self.history.tracker().estimate())
+                if self.defer_track {
+                    SampleOutcome::Processed(None)
+                } else {
+                    SampleOutcome::Processed(self.track())
+                }
             }
         };
         (outcome, Some(obs))
+    }
+
+    /// The current track (state, covariance, τ-ahead prediction), if one exists.
+    pub fn track(&self) -> Option<protocol::TrackEstimate> {
+        self.history.tracker().estimate()
     }
 
     /// Records the latency of a published track.
@@ -323,6 +342,7 @@ pub fn run(opts: ServiceOptions, stop: Arc<AtomicBool>) -> anyhow::Result<Fusion
     let mut rejected_logged = 0u64;
     let mut last_sample: Option<Instant> = None;
     let mut last_scene = Instant::now();
+    let (mut deferred, mut last_publish) = (0usize, Instant::now());
     while !stop.load(Ordering::Relaxed) {
         if opts
             .duration_s
@@ -350,8 +370,25 @@ pub fn run(opts: ServiceOptions, stop: Arc<AtomicBool>) -> anyhow::Result<Fusion
                     payload.to_vec(),
                 ))?;
             }
+            // Samples queued behind this one: their updates supersede its track, so publish
+            // only the newest (at least every OUTPUT_COALESCE_MAX updates or 10 ms).
+            fusion.defer_track = !subscriber.is_empty()
+                && deferred < OUTPUT_COALESCE_MAX
+                && last_publish.elapsed() < OUTPUT_COALESCE_AGE;
             let (outcome, obs) = fusion.handle(&key, &payload, arrival);
+            let deferred_now = fusion.defer_track && outcome == SampleOutcome::Processed(None);
+            let outcome = match outcome {
+                SampleOutcome::Processed(None) if deferred_now => {
+                    deferred += 1;
+                    if let (Some(r), Some(g)) = (recorder.as_ref(), fusion.last_gate.take()) {
+                        r.send(Item::Gate(arrival.max(0) as u64, g))?;
+                    }
+                    SampleOutcome::Processed(None)
+                }
+                other => other,
+            };
             let duplicate = outcome == SampleOutcome::Duplicate;
+            let mut to_publish = None;
             match outcome {
                 SampleOutcome::Invalid(msg) => {
                     rejected_logged += 1;
@@ -359,41 +396,52 @@ pub fn run(opts: ServiceOptions, stop: Arc<AtomicBool>) -> anyhow::Result<Fusion
                         tracing::warn!(count = rejected_logged, "rejected sample: {msg}");
                     }
                 }
-                SampleOutcome::Processed(Some(track)) => {
-                    track_pub
-                        .put(encode(&track))
-                        .wait()
-                        .map_err(|e| anyhow::anyhow!("publishing the track: {e}"))?;
-                    if let Some(o) = obs.as_ref() {
-                        fusion.record_latency(arrival, o.t_capture.ns());
+                SampleOutcome::Processed(Some(track)) => to_publish = Some(track),
+                _ => {}
+            }
+            let flush = deferred > 0
+                && (subscriber.is_empty()
+                    || deferred >= OUTPUT_COALESCE_MAX
+                    || last_publish.elapsed() >= OUTPUT_COALESCE_AGE);
+            if to_publish.is_none() && flush {
+                // The queue drained (or a coalescing bound was reached) after deferred updates.
+                to_publish = fusion.track();
+            }
+            if let Some(track) = to_publish {
+                deferred = 0;
+                last_publish = Instant::now();
+                track_pub
+                    .put(encode(&track))
+                    .wait()
+                    .map_err(|e| anyhow::anyhow!("publishing the track: {e}"))?;
+                if let Some(o) = obs.as_ref() {
+                    fusion.record_latency(arrival, o.t_capture.ns());
+                }
+                if let (Some(r), Some(o)) = (recorder.as_ref(), obs.as_ref()) {
+                    if let Some(g) = fusion.last_gate.take() {
+                        r.send(Item::Gate(arrival.max(0) as u64, g))?;
                     }
-                    if let (Some(r), Some(o)) = (recorder.as_ref(), obs.as_ref()) {
-                        if let Some(g) = fusion.last_gate.take() {
-                            r.send(Item::Gate(arrival.max(0) as u64, g))?;
-                        }
-                        if last_scene.elapsed() >= Duration::from_millis(100) {
-                            last_scene = Instant::now();
-                            let cams: Vec<(String, [f64; 3])> = fusion
-                                .camera_positions
-                                .iter()
-                                .map(|(k, v)| (k.clone(), *v))
-                                .collect();
-                            r.send(Item::Scene(
-                                o.t_capture.ns().max(0) as u64,
-                                [track.state[0], track.state[1], track.state[2]],
-                                track.pred_position,
-                                cams,
-                            ))?;
-                        }
-                    }
-                    if let Some(w) = estimates.as_mut() {
-                        w.write_estimate(&EstimateRow::from(&track))?;
-                    }
-                    if let Some(r) = recorder.as_ref() {
-                        r.send(Item::Track(arrival.max(0) as u64, track))?;
+                    if last_scene.elapsed() >= Duration::from_millis(100) {
+                        last_scene = Instant::now();
+                        let cams: Vec<(String, [f64; 3])> = fusion
+                            .camera_positions
+                            .iter()
+                            .map(|(k, v)| (k.clone(), *v))
+                            .collect();
+                        r.send(Item::Scene(
+                            o.t_capture.ns().max(0) as u64,
+                            [track.state[0], track.state[1], track.state[2]],
+                            track.pred_position,
+                            cams,
+                        ))?;
                     }
                 }
-                _ => {}
+                if let Some(w) = estimates.as_mut() {
+                    w.write_estimate(&EstimateRow::from(&track))?;
+                }
+                if let Some(r) = recorder.as_ref() {
+                    r.send(Item::Track(arrival.max(0) as u64, track))?;
+                }
             }
             // Duplicates are left out: the CSV format cannot tell a repeated frame from the
             // rows of one frame (they are counted in the status).

@@ -1,0 +1,229 @@
+//! The camera side end to end: `sim-net render` → `edge-node` (the committed YOLO-OBB model,
+//! and the motion detector) → `fusion-center replay`, scored against the render's truth; and
+//! the edge node's handling of bad input.
+
+use integration_tests::{binary, tmpdir};
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output};
+
+fn repo(rel: &str) -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("..").join(rel)
+}
+
+fn run(cmd: &mut Command) -> Output {
+    let out = cmd.output().expect("starting a binary");
+    assert!(
+        out.status.success(),
+        "{cmd:?} failed:\n{}\n{}",
+        String::from_utf8_lossy(&out.stdout),
+        String::from_utf8_lossy(&out.stderr)
+    );
+    out
+}
+
+/// An edge config for a rendered camera, from its `<ID>-camera.json`.
+fn edge_config(dir: &Path, camera: &str, detector: &str) -> PathBuf {
+    let json: serde_json::Value = serde_json::from_str(
+        &std::fs::read_to_string(dir.join(format!("{camera}-camera.json"))).unwrap(),
+    )
+    .unwrap();
+    let f = |k: &str| json[k].to_string();
+    let text = format!(
+        r#"camera = "{camera}"
+[source]
+kind = "file"
+path = "{video}"
+start_ns = {t0}
+fps = {fps}
+[model]
+kind = "fov"
+fov_x_deg = {fx}
+fov_y_deg = {fy}
+width = {w}
+height = {h}
+[extrinsics]
+kind = "fixed"
+position = {pos}
+world_from_cam_wxyz = {q}
+{detector}
+"#,
+        video = dir.join(format!("{camera}.avi")).display(),
+        t0 = f("t0_ns"),
+        fps = f("fps"),
+        fx = json["model"]["fov"]["fov_x_deg"],
+        fy = json["model"]["fov"]["fov_y_deg"],
+        w = f("width"),
+        h = f("height"),
+        pos = f("position"),
+        q = f("world_from_cam_wxyz"),
+    );
+    let path = dir.join(format!("{camera}-{}.toml", detector.len()));
+    std::fs::write(&path, text).unwrap();
+    path
+}
+
+fn yolo_detector() -> String {
+    format!(
+        "[detector]\nkind = \"yolo\"\nmodel = \"{}\"\n",
+        repo("models/drone-obb-640.onnx").display()
+    )
+}
+
+/// Merges per-camera observation files into one, ordered by capture time.
+fn merge(files: &[PathBuf], out: &Path) {
+    let mut all = Vec::new();
+    for f in files {
+        all.extend(protocol::files::read_observations(f).unwrap());
+    }
+    all.sort_by_key(|r| r.observation.t_capture.ns());
+    protocol::files::write_observations(out, &all).unwrap();
+}
+
+fn e_cum(truth: &Path, estimates: &Path) -> f64 {
+    let out = run(Command::new(binary("sim-net"))
+        .arg("score")
+        .arg("--truth")
+        .arg(truth)
+        .arg("--estimates")
+        .arg(estimates));
+    String::from_utf8_lossy(&out.stdout)
+        .lines()
+        .find_map(|l| l.strip_prefix("E_cum (m*s)"))
+        .and_then(|v| v.trim().parse().ok())
+        .expect("an E_cum line")
+}
+
+#[test]
+fn render_edge_node_fusion_chain() {
+    let dir = tmpdir("edge-chain");
+    let cameras = ["cam1", "cam2", "cam3"];
+    let scenario = repo("sim-net/scenarios/render.toml");
+    for c in cameras {
+        run(Command::new(binary("sim-net"))
+            .args(["render", "--camera", c, "--duration", "20"])
+            .arg("--scenario")
+            .arg(&scenario)
+            .arg("--out")
+            .arg(&dir));
+    }
+    let mut observations = Vec::new();
+    let mut report = String::new();
+    for c in cameras {
+        let cfg = edge_config(&dir, c, &yolo_detector());
+        let obs = dir.join(format!("{c}-obs.csv"));
+        run(Command::new(binary("edge-node"))
+            .args(["run", "--dry-run", "--config"])
+            .arg(&cfg)
+            .arg("--observations-out")
+            .arg(&obs));
+        let q = edge_node::evaluate::evaluate(
+            &dir.join(format!("{c}-camera.json")),
+            &dir.join(format!("{c}-truth.csv")),
+            &obs,
+            16.0,
+        )
+        .unwrap();
+        report += &edge_node::evaluate::format_quality(c, &q, 16.0);
+        assert!(q.rate() >= 0.95, "{report}");
+        assert!(q.centre_error_px <= 2.0, "{report}");
+        assert!(q.roll_error_deg <= 5.0, "{report}");
+        observations.push(obs);
+    }
+    println!("{report}");
+    let all = dir.join("observations.csv");
+    merge(&observations, &all);
+    let mut scores = Vec::new();
+    for (name, extra) in [("baseline", Some("--no-tilt")), ("tilt", None)] {
+        let est = dir.join(format!("estimates-{name}.csv"));
+        let mut cmd = Command::new(binary("fusion-center"));
+        cmd.args(["replay", "--observations"])
+            .arg(&all)
+            .arg("--out")
+            .arg(&est);
+        if let Some(e) = extra {
+            cmd.arg(e);
+        }
+        run(&mut cmd);
+        scores.push(e_cum(&dir.join("truth.csv"), &est));
+    }
+    let reduction = 100.0 * (scores[0] - scores[1]) / scores[0];
+    println!(
+        "render -> edge-node -> fusion: E_cum baseline {:.2}, tilt {:.2} m*s ({reduction:+.1} % reduction)",
+        scores[0], scores[1]
+    );
+    assert!(scores.iter().all(|s| s.is_finite() && *s > 0.0));
+    assert!(
+        scores[1] < scores[0],
+        "the tilt cue from real detections must help: {scores:?}"
+    );
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn bad_input_gives_clear_errors() {
+    let dir = tmpdir("edge-bad");
+    run(Command::new(binary("sim-net"))
+        .args(["render", "--camera", "cam1", "--duration", "2"])
+        .arg("--scenario")
+        .arg(repo("sim-net/scenarios/render.toml"))
+        .arg("--out")
+        .arg(&dir));
+    let fails = |cfg: &Path, needle: &str| {
+        let out = Command::new(binary("edge-node"))
+            .args(["run", "--dry-run", "--config"])
+            .arg(cfg)
+            .output()
+            .unwrap();
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert!(!out.status.success(), "{cfg:?} should fail");
+        assert!(err.contains(needle), "expected `{needle}` in:\n{err}");
+    };
+    // A missing model file.
+    let cfg = edge_config(
+        &dir,
+        "cam1",
+        "[detector]\nkind = \"yolo\"\nmodel = \"/nonexistent/model.onnx\"\n",
+    );
+    fails(&cfg, "/nonexistent/model.onnx");
+    // A video that cannot be read.
+    let motion = "[detector]\nkind = \"motion\"\n";
+    let cfg = edge_config(&dir, "cam1", motion);
+    let video = dir.join("cam1.avi");
+    let good = std::fs::read(&video).unwrap();
+    std::fs::write(&video, b"not a video at all").unwrap();
+    fails(&cfg, "could not open");
+    // A truncated video (camera unplugged mid-recording): the frames before the cut are
+    // processed and the node ends cleanly.
+    std::fs::write(&video, &good[..good.len() / 2]).unwrap();
+    let out = run(Command::new(binary("edge-node"))
+        .args(["run", "--dry-run", "--config"])
+        .arg(&cfg));
+    let lines = String::from_utf8_lossy(&out.stdout).lines().count();
+    assert!(
+        (10..61).contains(&lines),
+        "observations before the cut: {lines}"
+    );
+    // A config with a typo names the key.
+    let typo = dir.join("typo.toml");
+    std::fs::write(
+        &typo,
+        std::fs::read_to_string(&cfg)
+            .unwrap()
+            .replace("fov_x_deg", "fovx_deg"),
+    )
+    .unwrap();
+    fails(&typo, "fovx_deg");
+    // The annotated video is written and readable.
+    std::fs::write(&video, &good).unwrap();
+    let annotated = dir.join("annotated.mp4");
+    run(Command::new(binary("edge-node"))
+        .args(["run", "--dry-run", "--config"])
+        .arg(&cfg)
+        .arg("--annotate")
+        .arg(&annotated));
+    assert!(
+        std::fs::metadata(&annotated).map(|m| m.len()).unwrap_or(0) > 1000,
+        "annotated video written"
+    );
+    let _ = std::fs::remove_dir_all(&dir);
+}
