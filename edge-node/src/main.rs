@@ -132,13 +132,14 @@ fn main() -> Result<()> {
                 stop,
             )?;
             eprintln!(
-                "{}: processed {} frames ({} dropped, {} without pose, {} read errors), {} detections",
+                "{}: processed {} frames ({} dropped, {} without pose, {} read errors), {} detections, {} pose samples rejected",
                 status.camera,
                 status.frames_processed,
                 status.frames_dropped,
                 status.frames_without_pose,
                 status.read_errors,
-                status.detections
+                status.detections,
+                status.poses_rejected
             );
         }
     }

@@ -47,6 +47,9 @@ pub struct NodeOptions {
     pub max_frames: Option<u64>,
 }
 
+/// How long a recorded source waits for a mobile camera's pose stream to reach a frame.
+const POSE_WAIT: Duration = Duration::from_secs(2);
+
 /// Wall-clock now (ns since the Unix epoch).
 fn now_ns() -> i64 {
     SystemTime::now()
@@ -398,8 +401,20 @@ pub fn run(opts: &NodeOptions, stop: Arc<AtomicBool>) -> anyhow::Result<EdgeStat
                 }
             }
         };
-        // Pose at the capture time.
-        let pose = poses.lock().ok().and_then(|p| p.pose_at(t_ns));
+        // Pose at the capture time. A recorded source runs ahead of real time, so it waits
+        // (up to POSE_WAIT) for a mobile camera's pose stream to reach the frame's time.
+        let mut pose = poses.lock().ok().and_then(|p| p.pose_at(t_ns));
+        if pose.is_none() && recorded.is_some() {
+            let deadline = Instant::now() + POSE_WAIT;
+            while pose.is_none()
+                && Instant::now() < deadline
+                && !stop.load(Ordering::Relaxed)
+                && poses.lock().is_ok_and(|p| p.pending_at(t_ns))
+            {
+                std::thread::sleep(Duration::from_millis(5));
+                pose = poses.lock().ok().and_then(|p| p.pose_at(t_ns));
+            }
+        }
         let Some(pose) = pose else {
             status.frames_without_pose += 1;
             continue;

@@ -59,6 +59,15 @@ impl PoseSource {
         })
     }
 
+    /// Whether a pose at `t_ns` may still become known: a mobile source whose newest sample
+    /// is older than `t_ns` (an offline run then waits for the pose stream to catch up).
+    pub fn pending_at(&self, t_ns: i64) -> bool {
+        match self {
+            PoseSource::Mobile(m) => m.newest_ns().is_none_or(|n| n < t_ns),
+            _ => false,
+        }
+    }
+
     /// The pose at `t_ns`, or `None` when it is not known there.
     pub fn pose_at(&self, t_ns: i64) -> Option<CameraPose> {
         match self {
@@ -194,6 +203,11 @@ impl MobilePoses {
             self.samples.pop_front();
         }
         true
+    }
+
+    /// Time of the newest sample, if any.
+    pub fn newest_ns(&self) -> Option<i64> {
+        self.samples.back().map(|(t, _)| *t)
     }
 
     /// The pose at `t_ns`, if samples lie within the allowed gap.

@@ -227,3 +227,108 @@ fn bad_input_gives_clear_errors() {
     );
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+#[test]
+fn a_mobile_camera_takes_its_pose_from_the_pose_topic_and_counts_malformed_samples() {
+    use protocol::pose::PoseSample;
+    use zenoh::Wait;
+    let dir = tmpdir("edge-mobile");
+    run(Command::new(binary("sim-net"))
+        .args(["render", "--camera", "cam1", "--duration", "4"])
+        .arg("--scenario")
+        .arg(repo("sim-net/scenarios/render.toml"))
+        .arg("--out")
+        .arg(&dir));
+    let cfg = edge_config(&dir, "cam1", "[detector]\nkind = \"motion\"\n");
+    let json: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(dir.join("cam1-camera.json")).unwrap())
+            .unwrap();
+    let t0 = json["t0_ns"].as_i64().unwrap();
+    let pos: [f64; 3] = serde_json::from_value(json["position"].clone()).unwrap();
+    let q: [f64; 4] = serde_json::from_value(json["world_from_cam_wxyz"].clone()).unwrap();
+    // The same camera, but mobile: its pose comes from odometry samples (body = camera here).
+    let text = std::fs::read_to_string(&cfg).unwrap();
+    let start = text.find("[extrinsics]").unwrap();
+    let end = text.find("[detector]").unwrap();
+    let mobile = format!(
+        "{}[extrinsics]\nkind = \"mobile\"\nmax_gap_s = 0.2\n{}",
+        &text[..start],
+        &text[end..]
+    );
+    std::fs::write(&cfg, mobile).unwrap();
+    let port = integration_tests::free_port();
+    let endpoint = format!("tcp/127.0.0.1:{port}");
+    let obs = dir.join("obs.csv");
+    let node = Command::new(binary("edge-node"))
+        .args([
+            "run",
+            "--dry-run",
+            "--no-multicast-scouting",
+            "--listen",
+            &endpoint,
+        ])
+        .arg("--config")
+        .arg(&cfg)
+        .arg("--observations-out")
+        .arg(&obs)
+        .stdout(std::process::Stdio::null())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .unwrap();
+    let session = protocol::transport::ZenohArgs::loopback(&[], &[endpoint])
+        .open()
+        .unwrap();
+    let publisher = session
+        .declare_publisher(protocol::keys::pose_key("default", "cam1"))
+        .wait()
+        .unwrap();
+    let stop = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
+    let flag = stop.clone();
+    let feeder = std::thread::spawn(move || {
+        while !flag.load(std::sync::atomic::Ordering::Relaxed) {
+            for k in -10..100 {
+                let s = PoseSample {
+                    t_ns: t0 + k * 50_000_000,
+                    position: pos,
+                    world_from_body: q,
+                    gimbal_ypr: [0.0, 0.0, 0.0],
+                };
+                let _ = publisher.put(protocol::wire::encode(&s)).wait();
+            }
+            // Garbage and an invalid (non-unit) pose: counted, never used.
+            let _ = publisher.put(vec![0xFFu8, 1, 2, 3]).wait();
+            let bad = PoseSample {
+                t_ns: t0,
+                position: [0.0; 3],
+                world_from_body: [3.0, 0.0, 0.0, 0.0],
+                gimbal_ypr: [0.0; 3],
+            };
+            let _ = publisher.put(protocol::wire::encode(&bad)).wait();
+            std::thread::sleep(std::time::Duration::from_millis(20));
+        }
+    });
+    let out = node.wait_with_output().unwrap();
+    stop.store(true, std::sync::atomic::Ordering::Relaxed);
+    let _ = feeder.join();
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(out.status.success(), "{err}");
+    let summary = err.lines().last().unwrap_or("");
+    let rejected: u64 = summary
+        .split(", ")
+        .find_map(|p| p.strip_suffix(" pose samples rejected"))
+        .and_then(|n| n.parse().ok())
+        .unwrap_or(0);
+    assert!(rejected > 0, "malformed poses are counted: {summary}");
+    let records = protocol::files::read_observations(&obs).unwrap();
+    assert!(records.len() > 30, "frames fused with a pose: {summary}");
+    for r in &records {
+        let o = &r.observation;
+        assert!(
+            (o.cam_position[0] - pos[0]).abs() < 1e-9,
+            "{:?}",
+            o.cam_position
+        );
+        assert!((o.world_from_cam[0] - q[0]).abs() < 1e-6);
+    }
+    let _ = std::fs::remove_dir_all(&dir);
+}
