@@ -31,9 +31,9 @@ pub use draw::{draw_drone, Canvas, DroneShape, NoiseRng};
 pub use plan::{plan_camera, px_per_rad, CameraPlan, FrameTruth, Occlusion};
 pub use scene::{Scene, NOISE_SIGMA};
 
+use crate::run::bar;
 use crate::scenario::Scenario;
 use crate::simulate::derive_seed;
-use indicatif::{ProgressBar, ProgressStyle};
 use opencv::core::Size;
 use opencv::prelude::*;
 use opencv::videoio::{VideoWriter, CAP_OPENCV_MJPEG};
@@ -136,18 +136,6 @@ fn cv<T>(r: opencv::Result<T>, context: &str) -> Result<T, RenderError> {
         context: context.to_string(),
         source,
     })
-}
-
-fn bar(len: u64, show: bool, msg: &str) -> ProgressBar {
-    if !show {
-        return ProgressBar::hidden();
-    }
-    let pb = ProgressBar::new(len);
-    if let Ok(style) = ProgressStyle::with_template("{msg:>12} [{bar:40}] {pos}/{len} {eta}") {
-        pb.set_style(style.progress_chars("=> "));
-    }
-    pb.set_message(msg.to_string());
-    pb
 }
 
 /// Seed of camera `index`'s appearance (sky, clouds, birds, drone grey, noise), a stream of the

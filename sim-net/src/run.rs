@@ -89,7 +89,8 @@ pub enum RunError {
     Plot(#[from] crate::plots::PlotError),
 }
 
-fn bar(len: u64, show: bool, msg: &str) -> ProgressBar {
+/// A progress bar (hidden unless `show`): the harness's long jobs all look alike.
+pub(crate) fn bar(len: u64, show: bool, msg: &str) -> ProgressBar {
     if !show {
         return ProgressBar::hidden();
     }

@@ -73,7 +73,7 @@ pub fn derive_seed(seed: u64, k: u64) -> u64 {
 }
 
 /// Position of a camera at `t` seconds after the start (looping its path at constant speed).
-fn camera_position(cam: &CameraConfig, t: f64) -> Vector3<f64> {
+pub(crate) fn camera_position(cam: &CameraConfig, t: f64) -> Vector3<f64> {
     let start = Vector3::from(cam.position);
     if cam.path.is_empty() {
         return start;
@@ -111,6 +111,44 @@ struct Distractor {
     pitch: f64,
 }
 
+/// A camera's nominal pose frame by frame: its position on its path and its pointing, with
+/// the tracking gimbal's first-order lag state (shared by the simulation and `render`).
+pub(crate) struct NominalPoses<'a> {
+    cam: &'a CameraConfig,
+    aim: Option<Vector3<f64>>,
+}
+
+impl<'a> NominalPoses<'a> {
+    /// A camera whose gimbal has not aimed yet.
+    pub(crate) fn new(cam: &'a CameraConfig) -> Self {
+        Self { cam, aim: None }
+    }
+
+    /// The pose at `t_rel` s after the start, `dt` after the previous call, the target at
+    /// `target`.
+    pub(crate) fn next(&mut self, t_rel: f64, dt: f64, target: &Vector3<f64>) -> CameraPose {
+        let position = camera_position(self.cam, t_rel);
+        let roll = self.cam.roll_deg.to_radians();
+        let q = match self.cam.pointing {
+            Pointing::Fixed => world_from_cam_from_ypr(
+                self.cam.yaw_deg.to_radians(),
+                self.cam.pitch_deg.to_radians(),
+                roll,
+            ),
+            Pointing::Track => {
+                let decay = (-dt / self.cam.gimbal_lag_s).exp();
+                let aim = match self.aim {
+                    Some(a) => target + (a - target) * decay,
+                    None => *target,
+                };
+                self.aim = Some(aim);
+                look_at(&position, &aim, roll)
+            }
+        };
+        CameraPose::new(position, q)
+    }
+}
+
 struct CameraSim<'a> {
     sc: &'a Scenario,
     cam: &'a CameraConfig,
@@ -120,7 +158,7 @@ struct CameraSim<'a> {
     loss: EpisodeChain,
     false_chain: EpisodeChain,
     distractor: Option<Distractor>,
-    aim: Option<Vector3<f64>>,
+    poses: NominalPoses<'a>,
 }
 
 impl<'a> CameraSim<'a> {
@@ -141,30 +179,12 @@ impl<'a> CameraSim<'a> {
             loss: EpisodeChain::new(1.0 - det.true_probability, det.mean_loss_frames),
             false_chain: EpisodeChain::new(det.false_probability, det.mean_false_frames),
             distractor: None,
-            aim: None,
+            poses: NominalPoses::new(cam),
         }
     }
 
     fn nominal_pose(&mut self, t_rel: f64, dt: f64, target: &Vector3<f64>) -> CameraPose {
-        let position = camera_position(self.cam, t_rel);
-        let roll = self.cam.roll_deg.to_radians();
-        let q = match self.cam.pointing {
-            Pointing::Fixed => world_from_cam_from_ypr(
-                self.cam.yaw_deg.to_radians(),
-                self.cam.pitch_deg.to_radians(),
-                roll,
-            ),
-            Pointing::Track => {
-                let decay = (-dt / self.cam.gimbal_lag_s).exp();
-                let aim = match self.aim {
-                    Some(a) => target + (a - target) * decay,
-                    None => *target,
-                };
-                self.aim = Some(aim);
-                look_at(&position, &aim, roll)
-            }
-        };
-        CameraPose::new(position, q)
+        self.poses.next(t_rel, dt, target)
     }
 
     fn measure(
@@ -325,7 +345,12 @@ impl<'a> CameraSim<'a> {
 }
 
 /// Decimates a fine truth series to `rate_hz`.
-fn decimate(fine: &TruthSeries, t0_ns: i64, duration_s: f64, rate_hz: f64) -> TruthSeries {
+pub(crate) fn decimate(
+    fine: &TruthSeries,
+    t0_ns: i64,
+    duration_s: f64,
+    rate_hz: f64,
+) -> TruthSeries {
     let n = (duration_s * rate_hz).floor() as i64;
     let samples: Vec<TruthSample> = (0..=n)
         .filter_map(|k| {

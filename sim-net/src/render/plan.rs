@@ -3,16 +3,13 @@
 //! `simulate()` exactly (same trajectory stream, same frame times, same poses); only the image
 //! size is the render's.
 
-use crate::scenario::{CameraConfig, Pointing, Scenario};
-use crate::simulate::derive_seed;
+use crate::scenario::Scenario;
+use crate::simulate::{decimate, derive_seed, NominalPoses};
 use crate::trajectory;
 use crate::truth::TruthSeries;
-use nalgebra::{UnitQuaternion, Vector3};
+use nalgebra::Vector3;
 use protocol::angle::wrap_half_pi;
-use protocol::files::TruthSample;
-use protocol::geometry::{
-    bearing_range, world_from_cam_from_ypr, CameraModel, CameraPose, FovModel,
-};
+use protocol::geometry::{bearing_range, CameraModel, CameraPose, FovModel};
 use protocol::tilt::{image_tilt, thrust_direction};
 use protocol::CaptureTime;
 use rand::SeedableRng;
@@ -119,91 +116,6 @@ pub struct CameraPlan {
     pub truth: TruthSeries,
 }
 
-/// Position of a camera at `t` seconds after the start (looping its path at constant speed).
-///
-/// Copy of the private `simulate::camera_position`; `tests::poses_match_simulate` checks that
-/// the two agree frame by frame.
-fn camera_position(cam: &CameraConfig, t: f64) -> Vector3<f64> {
-    let start = Vector3::from(cam.position);
-    if cam.path.is_empty() {
-        return start;
-    }
-    let mut pts: Vec<Vector3<f64>> = vec![start];
-    pts.extend(cam.path.iter().map(|p| Vector3::from(*p)));
-    pts.push(start);
-    let lengths: Vec<f64> = pts.windows(2).map(|w| (w[1] - w[0]).norm()).collect();
-    let total: f64 = lengths.iter().sum();
-    if total <= 0.0 {
-        return start;
-    }
-    let mut s = (cam.path_speed_mps * t).rem_euclid(total);
-    for (i, len) in lengths.iter().enumerate() {
-        if s <= *len && *len > 0.0 {
-            return pts[i] + (pts[i + 1] - pts[i]) * (s / len);
-        }
-        s -= len;
-    }
-    start
-}
-
-/// Copy of the private `simulate::look_at`.
-fn look_at(from: &Vector3<f64>, to: &Vector3<f64>, roll: f64) -> UnitQuaternion<f64> {
-    let d = to - from;
-    world_from_cam_from_ypr(d.y.atan2(d.x), (-d.z).atan2(d.x.hypot(d.y)), roll)
-}
-
-/// Nominal pose of a camera frame by frame, with the gimbal's lag state.
-///
-/// Copy of the private `CameraSim::nominal_pose` in `simulate.rs`.
-struct NominalPoses<'a> {
-    cam: &'a CameraConfig,
-    aim: Option<Vector3<f64>>,
-}
-
-impl NominalPoses<'_> {
-    fn next(&mut self, t_rel: f64, dt: f64, target: &Vector3<f64>) -> CameraPose {
-        let position = camera_position(self.cam, t_rel);
-        let roll = self.cam.roll_deg.to_radians();
-        let q = match self.cam.pointing {
-            Pointing::Fixed => world_from_cam_from_ypr(
-                self.cam.yaw_deg.to_radians(),
-                self.cam.pitch_deg.to_radians(),
-                roll,
-            ),
-            Pointing::Track => {
-                let decay = (-dt / self.cam.gimbal_lag_s).exp();
-                let aim = match self.aim {
-                    Some(a) => target + (a - target) * decay,
-                    None => *target,
-                };
-                self.aim = Some(aim);
-                look_at(&position, &aim, roll)
-            }
-        };
-        CameraPose::new(position, q)
-    }
-}
-
-/// Decimates a fine truth series to `rate_hz`.
-///
-/// Copy of the private `simulate::decimate`; `tests::truth_matches_simulate` checks that the
-/// result equals `simulate(sc).truth`.
-fn decimate(fine: &TruthSeries, t0_ns: i64, duration_s: f64, rate_hz: f64) -> TruthSeries {
-    let n = (duration_s * rate_hz).floor() as i64;
-    let samples: Vec<TruthSample> = (0..=n)
-        .filter_map(|k| {
-            let t_ns = t0_ns + (k as f64 * 1e9 / rate_hz).round() as i64;
-            fine.at(t_ns).map(|kin| TruthSample {
-                t_ns,
-                p: kin.p.into(),
-                v: kin.v.into(),
-                a: kin.a.into(),
-            })
-        })
-        .collect();
-    TruthSeries::new(samples)
-}
-
 /// Pixels per radian of a linear FOV model: the mean of its two axes (equal for square
 /// pixels, which `render` warns about otherwise).
 pub fn px_per_rad(model: &FovModel) -> f64 {
@@ -232,7 +144,7 @@ pub fn plan_camera(
     let mut rng = ChaCha8Rng::seed_from_u64(derive_seed(sc.seed, 1));
     let fine = trajectory::generate(&sc.trajectory, sc.start_time_ns, sc.duration_s, &mut rng);
     let att_err = Vector3::from(cam.attitude_error_deg.map(f64::to_radians));
-    let mut poses = NominalPoses { cam, aim: None };
+    let mut poses = NominalPoses::new(cam);
     let dt = 1.0 / cam.frame_rate_hz;
     let mut frames = Vec::new();
     let mut k = 0u64;
