@@ -1,0 +1,56 @@
+//! The `edge-node` command line: `config` prints the resolved configuration, and a broken
+//! configuration is a clear error naming the file and the key. (Building this test also
+//! builds the binary that the cross-process tests in `tests/` run.)
+
+use std::path::Path;
+use std::process::Command;
+
+fn edge_node() -> Command {
+    Command::new(env!("CARGO_BIN_EXE_edge-node"))
+}
+
+#[test]
+fn config_prints_the_resolved_configuration() {
+    let example = Path::new(env!("CARGO_MANIFEST_DIR")).join("../deploy/edge/cam1.toml");
+    let out = edge_node()
+        .args(["config", "--config"])
+        .arg(&example)
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let text = String::from_utf8_lossy(&out.stdout);
+    // Defaults the example leaves out are filled in.
+    assert!(
+        text.contains("warmup_frames") || text.contains("score_threshold = 0.6"),
+        "{text}"
+    );
+    assert!(text.contains("camera = \"cam1\""), "{text}");
+}
+
+#[test]
+fn a_broken_configuration_names_the_file_and_the_key() {
+    let dir = std::env::temp_dir().join(format!("tiltfuse-edge-cli-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let bad = dir.join("bad.toml");
+    std::fs::write(&bad, "camera = \"cam1\"\nsorce = 3\n").unwrap();
+    let out = edge_node()
+        .args(["config", "--config"])
+        .arg(&bad)
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(!out.status.success());
+    assert!(err.contains("bad.toml") && err.contains("sorce"), "{err}");
+    let missing = edge_node()
+        .args(["run", "--dry-run", "--config"])
+        .arg(dir.join("none.toml"))
+        .output()
+        .unwrap();
+    assert!(!missing.status.success());
+    assert!(String::from_utf8_lossy(&missing.stderr).contains("none.toml"));
+    let _ = std::fs::remove_dir_all(&dir);
+}
