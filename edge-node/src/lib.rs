@@ -9,6 +9,7 @@ pub mod camera;
 pub mod config;
 pub mod error;
 pub mod evaluate;
+pub mod label;
 pub mod letterbox;
 pub mod measure;
 pub mod motion;
