@@ -348,7 +348,7 @@ pub fn run(opts: &NodeOptions, stop: Arc<AtomicBool>) -> anyhow::Result<EdgeStat
         source_alive: true,
         ..Default::default()
     };
-    let (mut last_status, mut period_frames, mut period_detect) = (Instant::now(), 0u64, 0.0);
+    let mut period = StatusPeriod::new();
     let mut frame = Mat::default();
     let mut seq = 0u64;
     let mut index = 0u64;
@@ -389,11 +389,8 @@ pub fn run(opts: &NodeOptions, stop: Arc<AtomicBool>) -> anyhow::Result<EdgeStat
                 }
                 None => {
                     std::thread::sleep(Duration::from_millis(2));
-                    publish_status(
+                    period.publish(
                         &mut status,
-                        &mut last_status,
-                        &mut period_frames,
-                        &mut period_detect,
                         &poses_rejected,
                         publishers.as_ref().map(|p| &p.1),
                     );
@@ -429,7 +426,7 @@ pub fn run(opts: &NodeOptions, stop: Arc<AtomicBool>) -> anyhow::Result<EdgeStat
                 Vec::new()
             }
         };
-        period_detect += t0.elapsed().as_secs_f64() * 1e3;
+        period.detect_ms += t0.elapsed().as_secs_f64() * 1e3;
         let detections: Vec<_> = boxes
             .iter()
             .filter_map(|b| measurer.detection(b))
@@ -443,7 +440,7 @@ pub fn run(opts: &NodeOptions, stop: Arc<AtomicBool>) -> anyhow::Result<EdgeStat
         }
         status.detections += obs.detections.len() as u64;
         status.frames_processed += 1;
-        period_frames += 1;
+        period.frames += 1;
         if opts.dry_run {
             println!("{}", serde_json::to_string(&obs)?);
         } else if let Some((obs_pub, _)) = publishers.as_ref() {
@@ -481,11 +478,8 @@ pub fn run(opts: &NodeOptions, stop: Arc<AtomicBool>) -> anyhow::Result<EdgeStat
         if let Some(t) = detector.times() {
             tracing::trace!(?t, "stage times");
         }
-        publish_status(
+        period.publish(
             &mut status,
-            &mut last_status,
-            &mut period_frames,
-            &mut period_detect,
             &poses_rejected,
             publishers.as_ref().map(|p| &p.1),
         );
@@ -505,40 +499,54 @@ pub fn run(opts: &NodeOptions, stop: Arc<AtomicBool>) -> anyhow::Result<EdgeStat
     Ok(status)
 }
 
-fn publish_status(
-    status: &mut EdgeStatus,
-    last: &mut Instant,
-    frames: &mut u64,
-    detect_ms: &mut f64,
-    poses_rejected: &AtomicU64,
-    publisher: Option<&zenoh::pubsub::Publisher<'_>>,
-) {
-    let elapsed = last.elapsed().as_secs_f64();
-    if elapsed < 1.0 {
-        return;
+/// The status period: frames and detector time since the last status.
+struct StatusPeriod {
+    since: Instant,
+    frames: u64,
+    detect_ms: f64,
+}
+
+impl StatusPeriod {
+    fn new() -> Self {
+        Self {
+            since: Instant::now(),
+            frames: 0,
+            detect_ms: 0.0,
+        }
     }
-    status.fps = *frames as f64 / elapsed;
-    status.detect_ms = if *frames > 0 {
-        *detect_ms / *frames as f64
-    } else {
-        0.0
-    };
-    status.poses_rejected = poses_rejected.load(Ordering::Relaxed);
-    status.t_ns = now_ns();
-    *last = Instant::now();
-    *frames = 0;
-    *detect_ms = 0.0;
-    tracing::info!(
-        fps = format!("{:.1}", status.fps),
-        detect_ms = format!("{:.1}", status.detect_ms),
-        processed = status.frames_processed,
-        dropped = status.frames_dropped,
-        detections = status.detections,
-        "status"
-    );
-    if let Some(p) = publisher {
-        if let Err(e) = p.put(encode(&*status)).wait() {
-            tracing::warn!("publishing the status: {e}");
+
+    /// Once a second: fills the period's rates into `status`, logs and publishes it.
+    fn publish(
+        &mut self,
+        status: &mut EdgeStatus,
+        poses_rejected: &AtomicU64,
+        publisher: Option<&zenoh::pubsub::Publisher<'_>>,
+    ) {
+        let elapsed = self.since.elapsed().as_secs_f64();
+        if elapsed < 1.0 {
+            return;
+        }
+        status.fps = self.frames as f64 / elapsed;
+        status.detect_ms = if self.frames > 0 {
+            self.detect_ms / self.frames as f64
+        } else {
+            0.0
+        };
+        status.poses_rejected = poses_rejected.load(Ordering::Relaxed);
+        status.t_ns = now_ns();
+        *self = Self::new();
+        tracing::info!(
+            fps = format!("{:.1}", status.fps),
+            detect_ms = format!("{:.1}", status.detect_ms),
+            processed = status.frames_processed,
+            dropped = status.frames_dropped,
+            detections = status.detections,
+            "status"
+        );
+        if let Some(p) = publisher {
+            if let Err(e) = p.put(encode(&*status)).wait() {
+                tracing::warn!("publishing the status: {e}");
+            }
         }
     }
 }

@@ -202,6 +202,8 @@ impl MobilePoses {
         {
             self.samples.pop_front();
         }
+        // Kept in one slice so that every frame's lookup is a binary search, no copy.
+        self.samples.make_contiguous();
         true
     }
 
@@ -212,13 +214,8 @@ impl MobilePoses {
 
     /// The pose at `t_ns`, if samples lie within the allowed gap.
     pub fn pose_at(&self, t_ns: i64) -> Option<CameraPose> {
-        let (a, b) = self.samples.as_slices();
-        if b.is_empty() {
-            interpolate(a, t_ns, self.max_gap_ns)
-        } else {
-            let all: Vec<(i64, CameraPose)> = self.samples.iter().cloned().collect();
-            interpolate(&all, t_ns, self.max_gap_ns)
-        }
+        // `push` keeps the buffer contiguous.
+        interpolate(self.samples.as_slices().0, t_ns, self.max_gap_ns)
     }
 }
 

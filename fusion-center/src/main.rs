@@ -137,13 +137,7 @@ fn print_counters(label: &str, out: &ReplayOutput) {
 }
 
 fn main() -> Result<()> {
-    tracing_subscriber::fmt()
-        .with_env_filter(
-            tracing_subscriber::EnvFilter::try_from_default_env()
-                .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("info,zenoh=warn")),
-        )
-        .with_writer(std::io::stderr)
-        .init();
+    protocol::transport::init_logging();
     let cli = Cli::parse();
     match cli.command {
         Command::Config { config } => {
@@ -212,33 +206,26 @@ fn main() -> Result<()> {
             config,
             self_consistency,
         } => {
-            if let Some(path) = mcap {
-                // The recording carries its configuration; command-line settings override it.
-                let given = config.is_some() || no_tilt || horizon.is_some();
-                let mut cfg = if given {
-                    Some(load_config(config.as_deref())?)
-                } else {
-                    None
-                };
-                if let Some(c) = cfg.as_mut() {
-                    if let Some(h) = horizon {
-                        anyhow::ensure!((0.0..60.0).contains(&h), "--horizon must be in [0, 60) s");
-                        c.filter.tau_s = h;
-                    }
-                    if no_tilt {
-                        c.filter.use_tilt = false;
-                    }
+            // Without --config/--no-tilt/--horizon a recording replays with the configuration
+            // it carries.
+            let given = config.is_some() || no_tilt || horizon.is_some();
+            let cfg = if given || mcap.is_none() {
+                let mut c = load_config(config.as_deref())?;
+                if let Some(h) = horizon {
+                    anyhow::ensure!((0.0..60.0).contains(&h), "--horizon must be in [0, 60) s");
+                    c.filter.tau_s = h;
                 }
+                if no_tilt {
+                    c.filter.use_tilt = false;
+                }
+                Some(c)
+            } else {
+                None
+            };
+            if let Some(path) = mcap {
                 return replay_mcap(&path, &out, cfg);
             }
-            let mut cfg = load_config(config.as_deref())?;
-            if let Some(h) = horizon {
-                anyhow::ensure!((0.0..60.0).contains(&h), "--horizon must be in [0, 60) s");
-                cfg.filter.tau_s = h;
-            }
-            if no_tilt {
-                cfg.filter.use_tilt = false;
-            }
+            let cfg = cfg.context("a configuration")?;
             let observations = observations.context("--observations or --mcap is required")?;
             let records = read_observations(&observations)?;
             let opts = ReplayOptions {

@@ -376,17 +376,12 @@ pub fn run(opts: ServiceOptions, stop: Arc<AtomicBool>) -> anyhow::Result<Fusion
                 && deferred < OUTPUT_COALESCE_MAX
                 && last_publish.elapsed() < OUTPUT_COALESCE_AGE;
             let (outcome, obs) = fusion.handle(&key, &payload, arrival);
-            let deferred_now = fusion.defer_track && outcome == SampleOutcome::Processed(None);
-            let outcome = match outcome {
-                SampleOutcome::Processed(None) if deferred_now => {
-                    deferred += 1;
-                    if let (Some(r), Some(g)) = (recorder.as_ref(), fusion.last_gate.take()) {
-                        r.send(Item::Gate(arrival.max(0) as u64, g))?;
-                    }
-                    SampleOutcome::Processed(None)
+            if fusion.defer_track && outcome == SampleOutcome::Processed(None) {
+                deferred += 1;
+                if let (Some(r), Some(g)) = (recorder.as_ref(), fusion.last_gate.take()) {
+                    r.send(Item::Gate(arrival.max(0) as u64, g))?;
                 }
-                other => other,
-            };
+            }
             let duplicate = outcome == SampleOutcome::Duplicate;
             let mut to_publish = None;
             match outcome {

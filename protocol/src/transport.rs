@@ -162,6 +162,18 @@ impl ZenohArgs {
     }
 }
 
+/// Logging of every tiltfuse binary: `tracing` to stderr, filtered by `RUST_LOG` (default
+/// `info`, with zenoh's own chatter at `warn`).
+pub fn init_logging() {
+    tracing_subscriber::fmt()
+        .with_env_filter(
+            tracing_subscriber::EnvFilter::try_from_default_env()
+                .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("info,zenoh=warn")),
+        )
+        .with_writer(std::io::stderr)
+        .init();
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

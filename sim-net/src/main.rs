@@ -27,6 +27,25 @@ fn load_impairment(spec: &str) -> Result<ImpairmentConfig> {
     }
 }
 
+/// A scenario with the command line's duration and seed overrides, validated again.
+fn load_scenario(
+    path: &std::path::Path,
+    duration: Option<f64>,
+    seed: Option<u64>,
+) -> Result<Scenario> {
+    let mut sc = Scenario::load(path)?;
+    if let Some(d) = duration {
+        sc.duration_s = d;
+    }
+    if let Some(s) = seed {
+        sc.seed = s;
+    }
+    sc.validate()
+        .map_err(anyhow::Error::msg)
+        .context("after command-line overrides")?;
+    Ok(sc)
+}
+
 #[derive(Parser)]
 #[command(name = "sim-net", version, about = "tiltfuse simulation harness")]
 struct Cli {
@@ -192,13 +211,7 @@ enum Command {
 }
 
 fn main() -> Result<()> {
-    tracing_subscriber::fmt()
-        .with_env_filter(
-            tracing_subscriber::EnvFilter::try_from_default_env()
-                .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("info,zenoh=warn")),
-        )
-        .with_writer(std::io::stderr)
-        .init();
+    protocol::transport::init_logging();
     match Cli::parse().command {
         Command::Run {
             scenario,
@@ -206,16 +219,7 @@ fn main() -> Result<()> {
             seed,
             out,
         } => {
-            let mut sc = Scenario::load(&scenario)?;
-            if let Some(d) = duration {
-                sc.duration_s = d;
-            }
-            if let Some(s) = seed {
-                sc.seed = s;
-            }
-            sc.validate()
-                .map_err(anyhow::Error::msg)
-                .context("after command-line overrides")?;
+            let sc = load_scenario(&scenario, duration, seed)?;
             let report = run_scenario(&sc, Some(&out), std::io::stderr().is_terminal())?;
             print!("{}", format_table(&report));
             println!("\nWrote observations.csv, truth.csv, estimates-*.csv, figures and results.txt to {}", out.display());
@@ -380,16 +384,7 @@ fn main() -> Result<()> {
             seed,
             occlude,
         } => {
-            let mut sc = Scenario::load(&scenario)?;
-            if let Some(d) = duration {
-                sc.duration_s = d;
-            }
-            if let Some(s) = seed {
-                sc.seed = s;
-            }
-            sc.validate()
-                .map_err(anyhow::Error::msg)
-                .context("after command-line overrides")?;
+            let sc = load_scenario(&scenario, duration, seed)?;
             let opts = sim_net::render::RenderOptions {
                 camera,
                 out,

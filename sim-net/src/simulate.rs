@@ -111,6 +111,25 @@ struct Distractor {
     pitch: f64,
 }
 
+/// A camera's frames over the scenario: `(k, t_rel, t_ns)` with `t_rel = phase + k/fps` up
+/// to the duration (shared by the simulation and `render`, whose frames must coincide).
+pub(crate) fn frame_times<'a>(
+    sc: &'a Scenario,
+    cam: &'a CameraConfig,
+) -> impl Iterator<Item = (u64, f64, i64)> + 'a {
+    let dt = 1.0 / cam.frame_rate_hz;
+    (0u64..)
+        .map(move |k| (k, cam.phase_s + k as f64 * dt))
+        .take_while(move |(_, t_rel)| *t_rel <= sc.duration_s)
+        .map(move |(k, t_rel)| {
+            (
+                k,
+                t_rel,
+                CaptureTime(sc.start_time_ns).plus_seconds(t_rel).ns(),
+            )
+        })
+}
+
 /// A camera's nominal pose frame by frame: its position on its path and its pointing, with
 /// the tracking gimbal's first-order lag state (shared by the simulation and `render`).
 pub(crate) struct NominalPoses<'a> {
@@ -384,13 +403,7 @@ pub fn simulate(sc: &Scenario, mut progress: impl FnMut(u64)) -> SimOutput {
             position: camera_position(cam, 0.0),
         });
         let dt = 1.0 / cam.frame_rate_hz;
-        let mut k = 0u64;
-        loop {
-            let t_rel = cam.phase_s + k as f64 * dt;
-            if t_rel > sc.duration_s {
-                break;
-            }
-            let t_ns = CaptureTime(sc.start_time_ns).plus_seconds(t_rel).ns();
+        for (k, t_rel, t_ns) in frame_times(sc, cam) {
             let Some(kin) = fine.at(t_ns) else { break };
             let (obs, flags) = sim.frame(k, t_rel, dt, &kin, &mut stats);
             false_flags.insert((cam.id.clone(), t_ns), flags);
@@ -403,7 +416,6 @@ pub fn simulate(sc: &Scenario, mut progress: impl FnMut(u64)) -> SimOutput {
                     observation: obs,
                 },
             ));
-            k += 1;
             done += 1;
             if done.is_multiple_of(1000) {
                 progress(done);

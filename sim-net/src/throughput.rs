@@ -19,6 +19,9 @@ use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 use zenoh::Wait;
 
+/// Site of the measurement's keys.
+const SITE: &str = "default";
+
 /// Options of the throughput measurement.
 #[derive(Debug, Clone)]
 pub struct ThroughputOptions {
@@ -144,7 +147,7 @@ fn offer(
     let last_track = Arc::new(Mutex::new(None::<Instant>));
     let (t, l) = (tracks.clone(), last_track.clone());
     let _sub = watcher
-        .declare_subscriber(track_key(&opts.scenario_site()))
+        .declare_subscriber(track_key(SITE))
         .callback(move |_| {
             t.fetch_add(1, Ordering::Relaxed);
             if let Ok(mut g) = l.lock() {
@@ -154,7 +157,7 @@ fn offer(
         .wait()
         .map_err(|e| anyhow::anyhow!("subscribing to the track: {e}"))?;
     let cam_opts = CameraOptions {
-        site: opts.scenario_site(),
+        site: SITE.to_string(),
         speed,
         only_camera: None,
         impairment: ImpairmentConfig::default(),
@@ -183,12 +186,6 @@ fn offer(
         last_seen.saturating_duration_since(last).as_secs_f64(),
         tracks.load(Ordering::Relaxed),
     ))
-}
-
-impl ThroughputOptions {
-    fn scenario_site(&self) -> String {
-        "default".to_string()
-    }
 }
 
 fn read_summary(p: &Path) -> anyhow::Result<FusionStatus> {

@@ -4,14 +4,13 @@
 //! size is the render's.
 
 use crate::scenario::Scenario;
-use crate::simulate::{decimate, derive_seed, NominalPoses};
+use crate::simulate::{decimate, derive_seed, frame_times, NominalPoses};
 use crate::trajectory;
 use crate::truth::TruthSeries;
 use nalgebra::Vector3;
 use protocol::angle::wrap_half_pi;
 use protocol::geometry::{bearing_range, CameraModel, CameraPose, FovModel};
 use protocol::tilt::{image_tilt, thrust_direction};
-use protocol::CaptureTime;
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 
@@ -147,13 +146,7 @@ pub fn plan_camera(
     let mut poses = NominalPoses::new(cam);
     let dt = 1.0 / cam.frame_rate_hz;
     let mut frames = Vec::new();
-    let mut k = 0u64;
-    loop {
-        let t_rel = cam.phase_s + k as f64 * dt;
-        if t_rel > sc.duration_s {
-            break;
-        }
-        let t_ns = CaptureTime(sc.start_time_ns).plus_seconds(t_rel).ns();
+    for (k, t_rel, t_ns) in frame_times(sc, cam) {
         let Some(kin) = fine.at(t_ns) else { break };
         let nominal = poses.next(t_rel, dt, &kin.p);
         let true_pose = nominal.with_attitude_error(&att_err);
@@ -187,7 +180,6 @@ pub fn plan_camera(
             occluded,
             visible,
         });
-        k += 1;
     }
     CameraPlan {
         index,
