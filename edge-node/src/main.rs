@@ -54,6 +54,29 @@ enum Command {
         #[arg(long, default_value_t = 16.0)]
         min_span: f64,
     },
+    /// Weak-prior auto-labeling (paper section 3): a recorded video with its gimbal and UAV
+    /// attitude log becomes a YOLO-OBB dataset (images, labels, data.yaml, labels.csv,
+    /// absolute.csv, contact sheet, optional preview).
+    Label {
+        /// The recording's TOML (see deploy/edge/label.toml).
+        #[arg(long)]
+        config: PathBuf,
+        /// Write the dataset here instead of the config's `output.dir`.
+        #[arg(long)]
+        out: Option<PathBuf>,
+        /// Replace the output folder if it exists.
+        #[arg(long)]
+        force: bool,
+        /// Also write preview.avi with the boxes drawn.
+        #[arg(long)]
+        preview: bool,
+        /// Print the resolved configuration and exit.
+        #[arg(long)]
+        print_config: bool,
+        /// No progress bars.
+        #[arg(long)]
+        quiet: bool,
+    },
     /// Print the configuration with every default filled in.
     Config {
         /// The node's TOML configuration.
@@ -80,6 +103,36 @@ fn main() -> Result<()> {
                 "{}",
                 edge_node::evaluate::format_quality(&name, &q, min_span)
             );
+        }
+        Command::Label {
+            config,
+            out,
+            force,
+            preview,
+            print_config,
+            quiet,
+        } => {
+            let mut cfg = edge_node::label::config::LabelConfig::load(&config)?;
+            if let Some(out) = out {
+                cfg.output.dir = out;
+            }
+            cfg.output.preview |= preview;
+            if print_config {
+                print!(
+                    "{}",
+                    toml::to_string_pretty(&cfg).context("serialising the config")?
+                );
+                return Ok(());
+            }
+            let report = edge_node::label::pipeline::run_label(
+                &cfg,
+                &edge_node::label::pipeline::LabelOptions {
+                    force,
+                    show_progress: !quiet,
+                },
+            )
+            .with_context(|| format!("labeling with {}", config.display()))?;
+            print!("{}", report.format());
         }
         Command::Config { config } => {
             let cfg = EdgeConfig::load(&config)?;

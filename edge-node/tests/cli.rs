@@ -32,6 +32,26 @@ fn config_prints_the_resolved_configuration() {
 }
 
 #[test]
+fn the_label_example_resolves() {
+    let example = Path::new(env!("CARGO_MANIFEST_DIR")).join("../deploy/edge/label.toml");
+    let out = edge_node()
+        .args(["label", "--print-config", "--config"])
+        .arg(&example)
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let text = String::from_utf8_lossy(&out.stdout);
+    // Paths are resolved next to the file; defaults the example leaves out are filled in.
+    assert!(text.contains("deploy/edge/Camera_1.mp4"), "{text}");
+    assert!(text.contains("warmup_frames = 5"), "{text}");
+    assert!(text.contains("merge_distance_fraction = 0.05"), "{text}");
+}
+
+#[test]
 fn a_broken_configuration_names_the_file_and_the_key() {
     let dir = std::env::temp_dir().join(format!("tiltfuse-edge-cli-{}", std::process::id()));
     std::fs::create_dir_all(&dir).unwrap();

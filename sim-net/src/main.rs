@@ -179,7 +179,7 @@ enum Command {
         #[arg(long)]
         camera: String,
         /// Output folder: `<ID>.avi`, `<ID>-truth.csv`, `<ID>-camera.json`, `<ID>-pose.csv`,
-        /// `truth.csv`.
+        /// `truth.csv`, and the attitude logs `<ID>-imu.csv` and `Msg_<ID>.csv`.
         #[arg(long)]
         out: PathBuf,
         /// Image width (px).

@@ -11,7 +11,9 @@
 //! - `ID-truth.csv`: [`FRAME_TRUTH_HEADER`], one row per frame;
 //! - `ID-camera.json`: size, rate, time of frame 0, FOV model, NOMINAL pose, drone span;
 //! - `ID-pose.csv`: [`POSE_HEADER`], the nominal pose of every frame;
-//! - `truth.csv`: the scenario's target truth as `sim-net run` writes it.
+//! - `truth.csv`: the scenario's target truth as `sim-net run` writes it;
+//! - `ID-imu.csv` and `Msg_ID.csv`: the gimbal and UAV attitude logs of the flight, in the
+//!   generic and the authors' layouts (see [`imu`]), for `edge-node label`.
 //!
 //! Truth columns: `visible` is 1 when the target is in front (more than 1 m along the optical
 //! axis, as in `simulate()`), its centre is inside the image and it is not occluded; `cx, cy`
@@ -22,6 +24,7 @@
 //! magnitude (what the box shows). The scenario's detector tilt bias is not applied.
 
 mod draw;
+pub mod imu;
 mod plan;
 mod scene;
 #[cfg(test)]
@@ -252,6 +255,31 @@ impl TextFile {
     }
 }
 
+/// Writes `<ID>-imu.csv` and `Msg_<ID>.csv`.
+fn write_attitude_logs(
+    dir: &std::path::Path,
+    camera: &str,
+    samples: &[imu::ImuSample],
+    t0_ns: i64,
+    fov_deg: (f64, f64),
+    seed: u64,
+) -> Result<Vec<PathBuf>, RenderError> {
+    use rand::SeedableRng;
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
+    let mut generic = TextFile::create(dir.join(format!("{camera}-imu.csv")))?;
+    generic.line(imu::GENERIC_HEADER)?;
+    let mut authors = TextFile::create(dir.join(format!("Msg_{camera}.csv")))?;
+    authors.line(imu::AUTHORS_HEADER)?;
+    let mut prev = None;
+    for s in samples {
+        let s = imu::with_noise(s, &mut rng);
+        generic.line(&imu::generic_row(&s, fov_deg))?;
+        authors.line(&imu::authors_row(&s, prev.as_ref(), t0_ns))?;
+        prev = Some(s);
+    }
+    Ok(vec![generic.finish()?, authors.finish()?])
+}
+
 fn check_options(opts: &RenderOptions) -> Result<(), RenderError> {
     let size_ok = |x: u32| (16..=8192).contains(&x);
     if !(size_ok(opts.width) && size_ok(opts.height)) {
@@ -332,6 +360,15 @@ pub fn render(sc: &Scenario, opts: &RenderOptions) -> Result<RenderReport, Rende
         source,
     })?;
     files.push(json_path);
+
+    files.extend(write_attitude_logs(
+        dir,
+        &cam.id,
+        &plan.imu,
+        first.t_ns,
+        (cam.fov_x_deg, cam.fov_y_deg),
+        derive_seed(sc.seed, 950 + index as u64),
+    )?);
 
     let truth_path = dir.join("truth.csv");
     let mut w = CsvWriter::truth(&truth_path)?;

@@ -76,6 +76,45 @@ impl TrackedFrame {
     }
 }
 
+/// Merges candidates whose centres lie within `distance` of each other (transitively) into one
+/// at their area-weighted centre with the summed area: MOG2 often splits one drone into body
+/// and rotor blobs (paper section 3, step 1: `0.05·min(W, H)`).
+pub fn merge_close(candidates: &[Candidate], distance: f64) -> Vec<Candidate> {
+    let n = candidates.len();
+    let mut group: Vec<usize> = (0..n).collect();
+    fn root(group: &mut [usize], mut i: usize) -> usize {
+        while group[i] != i {
+            group[i] = group[group[i]];
+            i = group[i];
+        }
+        i
+    }
+    for i in 0..n {
+        for j in i + 1..n {
+            let (a, b) = (&candidates[i], &candidates[j]);
+            if (a.u - b.u).hypot(a.v - b.v) <= distance {
+                let (ri, rj) = (root(&mut group, i), root(&mut group, j));
+                group[ri.max(rj)] = ri.min(rj);
+            }
+        }
+    }
+    let mut sums: Vec<(f64, f64, f64)> = vec![(0.0, 0.0, 0.0); n];
+    for (i, c) in candidates.iter().enumerate() {
+        let r = root(&mut group, i);
+        let s = &mut sums[r];
+        let w = c.area.max(1e-9);
+        *s = (s.0 + c.u * w, s.1 + c.v * w, s.2 + w);
+    }
+    sums.iter()
+        .filter(|s| s.2 > 0.0)
+        .map(|&(su, sv, a)| Candidate {
+            u: su / a,
+            v: sv / a,
+            area: a,
+        })
+        .collect()
+}
+
 /// The largest candidate within `radius` of `(u, v)` (ties broken by distance).
 pub fn pick(candidates: &[Candidate], u: f64, v: f64, radius: f64) -> Option<Candidate> {
     candidates
@@ -174,6 +213,23 @@ mod tests {
         assert_eq!(pick(&tie, 0.0, 0.0, 20.0), Some(tie[1]));
         assert_eq!(pick(&cands, 0.0, 0.0, 2.0), None);
         assert_eq!(largest(&cands), Some(cands[2]));
+    }
+
+    #[test]
+    fn close_candidates_merge_at_their_area_weighted_centre() {
+        // A chain 0–1–2 within 5 px of its neighbours (but 0–2 are 8 px apart), one far away.
+        let cands = [
+            c(0.0, 0.0, 10.0),
+            c(4.0, 0.0, 30.0),
+            c(8.0, 0.0, 10.0),
+            c(50.0, 50.0, 7.0),
+        ];
+        let mut m = merge_close(&cands, 5.0);
+        m.sort_by(|a, b| a.u.total_cmp(&b.u));
+        assert_eq!(m.len(), 2, "{m:?}");
+        assert!((m[0].u - 4.0).abs() < 1e-12 && m[0].v == 0.0 && m[0].area == 50.0);
+        assert_eq!(m[1], cands[3]);
+        assert!(merge_close(&[], 5.0).is_empty());
     }
 
     #[test]

@@ -3,6 +3,7 @@
 //! `simulate()` exactly (same trajectory stream, same frame times, same poses); only the image
 //! size is the render's.
 
+use super::imu::{imu_samples, ImuSample};
 use crate::scenario::Scenario;
 use crate::simulate::{decimate, derive_seed, frame_times, NominalPoses};
 use crate::trajectory;
@@ -113,6 +114,8 @@ pub struct CameraPlan {
     pub frames: Vec<FrameTruth>,
     /// The scenario's target truth at its truth rate (as `sim-net run` writes `truth.csv`).
     pub truth: TruthSeries,
+    /// The gimbal and UAV attitude logs of the flight (see `render::imu`).
+    pub imu: Vec<ImuSample>,
 }
 
 /// Pixels per radian of a linear FOV model: the mean of its two axes (equal for square
@@ -185,6 +188,7 @@ pub fn plan_camera(
         index,
         model,
         fps: cam.frame_rate_hz,
+        imu: imu_samples(&frames, &fine, sc.tilt_truth.drag_per_s),
         frames,
         truth: decimate(&fine, sc.start_time_ns, sc.duration_s, sc.truth_rate_hz),
     }

@@ -595,3 +595,91 @@ fn unknown_camera_and_bad_options_are_errors() {
     let _ = std::fs::remove_dir_all(&opts.out);
     let _ = std::fs::remove_dir_all(&blocked);
 }
+
+/// The attitude logs carry the tilt the renderer draws: the UAV's up axis, taken from the log
+/// at a frame's time (interpolated between samples that straddle it) into the true camera
+/// frame, gives the frame's image roll and pitch.
+#[test]
+fn attitude_logs_reproduce_the_drawn_tilt_between_samples() {
+    let mut sc = scenario("render.toml");
+    sc.duration_s = 6.0;
+    let plan = plan_camera(&sc, 0, 640, 360, 1.0, &[]);
+    let imu = &plan.imu;
+    let step = imu[1].t_ns - imu[0].t_ns;
+    assert_eq!(step, 10_000_000);
+    assert!(imu[0].t_ns < plan.frames[0].t_ns);
+    assert!(imu.last().unwrap().t_ns > plan.frames.last().unwrap().t_ns);
+    let mut worst: f64 = 0.0;
+    for f in plan.frames.iter().filter(|f| f.in_front) {
+        let k = imu.partition_point(|s| s.t_ns <= f.t_ns);
+        let (a, b) = (&imu[k - 1], &imu[k]);
+        assert!(
+            a.t_ns != f.t_ns && b.t_ns != f.t_ns,
+            "samples are offset from frames"
+        );
+        let s = (f.t_ns - a.t_ns) as f64 / (b.t_ns - a.t_ns) as f64;
+        let uav = a.world_from_uav.slerp(&b.world_from_uav, s);
+        let n_cam =
+            f.true_pose.world_from_cam.inverse() * (uav * nalgebra::Vector3::new(0.0, 0.0, -1.0));
+        let t = protocol::tilt::image_tilt(&n_cam, &f.p_cam);
+        let droll = protocol::angle::wrap_half_pi(t.roll - f.roll).abs();
+        worst = worst.max(droll).max((t.pitch - f.pitch).abs());
+    }
+    assert!(
+        worst.to_degrees() < 0.5,
+        "worst tilt difference {}°",
+        worst.to_degrees()
+    );
+}
+
+/// Both attitude logs are written next to the video, one row per sample, with the authors'
+/// UAV quaternion in x/y-swapped axes.
+#[test]
+fn render_writes_both_attitude_logs() {
+    let mut sc = scenario("render.toml");
+    sc.duration_s = 1.0;
+    let dir = temp_dir("imu");
+    let report = render(
+        &sc,
+        &RenderOptions {
+            camera: "cam2".into(),
+            out: dir.clone(),
+            width: 160,
+            height: 90,
+            span_m: 1.0,
+            occlusions: vec![],
+            show_progress: false,
+        },
+    )
+    .unwrap();
+    let generic = std::fs::read_to_string(dir.join("cam2-imu.csv")).unwrap();
+    let authors = std::fs::read_to_string(dir.join("Msg_cam2.csv")).unwrap();
+    assert!(report.files.contains(&dir.join("Msg_cam2.csv")));
+    let g: Vec<&str> = generic.lines().collect();
+    let a: Vec<&str> = authors.lines().collect();
+    assert_eq!(g[0], imu::GENERIC_HEADER);
+    assert_eq!(a[0], imu::AUTHORS_HEADER);
+    assert_eq!(g.len(), a.len());
+    assert!(g.len() > 90, "{} rows", g.len());
+    let num = |row: &str, i: usize| row.split(',').nth(i).unwrap().parse::<f64>().unwrap();
+    let q = nalgebra::UnitQuaternion::new_unchecked(nalgebra::Quaternion::new(
+        num(g[5], 5),
+        num(g[5], 6),
+        num(g[5], 7),
+        num(g[5], 8),
+    ));
+    let r = nalgebra::UnitQuaternion::new_unchecked(nalgebra::Quaternion::new(
+        num(a[5], 13),
+        num(a[5], 10),
+        num(a[5], 11),
+        num(a[5], 12),
+    ));
+    assert!(imu::swap_xy(&r).angle_to(&q) < 1e-9);
+    // The logged attitudes are the plan's, turned by the IMU noise.
+    let plan = plan_camera(&sc, 1, 160, 90, 1.0, &[]);
+    let exact = plan.imu[4].world_from_uav;
+    let err = exact.angle_to(&q).to_degrees();
+    assert!(err > 0.0 && err < 6.0 * imu::UAV_NOISE_DEG, "{err}°");
+    // time_s counts from frame 0, the first sample is 7 ms before it.
+    assert!((num(a[1], 0) + 0.007).abs() < 1e-9);
+}
