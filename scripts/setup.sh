@@ -1,8 +1,8 @@
 #!/usr/bin/env bash
 # Installs what building and running tiltfuse needs beyond the Rust toolchain, from package
 # registries only (nothing is downloaded at build or run time afterwards):
-#   - Debian packages: OpenCV (edge-node capture/detection, sim-net render) and clang for the
-#     OpenCV bindings;
+#   - Debian packages: OpenCV (edge-node capture/detection, sim-net render), clang for the
+#     OpenCV bindings, openssl for the mutual-TLS certificates (deploy/tls, tests/mtls.rs);
 #   - the ONNX Runtime library, unpacked from the PyPI wheel onnxruntime==1.31.1 into
 #     .cache/onnxruntime/ (Debian 12 has no package; `ort` loads it at run time).
 # Idempotent: a second run installs nothing. Prints `export ORT_DYLIB_PATH=...` at the end;
@@ -10,7 +10,7 @@
 set -euo pipefail
 cd "$(dirname "$0")/.."
 
-APT_PACKAGES=(libopencv-dev clang libclang-dev)
+APT_PACKAGES=(libopencv-dev clang libclang-dev openssl)
 ORT_VERSION=1.31.1
 ORT_DIR=.cache/onnxruntime
 ORT_LIB="$ORT_DIR/libonnxruntime.so.$ORT_VERSION"

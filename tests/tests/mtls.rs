@@ -1,0 +1,231 @@
+//! The system over Zenoh mutual TLS with the router's access control (deploy/tls/README.md):
+//! certificates from `deploy/tls/gen-certs.sh`, the router and clients from the committed
+//! `deploy/zenoh/mtls-*.json5` templates. Three virtual cameras and a fusion center, each with
+//! its own certificate, fuse through the router; a client without a certificate, or with one
+//! of another CA, cannot open a session; a client with a valid certificate cannot publish on
+//! another camera's key nor on the track key.
+
+use integration_tests::{binary, free_port, tmpdir};
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, Stdio};
+use std::sync::atomic::{AtomicU64, Ordering};
+use std::sync::Arc;
+use std::time::Duration;
+use zenoh::Wait;
+
+/// Observations of the intruders carry sequence numbers from here on.
+const FORGED_SEQ: u64 = 1_000_000_000;
+
+fn repo(rel: &str) -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("..").join(rel)
+}
+
+fn gen_certs(out: &Path, names: &[&str]) {
+    let st = Command::new(repo("deploy/tls/gen-certs.sh"))
+        .arg(out)
+        .args(names)
+        .status()
+        .expect("running gen-certs.sh");
+    assert!(st.success(), "gen-certs.sh failed");
+}
+
+/// A config from a committed template: certificates from `certs`, the router on `port`, the
+/// client's identity `name`.
+fn config(dir: &Path, template: &str, certs: &Path, port: u16, name: &str) -> PathBuf {
+    let text = std::fs::read_to_string(repo(&format!("deploy/zenoh/{template}")))
+        .unwrap()
+        .replace("/etc/tiltfuse/tls", &certs.display().to_string())
+        .replace("127.0.0.1:7447", &format!("127.0.0.1:{port}"))
+        .replace("cam1.pem", &format!("{name}.pem"))
+        .replace("cam1.key", &format!("{name}.key"));
+    let p = dir.join(format!("{name}-{template}"));
+    std::fs::write(&p, text).unwrap();
+    p
+}
+
+fn kill(c: &mut Child) {
+    let _ = c.kill();
+    let _ = c.wait();
+}
+
+/// Opens a session from a config file, with a deadline (an open that hangs is a failure).
+fn open(path: &Path) -> Result<zenoh::Session, String> {
+    let cfg = zenoh::Config::from_file(path).map_err(|e| e.to_string())?;
+    let (tx, rx) = std::sync::mpsc::channel();
+    std::thread::spawn(move || {
+        let _ = tx.send(zenoh::open(cfg).wait().map_err(|e| e.to_string()));
+    });
+    rx.recv_timeout(Duration::from_secs(20))
+        .unwrap_or_else(|_| Err("open did not return within 20 s".into()))
+}
+
+fn forged_observation(camera: &str, seq: u64) -> Vec<u8> {
+    let now = std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .map(|d| d.as_nanos() as i64)
+        .unwrap_or(0);
+    protocol::wire::encode(&protocol::Observation {
+        camera: protocol::CameraId::new(camera),
+        seq: protocol::Seq(seq),
+        t_capture: protocol::CaptureTime(now),
+        cam_position: [0.0, 0.0, -2.0],
+        world_from_cam: [1.0, 0.0, 0.0, 0.0],
+        detections: vec![],
+    })
+}
+
+#[test]
+fn the_system_runs_over_mutual_tls_and_the_router_refuses_intruders() {
+    let dir = tmpdir("mtls");
+    let certs = dir.join("certs");
+    gen_certs(
+        &certs,
+        &["router", "fusion", "cam1", "cam2", "cam3", "stranger"],
+    );
+    let rogue = dir.join("rogue");
+    gen_certs(&rogue, &["cam1"]);
+    let port = free_port();
+    let router_cfg = config(&dir, "mtls-router.json5", &certs, port, "router");
+    let mut router = Command::new(binary("zrouter"))
+        .arg("--zenoh-config")
+        .arg(&router_cfg)
+        .stdout(Stdio::null())
+        .stderr(Stdio::null())
+        .spawn()
+        .expect("starting zrouter");
+    std::thread::sleep(Duration::from_millis(800));
+
+    let client = |name: &str| config(&dir, "mtls-client.json5", &certs, port, name);
+    let mut fc = Command::new(binary("fusion-center"))
+        .args(["run", "--mode", "client", "--zenoh-config"])
+        .arg(client("fusion"))
+        .arg("--observations-out")
+        .arg(dir.join("received.csv"))
+        .arg("--summary-out")
+        .arg(dir.join("summary.json"))
+        .args(["--duration", "14"])
+        .stdout(Stdio::null())
+        .stderr(Stdio::null())
+        .spawn()
+        .expect("starting fusion-center");
+    let scenario = repo("sim-net/scenarios/default.toml");
+    let mut cams: Vec<Child> = ["cam1", "cam2", "cam3"]
+        .iter()
+        .map(|cam| {
+            Command::new(binary("sim-net"))
+                .arg("cameras")
+                .arg("--scenario")
+                .arg(&scenario)
+                .args(["--speed", "4", "--camera", cam, "--wait-for", "fusion"])
+                .args(["--mode", "client", "--zenoh-config"])
+                .arg(client(cam))
+                .stdout(Stdio::null())
+                .stderr(Stdio::null())
+                .spawn()
+                .expect("starting sim-net cameras")
+        })
+        .collect();
+
+    // No certificate, or one of another CA: no session.
+    let no_cert = {
+        let text = std::fs::read_to_string(client("cam2"))
+            .unwrap()
+            .replace("enable_mtls: true", "enable_mtls: false")
+            .lines()
+            .filter(|l| !l.contains("connect_certificate") && !l.contains("connect_private_key"))
+            .collect::<Vec<_>>()
+            .join("\n");
+        let p = dir.join("no-cert.json5");
+        std::fs::write(&p, text).unwrap();
+        p
+    };
+    assert!(
+        open(&no_cert).is_err(),
+        "a client without a certificate opened a session"
+    );
+    let rogue_cfg = {
+        let text = std::fs::read_to_string(client("cam1")).unwrap().replace(
+            &format!("{}/cam1", certs.display()),
+            &format!("{}/cam1", rogue.display()),
+        );
+        let p = dir.join("rogue.json5");
+        std::fs::write(&p, text).unwrap();
+        p
+    };
+    assert!(
+        open(&rogue_cfg).is_err(),
+        "a certificate of another CA opened a session"
+    );
+
+    // Valid certificates, wrong keys: a stranger and camera 3 try to publish as camera 1 and
+    // camera 2, and as the fusion center; a listed identity watches the track from a third session.
+    let stranger = open(&client("stranger")).expect("a valid certificate opens a session");
+    let cam3 = open(&client("cam3")).expect("cam3 opens a second session");
+    // The watcher is its own session: a session delivers its own publications locally.
+    let watcher = open(&client("cam1")).expect("cam1 opens a second session");
+    let fake_tracks = Arc::new(AtomicU64::new(0));
+    let real_tracks = Arc::new(AtomicU64::new(0));
+    let (f, r) = (fake_tracks.clone(), real_tracks.clone());
+    let _watch = watcher
+        .declare_subscriber("tiltfuse/default/track")
+        .callback(move |s| {
+            if s.payload().to_bytes().as_ref() == b"FORGED" {
+                f.fetch_add(1, Ordering::Relaxed);
+            } else {
+                r.fetch_add(1, Ordering::Relaxed);
+            }
+        })
+        .wait()
+        .expect("subscribing to the track");
+    std::thread::sleep(Duration::from_secs(3));
+    for k in 0..40u64 {
+        let _ = stranger
+            .put(
+                "tiltfuse/default/obs/cam1",
+                forged_observation("cam1", FORGED_SEQ + k),
+            )
+            .wait();
+        let _ = cam3
+            .put(
+                "tiltfuse/default/obs/cam2",
+                forged_observation("cam2", FORGED_SEQ + k),
+            )
+            .wait();
+        let _ = stranger.put("tiltfuse/default/track", "FORGED").wait();
+        let _ = cam3.put("tiltfuse/default/track", "FORGED").wait();
+        std::thread::sleep(Duration::from_millis(50));
+    }
+
+    let _ = fc.wait();
+    for c in &mut cams {
+        kill(c);
+    }
+    drop(stranger);
+    drop(cam3);
+    drop(watcher);
+    kill(&mut router);
+
+    let received = protocol::files::read_observations(&dir.join("received.csv")).unwrap();
+    for cam in ["cam1", "cam2", "cam3"] {
+        let n = received
+            .iter()
+            .filter(|o| o.observation.camera.0 == cam)
+            .count();
+        assert!(n > 100, "{cam}: only {n} observations arrived over mTLS");
+    }
+    let forged = received
+        .iter()
+        .filter(|o| o.observation.seq.0 >= FORGED_SEQ)
+        .count();
+    assert_eq!(forged, 0, "forged observations reached the fusion center");
+    assert!(
+        real_tracks.load(Ordering::Relaxed) > 10,
+        "a listed client receives the fusion center's tracks"
+    );
+    assert_eq!(
+        fake_tracks.load(Ordering::Relaxed),
+        0,
+        "a forged track was delivered"
+    );
+    let _ = std::fs::remove_dir_all(&dir);
+}
