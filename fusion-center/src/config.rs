@@ -271,6 +271,9 @@ pub struct FusionConfig {
     pub site: String,
     /// Capture-time horizon of the reorder buffer (s): older observations are dropped, counted.
     pub reorder_horizon_s: f64,
+    /// Cameras allowed to feed the filter; empty: any valid camera id (up to
+    /// `filter.max_cameras`). Observations of other cameras are rejected and counted.
+    pub cameras: Vec<String>,
     /// The filter.
     pub filter: FilterConfig,
 }
@@ -280,6 +283,7 @@ impl Default for FusionConfig {
         Self {
             site: "default".to_string(),
             reorder_horizon_s: 2.0,
+            cameras: Vec::new(),
             filter: FilterConfig::default(),
         }
     }

@@ -74,8 +74,55 @@ struct Counters {
     duplicate: u64,
     too_late: u64,
     invalid_pre: u64,
+    rejected: BTreeMap<String, u64>,
     soft: u64,
     last_capture_ns: i64,
+}
+
+/// Why a sample was refused before the filter (the keys of `CameraStatus::rejected`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum RejectReason {
+    /// Empty, truncated, trailing bytes, or not a valid encoding.
+    Malformed,
+    /// A schema version this build does not read.
+    Version,
+    /// Decoded, but a field is out of range (NaN, ∞, bad sigma, too many detections, …).
+    InvalidValue,
+    /// The payload names another camera than its key.
+    CameraMismatch,
+    /// A camera not in the configured list, or a key that names no camera.
+    UnknownCamera,
+    /// Captured further in the future than the clock tolerance.
+    FutureTime,
+}
+
+impl RejectReason {
+    /// The counter name.
+    pub fn name(self) -> &'static str {
+        match self {
+            RejectReason::Malformed => "malformed",
+            RejectReason::Version => "version",
+            RejectReason::InvalidValue => "invalid_value",
+            RejectReason::CameraMismatch => "camera_mismatch",
+            RejectReason::UnknownCamera => "unknown_camera",
+            RejectReason::FutureTime => "future_time",
+        }
+    }
+
+    fn of(e: &protocol::wire::DecodeError) -> Self {
+        match e {
+            protocol::wire::DecodeError::UnknownVersion(_) => RejectReason::Version,
+            protocol::wire::DecodeError::Invalid(_) => RejectReason::InvalidValue,
+            _ => RejectReason::Malformed,
+        }
+    }
+}
+
+impl Counters {
+    fn reject(&mut self, reason: RejectReason) {
+        self.invalid_pre += 1;
+        *self.rejected.entry(reason.name().to_string()).or_default() += 1;
+    }
 }
 
 struct Latency {
@@ -104,6 +151,7 @@ pub struct Fusion {
     site: String,
     node: String,
     max_future_ns: i64,
+    cameras: Vec<String>,
     history: History,
     counters: BTreeMap<String, Counters>,
     latency: Latency,
@@ -138,6 +186,7 @@ impl Fusion {
             site: cfg.site.clone(),
             node: node.to_string(),
             max_future_ns: (max_future_s * 1e9) as i64,
+            cameras: cfg.cameras.clone(),
             history: History::new(tracker, cfg.reorder_horizon_s, CHECKPOINT_EVERY),
             counters: BTreeMap::new(),
             latency: Latency {
@@ -162,27 +211,40 @@ impl Fusion {
         payload: &[u8],
         arrival_ns: i64,
     ) -> (SampleOutcome, Option<protocol::Observation>) {
-        let camera = camera_of_obs_key(&self.site, key)
-            .unwrap_or("?")
-            .to_string();
+        let named = camera_of_obs_key(&self.site, key);
+        let known =
+            named.is_some_and(|id| self.cameras.is_empty() || self.cameras.iter().any(|c| c == id));
+        // Unlisted cameras share one counter row: a flood of invented ids must not grow the
+        // status without bound.
+        let camera = match named {
+            Some(id) if known => id.to_string(),
+            _ => "?".to_string(),
+        };
         let c = self.counters.entry(camera.clone()).or_default();
         c.received += 1;
+        if !known {
+            c.reject(RejectReason::UnknownCamera);
+            return (
+                SampleOutcome::Invalid(format!("{key}: not the key of a configured camera")),
+                None,
+            );
+        }
         let obs = match decode_observation(payload) {
             Ok(o) => o,
             Err(e) => {
-                c.invalid_pre += 1;
+                c.reject(RejectReason::of(&e));
                 return (SampleOutcome::Invalid(format!("{key}: {e}")), None);
             }
         };
         if obs.camera.as_str() != camera {
-            c.invalid_pre += 1;
+            c.reject(RejectReason::CameraMismatch);
             return (
                 SampleOutcome::Invalid(format!("{key}: observation names camera `{}`", obs.camera)),
                 None,
             );
         }
         if obs.t_capture.ns() > arrival_ns.saturating_add(self.max_future_ns) {
-            c.invalid_pre += 1;
+            c.reject(RejectReason::FutureTime);
             return (
                 SampleOutcome::Invalid(format!(
                     "{key}: capture time {} ns is in the future",
@@ -263,6 +325,13 @@ impl Fusion {
                     too_late: c.too_late,
                     duplicate: c.duplicate,
                     invalid: c.invalid_pre + b[2],
+                    rejected: {
+                        let mut r = c.rejected.clone();
+                        if b[2] > 0 {
+                            r.insert("filter_refused".to_string(), b[2]);
+                        }
+                        r
+                    },
                     last_capture_ns: c.last_capture_ns,
                     attitude_error_deg: att,
                 }

@@ -22,6 +22,9 @@ pub struct CameraStatus {
     pub duplicate: u64,
     /// Undecodable, invalid, spoofed key, absurd time, or refused by the filter.
     pub invalid: u64,
+    /// `invalid` by reason (`malformed`, `version`, `invalid_value`, `camera_mismatch`,
+    /// `unknown_camera`, `future_time`, `filter_refused`).
+    pub rejected: std::collections::BTreeMap<String, u64>,
     /// Capture time of the newest observation (ns).
     pub last_capture_ns: i64,
     /// Estimated attitude error (roll, pitch, yaw; deg).
