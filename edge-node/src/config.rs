@@ -64,6 +64,10 @@ pub struct EdgeConfig {
     /// Zenoh settings (the command line's flags override them).
     #[serde(default)]
     pub zenoh: ZenohSettings,
+    /// Sign every observation with this camera's Ed25519 key (`NAME.key` from `fusion-center
+    /// keygen`); the fusion center lists the public key under `signing.public_keys`.
+    #[serde(default)]
+    pub signing_key: Option<PathBuf>,
 }
 
 fn default_site() -> String {

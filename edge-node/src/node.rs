@@ -277,6 +277,11 @@ pub fn run(opts: &NodeOptions, stop: Arc<AtomicBool>) -> anyhow::Result<EdgeStat
     let measurer = Measurer::new(geometry, &cfg.tilt, &cfg.range, &cfg.measurement);
     let poses = Arc::new(Mutex::new(PoseSource::from_config(&cfg.extrinsics)?));
     let mut detector = Detector::from_config(&cfg.detector)?;
+    let signer = cfg
+        .signing_key
+        .as_deref()
+        .map(protocol::signing::CameraSigner::load)
+        .transpose()?;
     let cap = open_source(&cfg.source)?;
     let mobile = matches!(cfg.extrinsics, ExtrinsicsConfig::Mobile { .. });
     let session = if !opts.dry_run || mobile {
@@ -444,8 +449,12 @@ pub fn run(opts: &NodeOptions, stop: Arc<AtomicBool>) -> anyhow::Result<EdgeStat
         if opts.dry_run {
             println!("{}", serde_json::to_string(&obs)?);
         } else if let Some((obs_pub, _)) = publishers.as_ref() {
+            let payload = match &signer {
+                Some(s) => s.sign(encode(&obs)),
+                None => encode(&obs),
+            };
             obs_pub
-                .put(encode(&obs))
+                .put(payload)
                 .wait()
                 .map_err(|e| anyhow::anyhow!("publishing an observation: {e}"))?;
         }

@@ -274,8 +274,35 @@ pub struct FusionConfig {
     /// Cameras allowed to feed the filter; empty: any valid camera id (up to
     /// `filter.max_cameras`). Observations of other cameras are rejected and counted.
     pub cameras: Vec<String>,
+    /// Observation signatures (`protocol::signing`).
+    pub signing: SigningConfig,
     /// The filter.
     pub filter: FilterConfig,
+}
+
+/// Which cameras must sign their observations, with what keys.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct SigningConfig {
+    /// Public key (64 hex digits, `fusion-center keygen`) of each camera that signs; its
+    /// observations must carry a valid signature.
+    pub public_keys: std::collections::BTreeMap<String, String>,
+    /// Also refuse unsigned observations of cameras without a key here.
+    pub require_all: bool,
+    /// A signed observation whose sequence number is this far behind the camera's newest and
+    /// whose capture time is not newer is a replay (a restarted camera starts its sequence
+    /// again, but with newer capture times).
+    pub replay_window: u64,
+}
+
+impl Default for SigningConfig {
+    fn default() -> Self {
+        Self {
+            public_keys: Default::default(),
+            require_all: false,
+            replay_window: 1024,
+        }
+    }
 }
 
 impl Default for FusionConfig {
@@ -284,6 +311,7 @@ impl Default for FusionConfig {
             site: "default".to_string(),
             reorder_horizon_s: 2.0,
             cameras: Vec::new(),
+            signing: SigningConfig::default(),
             filter: FilterConfig::default(),
         }
     }

@@ -97,6 +97,48 @@ enum Command {
         #[arg(long)]
         config: Option<PathBuf>,
     },
+    /// Make Ed25519 observation-signing keys: `OUT/NAME.key` (secret, for the camera's
+    /// `signing_key`) and `OUT/NAME.pub`; prints the `[signing.public_keys]` lines of
+    /// fusion.toml.
+    Keygen {
+        /// Folder for the key files (created).
+        #[arg(long)]
+        out: PathBuf,
+        /// Camera ids.
+        #[arg(required = true)]
+        cameras: Vec<String>,
+        /// Replace existing key files.
+        #[arg(long)]
+        force: bool,
+    },
+}
+
+/// Writes one camera's key pair; refuses to overwrite a secret key unless asked.
+fn keygen(out: &Path, camera: &str, force: bool) -> Result<String> {
+    anyhow::ensure!(
+        protocol::observation::is_valid_camera_id(camera),
+        "`{camera}` is not a valid camera id"
+    );
+    std::fs::create_dir_all(out).with_context(|| format!("creating {}", out.display()))?;
+    let secret = out.join(format!("{camera}.key"));
+    anyhow::ensure!(
+        force || !secret.exists(),
+        "{} exists (pass --force to replace it)",
+        secret.display()
+    );
+    let signer = protocol::signing::CameraSigner::generate()?;
+    let mut opts = std::fs::OpenOptions::new();
+    opts.write(true).create(true).truncate(true);
+    #[cfg(unix)]
+    std::os::unix::fs::OpenOptionsExt::mode(&mut opts, 0o600);
+    use std::io::Write as _;
+    opts.open(&secret)
+        .and_then(|mut f| writeln!(f, "{}", signer.seed_hex()))
+        .with_context(|| format!("writing {}", secret.display()))?;
+    let public = out.join(format!("{camera}.pub"));
+    std::fs::write(&public, format!("{}\n", signer.public_hex()))
+        .with_context(|| format!("writing {}", public.display()))?;
+    Ok(signer.public_hex())
 }
 
 fn load_config(path: Option<&Path>) -> Result<FusionConfig> {
@@ -140,6 +182,17 @@ fn main() -> Result<()> {
     protocol::transport::init_logging();
     let cli = Cli::parse();
     match cli.command {
+        Command::Keygen {
+            out,
+            cameras,
+            force,
+        } => {
+            println!("[signing.public_keys]");
+            for camera in &cameras {
+                let public = keygen(&out, camera, force)?;
+                println!("{camera} = \"{public}\"");
+            }
+        }
         Command::Config { config } => {
             let cfg = load_config(config.as_deref())?;
             print!(

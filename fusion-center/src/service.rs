@@ -94,6 +94,12 @@ pub enum RejectReason {
     UnknownCamera,
     /// Captured further in the future than the clock tolerance.
     FutureTime,
+    /// No signature from a camera that must sign.
+    Unsigned,
+    /// A signature that does not verify.
+    Forged,
+    /// A validly signed observation seen before (sequence far behind, capture time not newer).
+    Replayed,
 }
 
 impl RejectReason {
@@ -106,6 +112,9 @@ impl RejectReason {
             RejectReason::CameraMismatch => "camera_mismatch",
             RejectReason::UnknownCamera => "unknown_camera",
             RejectReason::FutureTime => "future_time",
+            RejectReason::Unsigned => "unsigned",
+            RejectReason::Forged => "forged",
+            RejectReason::Replayed => "replayed",
         }
     }
 
@@ -152,6 +161,11 @@ pub struct Fusion {
     node: String,
     max_future_ns: i64,
     cameras: Vec<String>,
+    keys: BTreeMap<String, protocol::signing::CameraKey>,
+    require_signatures: bool,
+    replay_window: u64,
+    /// Newest sequence number and capture time of each signing camera.
+    signed_high: BTreeMap<String, (u64, i64)>,
     history: History,
     counters: BTreeMap<String, Counters>,
     latency: Latency,
@@ -182,7 +196,20 @@ impl Fusion {
     /// A fusion center for a configuration.
     pub fn new(cfg: &FusionConfig, node: &str, max_future_s: f64) -> Result<Self, String> {
         let tracker = Tracker::new(cfg.filter.clone())?;
+        let mut keys = BTreeMap::new();
+        for (camera, hex) in &cfg.signing.public_keys {
+            let key = protocol::signing::CameraKey::from_hex(
+                hex,
+                &format!("signing.public_keys.{camera}"),
+            )
+            .map_err(|e| e.to_string())?;
+            keys.insert(camera.clone(), key);
+        }
         Ok(Self {
+            keys,
+            require_signatures: cfg.signing.require_all,
+            replay_window: cfg.signing.replay_window,
+            signed_high: BTreeMap::new(),
             site: cfg.site.clone(),
             node: node.to_string(),
             max_future_ns: (max_future_s * 1e9) as i64,
@@ -229,7 +256,27 @@ impl Fusion {
                 None,
             );
         }
-        let obs = match decode_observation(payload) {
+        let camera_key = self.keys.get(&camera);
+        let body = match camera_key.map(|k| k.verify(payload)) {
+            Some(Ok(body)) => body,
+            Some(Err(e)) => {
+                c.reject(match e {
+                    protocol::signing::SignatureError::Unsigned => RejectReason::Unsigned,
+                    protocol::signing::SignatureError::Forged => RejectReason::Forged,
+                });
+                return (SampleOutcome::Invalid(format!("{key}: {e}")), None);
+            }
+            None if self.require_signatures => {
+                c.reject(RejectReason::Unsigned);
+                return (
+                    SampleOutcome::Invalid(format!("{key}: unsigned, and every camera must sign")),
+                    None,
+                );
+            }
+            None => payload,
+        };
+        let signed = camera_key.is_some();
+        let obs = match decode_observation(body) {
             Ok(o) => o,
             Err(e) => {
                 c.reject(RejectReason::of(&e));
@@ -252,6 +299,21 @@ impl Fusion {
                 )),
                 None,
             );
+        }
+        if signed {
+            let (seq, t) = (obs.seq.0, obs.t_capture.ns());
+            let high = self.signed_high.entry(camera.clone()).or_insert((seq, t));
+            if seq.saturating_add(self.replay_window) <= high.0 && t <= high.1 {
+                c.reject(RejectReason::Replayed);
+                return (
+                    SampleOutcome::Invalid(format!(
+                        "{key}: replayed observation (seq {seq}, newest {})",
+                        high.0
+                    )),
+                    None,
+                );
+            }
+            *high = (high.0.max(seq), high.1.max(t));
         }
         c.last_capture_ns = c.last_capture_ns.max(obs.t_capture.ns());
         let ingest = self.history.push(obs.clone());

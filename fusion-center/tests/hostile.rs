@@ -259,3 +259,69 @@ fn rejections_are_counted_by_reason() {
     assert!(status.cameras.iter().any(|c| c.camera == "?"));
     assert!(!status.cameras.iter().any(|c| c.camera == "ghost"));
 }
+
+/// Signed cameras: valid signatures fuse exactly as the unsigned stream does; unsigned, forged,
+/// tampered and replayed observations are refused and counted; a restarted camera (sequence
+/// from 0 again, newer capture times) is accepted.
+#[test]
+fn signed_observations_verify_and_forgeries_and_replays_are_refused() {
+    use protocol::signing::CameraSigner;
+    let valid = observations(20, 2);
+    let signers: std::collections::BTreeMap<String, CameraSigner> = (0..3u8)
+        .map(|i| (format!("cam{i}"), CameraSigner::from_seed(&[i + 1; 32])))
+        .collect();
+    let mut cfg = config();
+    cfg.signing.public_keys = signers
+        .iter()
+        .map(|(c, s)| (c.clone(), s.public_hex()))
+        .collect();
+    cfg.signing.replay_window = 8;
+    let mut signed = Fusion::new(&cfg, "fusion", 2.0).unwrap();
+    let mut plain = Fusion::new(&config(), "fusion", 2.0).unwrap();
+    for o in &valid {
+        feed(&mut plain, o);
+        let bytes = signers[o.camera.as_str()].sign(encode(o));
+        let arrival = o.t_capture.ns() + ARRIVAL_DELAY_NS;
+        let (out, _) = signed.handle(&obs_key("default", o.camera.as_str()), &bytes, arrival);
+        assert!(matches!(out, SampleOutcome::Processed(_)), "{out:?}");
+    }
+    assert_eq!(signed.track(), plain.track());
+
+    let cam0: Vec<&Observation> = valid
+        .iter()
+        .filter(|o| o.camera.as_str() == "cam0")
+        .collect();
+    let newest = cam0[cam0.len() - 1];
+    let arrival = newest.t_capture.ns() + ARRIVAL_DELAY_NS;
+    let key = obs_key("default", "cam0");
+    let mut fresh = newest.clone();
+    fresh.seq = Seq(10_000);
+    fresh.t_capture = newest.t_capture.plus_seconds(0.01);
+    let mut tampered = signers["cam0"].sign(encode(&fresh));
+    tampered[5] ^= 0x40;
+    let attempts = [
+        encode(&fresh),                        // unsigned
+        signers["cam1"].sign(encode(&fresh)),  // another camera's key
+        tampered,                              // altered after signing
+        signers["cam0"].sign(encode(cam0[0])), // an old capture, re-sent
+    ];
+    for bytes in &attempts {
+        let (out, _) = signed.handle(&key, bytes, arrival);
+        assert!(matches!(out, SampleOutcome::Invalid(_)), "{out:?}");
+    }
+    let status = signed.status();
+    let c = status.cameras.iter().find(|c| c.camera == "cam0").unwrap();
+    assert_eq!(c.rejected.get("unsigned"), Some(&1), "{:?}", c.rejected);
+    assert_eq!(c.rejected.get("forged"), Some(&2), "{:?}", c.rejected);
+    assert_eq!(c.rejected.get("replayed"), Some(&1), "{:?}", c.rejected);
+    assert_eq!(
+        signed.track(),
+        plain.track(),
+        "nothing refused reached the filter"
+    );
+    // The camera restarts: sequence 0 again, but a newer capture time.
+    let mut restarted = fresh.clone();
+    restarted.seq = Seq(0);
+    let (out, _) = signed.handle(&key, &signers["cam0"].sign(encode(&restarted)), arrival);
+    assert!(matches!(out, SampleOutcome::Processed(_)), "{out:?}");
+}

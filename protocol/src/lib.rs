@@ -9,6 +9,7 @@ pub mod ids;
 pub mod keys;
 pub mod observation;
 pub mod pose;
+pub mod signing;
 pub mod status;
 pub mod tilt;
 pub mod track;

@@ -37,6 +37,8 @@ pub struct CameraOptions {
     pub record: Option<PathBuf>,
     /// Start this many seconds into the scenario (a camera restarted mid-run resumes there).
     pub skip_s: f64,
+    /// Folder of `<camera>.key` files: sign each camera's observations with its key.
+    pub signing_keys: Option<PathBuf>,
 }
 
 /// What one link did.
@@ -100,6 +102,13 @@ pub fn run_cameras(
         "no camera `{}` in the scenario",
         opts.only_camera.clone().unwrap_or_default()
     );
+    let mut signers = BTreeMap::new();
+    if let Some(dir) = &opts.signing_keys {
+        for c in &cameras {
+            let path = dir.join(format!("{}.key", c.id));
+            signers.insert(c.id.clone(), protocol::signing::CameraSigner::load(&path)?);
+        }
+    }
     let mut publishers = BTreeMap::new();
     let mut links = BTreeMap::new();
     let mut reports = BTreeMap::new();
@@ -152,7 +161,10 @@ pub fn run_cameras(
                 if delays.len() > 1 {
                     report.duplicated += 1;
                 }
-                let payload = encode(&obs);
+                let payload = match signers.get(o.camera.as_str()) {
+                    Some(s) => s.sign(encode(&obs)),
+                    None => encode(&obs),
+                };
                 for d in &delays {
                     report.delivered += 1;
                     events.push((t_send + d, o.camera.as_str().to_string(), payload.clone()));

@@ -131,6 +131,7 @@ pub fn run_demo(opts: &DemoOptions) -> anyhow::Result<DemoReport> {
         wait_for: names.iter().map(|s| s.to_string()).collect(),
         record: Some(opts.out.join("harness.mcap")),
         skip_s: 0.0,
+        signing_keys: None,
     };
     let links = run_cameras(&opts.scenario, &cam_opts, Arc::new(AtomicBool::new(false)));
     for c in &mut children {

@@ -111,6 +111,9 @@ enum Command {
         /// Start this many seconds into the scenario (resume after a restart).
         #[arg(long, default_value_t = 0.0)]
         skip: f64,
+        /// Sign each camera's observations with `DIR/<camera>.key` (`fusion-center keygen`).
+        #[arg(long, value_name = "DIR")]
+        signing_keys: Option<PathBuf>,
         #[command(flatten)]
         zenoh: protocol::transport::ZenohArgs,
     },
@@ -261,6 +264,7 @@ fn main() -> Result<()> {
             wait_for,
             record,
             skip,
+            signing_keys,
             mut zenoh,
         } => {
             let sc = Scenario::load(&scenario)?;
@@ -280,6 +284,7 @@ fn main() -> Result<()> {
                 wait_for,
                 record,
                 skip_s: skip,
+                signing_keys,
             };
             for r in run_cameras(&sc, &opts, stop)?.links {
                 println!(

@@ -165,6 +165,7 @@ fn offer(
         wait_for: vec![node.to_string()],
         record: None,
         skip_s: 0.0,
+        signing_keys: None,
     };
     let run = run_cameras(&opts.scenario, &cam_opts, Arc::new(AtomicBool::new(false)))?;
     let (first, last) = (

@@ -3,7 +3,9 @@
 //! `deploy/zenoh/mtls-*.json5` templates. Three virtual cameras and a fusion center, each with
 //! its own certificate, fuse through the router; a client without a certificate, or with one
 //! of another CA, cannot open a session; a client with a valid certificate cannot publish on
-//! another camera's key nor on the track key.
+//! another camera's key nor on the track key. On top, every camera signs its observations
+//! (`fusion-center keygen`, `sim-net cameras --signing-keys`) and the fusion center verifies
+//! them: defence in depth should the router's access control be misconfigured.
 
 use integration_tests::{binary, free_port, tmpdir};
 use std::path::{Path, PathBuf};
@@ -96,9 +98,34 @@ fn the_system_runs_over_mutual_tls_and_the_router_refuses_intruders() {
     std::thread::sleep(Duration::from_millis(800));
 
     let client = |name: &str| config(&dir, "mtls-client.json5", &certs, port, name);
+    let keys = dir.join("keys");
+    let keygen = Command::new(binary("fusion-center"))
+        .args(["keygen", "--out"])
+        .arg(&keys)
+        .args(["cam1", "cam2", "cam3"])
+        .output()
+        .expect("running keygen");
+    assert!(
+        keygen.status.success(),
+        "{}",
+        String::from_utf8_lossy(&keygen.stderr)
+    );
+    let public_keys = String::from_utf8_lossy(&keygen.stdout).to_string();
+    assert!(
+        public_keys.starts_with("[signing.public_keys]"),
+        "{public_keys}"
+    );
+    let fusion_toml = dir.join("fusion.toml");
+    std::fs::write(
+        &fusion_toml,
+        format!("cameras = [\"cam1\", \"cam2\", \"cam3\"]\n{public_keys}"),
+    )
+    .unwrap();
     let mut fc = Command::new(binary("fusion-center"))
         .args(["run", "--mode", "client", "--zenoh-config"])
         .arg(client("fusion"))
+        .arg("--config")
+        .arg(&fusion_toml)
         .arg("--observations-out")
         .arg(dir.join("received.csv"))
         .arg("--summary-out")
@@ -117,6 +144,8 @@ fn the_system_runs_over_mutual_tls_and_the_router_refuses_intruders() {
                 .arg("--scenario")
                 .arg(&scenario)
                 .args(["--speed", "4", "--camera", cam, "--wait-for", "fusion"])
+                .arg("--signing-keys")
+                .arg(&keys)
                 .args(["--mode", "client", "--zenoh-config"])
                 .arg(client(cam))
                 .stdout(Stdio::null())
