@@ -48,14 +48,7 @@ fn bench_label(c: &mut Criterion) {
         b.iter(|| {
             k = (k + 1) % frames.len();
             let blobs = motion.detect(&frames[k]).expect("detect");
-            let cands: Vec<Candidate> = blobs
-                .iter()
-                .map(|b| Candidate {
-                    u: f64::from(b.obb.cx),
-                    v: f64::from(b.obb.cy),
-                    area: b.area,
-                })
-                .collect();
+            let cands: Vec<Candidate> = blobs.iter().map(Candidate::from).collect();
             black_box(merge_close(&cands, 0.05 * 1080.0))
         })
     });

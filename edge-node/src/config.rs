@@ -174,6 +174,26 @@ pub enum CameraModelConfig {
     },
 }
 
+impl CameraModelConfig {
+    /// The paper's linear FOV map, when this is that model.
+    pub fn fov_model(&self) -> Option<protocol::geometry::FovModel> {
+        match *self {
+            CameraModelConfig::Fov {
+                fov_x_deg,
+                fov_y_deg,
+                width,
+                height,
+            } => Some(protocol::geometry::FovModel {
+                width_px: f64::from(width),
+                height_px: f64::from(height),
+                fov_x_rad: fov_x_deg.to_radians(),
+                fov_y_rad: fov_y_deg.to_radians(),
+            }),
+            _ => None,
+        }
+    }
+}
+
 /// Where the camera is.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(tag = "kind", rename_all = "snake_case", deny_unknown_fields)]

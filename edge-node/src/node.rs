@@ -240,21 +240,27 @@ fn observation(
     }
 }
 
+/// Draws an oriented box's outline (annotated videos, label previews, contact sheets).
+pub fn draw_obb(frame: &mut Mat, b: &Obb, colour: Scalar, thickness: i32) -> opencv::Result<()> {
+    let c = corners(b);
+    for k in 0..4 {
+        let (a, z) = (c[k], c[(k + 1) % 4]);
+        imgproc::line(
+            frame,
+            Point::new(a.0.round() as i32, a.1.round() as i32),
+            Point::new(z.0.round() as i32, z.1.round() as i32),
+            colour,
+            thickness,
+            imgproc::LINE_AA,
+            0,
+        )?;
+    }
+    Ok(())
+}
+
 fn draw(frame: &mut Mat, boxes: &[Obb]) -> anyhow::Result<()> {
     for b in boxes {
-        let c = corners(b);
-        for k in 0..4 {
-            let (a, z) = (c[k], c[(k + 1) % 4]);
-            imgproc::line(
-                frame,
-                Point::new(a.0.round() as i32, a.1.round() as i32),
-                Point::new(z.0.round() as i32, z.1.round() as i32),
-                Scalar::new(0.0, 0.0, 255.0, 0.0),
-                1,
-                imgproc::LINE_AA,
-                0,
-            )?;
-        }
+        draw_obb(frame, b, Scalar::new(0.0, 0.0, 255.0, 0.0), 1)?;
         imgproc::put_text(
             frame,
             &format!("{:.2}", b.score),

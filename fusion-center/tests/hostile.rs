@@ -55,19 +55,24 @@ fn hostile() -> impl Strategy<Value = Hostile> {
     ]
 }
 
+/// A detection on the optical axis with bearing only.
+fn bare_detection() -> Detection {
+    Detection {
+        az: Measured::new(0.0, 1e-3),
+        el: Measured::new(0.0, 1e-3),
+        range: None,
+        roll: None,
+        pitch: None,
+        pitch_abs: None,
+        confidence: 0.9,
+    }
+}
+
 /// Sets field `f` of a copy of `o` to `v`.
 fn poison(o: &Observation, f: usize, v: f64) -> Observation {
     let mut o = o.clone();
     if o.detections.is_empty() {
-        o.detections.push(Detection {
-            az: Measured::new(0.0, 1e-3),
-            el: Measured::new(0.0, 1e-3),
-            range: None,
-            roll: None,
-            pitch: None,
-            pitch_abs: None,
-            confidence: 0.9,
-        });
+        o.detections.push(bare_detection());
     }
     let d = &mut o.detections[0];
     match f {
@@ -138,15 +143,7 @@ fn sample(h: &Hostile, after: &Observation, seq: u64) -> Option<(String, Vec<u8>
         }
         Hostile::HugeDetections(n) => {
             let mut o = fresh(after);
-            let d = o.detections.first().cloned().unwrap_or(Detection {
-                az: Measured::new(0.0, 1e-3),
-                el: Measured::new(0.0, 1e-3),
-                range: None,
-                roll: None,
-                pitch: None,
-                pitch_abs: None,
-                confidence: 0.9,
-            });
+            let d = o.detections.first().cloned().unwrap_or_else(bare_detection);
             o.detections = vec![d; *n];
             (key(after), encode(&o))
         }

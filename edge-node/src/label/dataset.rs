@@ -17,7 +17,8 @@
 use super::config::{ImageFormat, LabelConfig};
 use super::pipeline::{frame_bar, LabelOptions};
 use super::weak::FrameLabel;
-use crate::obb::{corners, Obb};
+use crate::node::draw_obb;
+use crate::obb::Obb;
 use anyhow::{bail, Context, Result};
 use opencv::core::{Mat, Point, Rect, Scalar, Size, Vector, CV_8UC3};
 use opencv::imgcodecs;
@@ -162,23 +163,6 @@ fn draw_label(frame: &mut Mat, label: &FrameLabel, thickness: i32) -> Result<()>
         imgproc::LINE_AA,
         false,
     )?;
-    Ok(())
-}
-
-fn draw_obb(frame: &mut Mat, b: &Obb, colour: Scalar, thickness: i32) -> Result<()> {
-    let c = corners(b);
-    for k in 0..4 {
-        let (a, z) = (c[k], c[(k + 1) % 4]);
-        imgproc::line(
-            frame,
-            Point::new(a.0.round() as i32, a.1.round() as i32),
-            Point::new(z.0.round() as i32, z.1.round() as i32),
-            colour,
-            thickness,
-            imgproc::LINE_AA,
-            0,
-        )?;
-    }
     Ok(())
 }
 

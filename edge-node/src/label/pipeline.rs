@@ -13,14 +13,12 @@ use super::imu::AttitudeLog;
 use super::track::{associate, largest, merge_close, Candidate, TrackedFrame};
 use super::weak::{frame_time_ns, gimbal_from_cam, FrameLabel, WeakLabeler};
 use crate::camera::CameraGeometry;
-use crate::config::CameraModelConfig;
 use crate::motion::MotionDetector;
 use anyhow::{bail, Context, Result};
 use indicatif::{ProgressBar, ProgressStyle};
 use opencv::core::Mat;
 use opencv::prelude::*;
 use opencv::videoio::{self, VideoCapture};
-use protocol::geometry::FovModel;
 use std::path::Path;
 use std::time::Instant;
 
@@ -201,14 +199,7 @@ fn collect_candidates(
         }
         let blobs = motion.detect(&frame)?;
         if k >= cfg.start_frame {
-            let cands: Vec<Candidate> = blobs
-                .iter()
-                .map(|b| Candidate {
-                    u: f64::from(b.obb.cx),
-                    v: f64::from(b.obb.cy),
-                    area: b.area,
-                })
-                .collect();
+            let cands: Vec<Candidate> = blobs.iter().map(Candidate::from).collect();
             out.push(merge_close(&cands, merge));
         }
         k += 1;
@@ -265,20 +256,7 @@ pub fn run_label(cfg: &LabelConfig, opts: &LabelOptions) -> Result<LabelReport> 
     let (cands, frames_read) = collect_candidates(cfg, &mut cap, end, size, &pb)?;
     pb.finish_and_clear();
     let tracked = track(cfg, &cands);
-    let fov_model = match cfg.model {
-        CameraModelConfig::Fov {
-            fov_x_deg,
-            fov_y_deg,
-            width,
-            height,
-        } => Some(FovModel {
-            width_px: f64::from(width),
-            height_px: f64::from(height),
-            fov_x_rad: fov_x_deg.to_radians(),
-            fov_y_rad: fov_y_deg.to_radians(),
-        }),
-        _ => None,
-    };
+    let fov_model = cfg.model.fov_model();
     let labeler = WeakLabeler {
         log: &log,
         geometry: &geometry,

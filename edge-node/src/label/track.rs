@@ -15,6 +15,17 @@ pub struct Candidate {
     pub area: f64,
 }
 
+impl From<&crate::motion::Blob> for Candidate {
+    /// A motion blob's box centre and contour area.
+    fn from(b: &crate::motion::Blob) -> Self {
+        Self {
+            u: f64::from(b.obb.cx),
+            v: f64::from(b.obb.cy),
+            area: b.area,
+        }
+    }
+}
+
 /// Association parameters (the authors hand-tune the start; all configurable).
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct TrackParams {
