@@ -37,6 +37,35 @@ fn bench_update(c: &mut Criterion) {
     }
 }
 
+/// The same update in a filter of 100 cameras (510 states, as in `sim-net soak`): the dense
+/// covariance update dominates.
+fn bench_update_100_cameras(c: &mut Criterion) {
+    let cfg = FilterConfig {
+        max_cameras: 100,
+        ..FilterConfig::default()
+    };
+    let (mut tracker, mut t) = warmed_up(cfg);
+    let p = Vector3::new(9.0, 0.0, -30.0);
+    for k in 3..100u64 {
+        let mut o = observation((k % 3) as usize, 1000 + k, t, &p);
+        o.camera = protocol::CameraId::new(format!("extra{k}"));
+        tracker.process(&o).expect("valid observation");
+        t += 1_000_000;
+    }
+    assert_eq!(tracker.state().len(), 510);
+    let obs = observation(0, 2000, t + 10_000_000, &p);
+    c.bench_function("update_100cam_510_states", |b| {
+        b.iter_batched(
+            || tracker.clone(),
+            |mut tr| {
+                black_box(tr.process(black_box(&obs)).ok());
+                tr
+            },
+            BatchSize::LargeInput,
+        )
+    });
+}
+
 fn bench_observation_model(c: &mut Criterion) {
     use fusion_center::observe::{predict_block, BlockState};
     let pose = CameraPose::new(
@@ -56,5 +85,10 @@ fn bench_observation_model(c: &mut Criterion) {
     });
 }
 
-criterion_group!(benches, bench_update, bench_observation_model);
+criterion_group!(
+    benches,
+    bench_update,
+    bench_update_100_cameras,
+    bench_observation_model
+);
 criterion_main!(benches);

@@ -276,8 +276,33 @@ pub struct FusionConfig {
     pub cameras: Vec<String>,
     /// Observation signatures (`protocol::signing`).
     pub signing: SigningConfig,
+    /// Camera clock-step detection.
+    pub clock: crate::clock::ClockConfig,
+    /// Periodic state snapshot, restored at start.
+    pub snapshot: SnapshotConfig,
     /// The filter.
     pub filter: FilterConfig,
+}
+
+/// Where and how often the fusion center saves its state, so that a restarted process carries
+/// on with the track instead of initialising again.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct SnapshotConfig {
+    /// Snapshot file (written atomically; restored at start when it exists and fits this
+    /// configuration). Empty: no snapshots.
+    pub path: std::path::PathBuf,
+    /// Seconds between snapshots.
+    pub every_s: f64,
+}
+
+impl Default for SnapshotConfig {
+    fn default() -> Self {
+        Self {
+            path: std::path::PathBuf::new(),
+            every_s: 1.0,
+        }
+    }
 }
 
 /// Which cameras must sign their observations, with what keys.
@@ -312,6 +337,8 @@ impl Default for FusionConfig {
             reorder_horizon_s: 2.0,
             cameras: Vec::new(),
             signing: SigningConfig::default(),
+            clock: crate::clock::ClockConfig::default(),
+            snapshot: SnapshotConfig::default(),
             filter: FilterConfig::default(),
         }
     }
@@ -362,6 +389,10 @@ impl FusionConfig {
             message,
         };
         cfg.filter.validate().map_err(invalid)?;
+        cfg.clock.validate().map_err(invalid)?;
+        if !(cfg.snapshot.every_s.is_finite() && cfg.snapshot.every_s > 0.0) {
+            return Err(invalid("`snapshot.every_s` must be > 0".into()));
+        }
         if !(cfg.reorder_horizon_s >= 0.0 && cfg.reorder_horizon_s <= 60.0) {
             return Err(invalid("`reorder_horizon_s` must be in [0, 60]".into()));
         }

@@ -12,8 +12,11 @@ use nalgebra::{DMatrix, DVector, Matrix3, Vector3};
 use protocol::{CameraId, CaptureTime, Observation, TrackEstimate, ValidationError};
 use thiserror::Error;
 
+mod state;
+pub use state::{CameraState, TrackerState};
+
 /// Counters of one camera, as exposed in status and the results table.
-#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
 pub struct CameraCounters {
     /// Observations processed (frames).
     pub observations: u64,
@@ -91,7 +94,7 @@ pub struct StepReport {
 }
 
 /// Filter-wide counters.
-#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
 pub struct TrackerCounters {
     /// Tracks started.
     pub initialisations: u64,

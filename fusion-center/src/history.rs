@@ -14,6 +14,11 @@ use std::collections::{BTreeMap, VecDeque};
 
 type Key = (i64, CameraId, u64);
 
+/// Memory the checkpoints of one history may take (bytes). A 3-camera filter stays far below
+/// it (a checkpoint every `checkpoint_every` observations); a filter of a hundred cameras
+/// (a 2 MB covariance) spaces its checkpoints out instead of holding gigabytes.
+pub const CHECKPOINT_BUDGET_BYTES: usize = 128 << 20;
+
 fn key(o: &Observation) -> Key {
     (o.t_capture.ns(), o.camera.clone(), o.seq.0)
 }
@@ -87,6 +92,7 @@ struct Entry {
 pub struct History {
     horizon_ns: i64,
     checkpoint_every: usize,
+    checkpoint_budget: usize,
     tracker: Tracker,
     /// Applied observations in capture order; `entries[i]` has absolute index `base + i`.
     entries: VecDeque<Entry>,
@@ -115,6 +121,7 @@ impl History {
         Self {
             horizon_ns: (horizon_s.max(0.0) * 1e9) as i64,
             checkpoint_every: checkpoint_every.max(1),
+            checkpoint_budget: CHECKPOINT_BUDGET_BYTES,
             checkpoints: VecDeque::from([(0, tracker.clone())]),
             tracker,
             entries: VecDeque::new(),
@@ -123,6 +130,53 @@ impl History {
             committed: BTreeMap::new(),
             finalized: Vec::new(),
         }
+    }
+
+    /// Continues from `tracker` (a restored snapshot): the window and its checkpoints are
+    /// emptied, the counters kept.
+    pub fn restart_from(&mut self, tracker: Tracker) {
+        for e in self.entries.drain(..) {
+            self.committed.entry(e.key.1).or_insert([0; 3])[bucket_index(e.bucket)] += 1;
+            self.finalized.extend(e.estimate);
+        }
+        self.base = 0;
+        self.checkpoints = VecDeque::from([(0, tracker.clone())]);
+        self.tracker = tracker;
+    }
+
+    /// Checkpoints the budget allows for the current state size.
+    fn max_checkpoints(&self) -> usize {
+        let n = self.tracker.state().len();
+        let bytes = (n * n + 4 * n) * std::mem::size_of::<f64>() + 4096;
+        (self.checkpoint_budget / bytes).max(4)
+    }
+
+    /// Replaces the checkpoint memory budget ([`CHECKPOINT_BUDGET_BYTES`] by default).
+    pub fn set_checkpoint_budget(&mut self, bytes: usize) {
+        self.checkpoint_budget = bytes;
+    }
+
+    /// Observations between checkpoints: the configured spacing, or wider when the window
+    /// holds more observations than the budget has checkpoints for.
+    fn spacing(&self) -> u64 {
+        self.checkpoint_every
+            .max(self.entries.len().div_ceil(self.max_checkpoints())) as u64
+    }
+
+    /// Keeps the checkpoint count within the budget by dropping every second one (the oldest,
+    /// which the horizon needs, and the newest stay).
+    fn thin_checkpoints(&mut self) {
+        let max = self.max_checkpoints();
+        if self.checkpoints.len() <= max {
+            return;
+        }
+        let last = self.checkpoints.len() - 1;
+        let mut i = 0;
+        self.checkpoints.retain(|_| {
+            let keep = i % 2 == 0 || i == last;
+            i += 1;
+            keep
+        });
     }
 
     /// The tracker after everything applied so far.
@@ -164,6 +218,11 @@ impl History {
     pub fn push(&mut self, obs: Observation) -> Ingest {
         let k = key(&obs);
         let Some(newest) = self.newest().cloned() else {
+            if self.tracker.time().is_some_and(|t| k.0 < t.ns()) {
+                // Older than a restored tracker: nothing to roll back to.
+                self.counters.too_late += 1;
+                return Ingest::TooLate;
+            }
             return self.append(k, obs);
         };
         if k > newest {
@@ -206,9 +265,10 @@ impl History {
         self.counters.rollbacks += 1;
         let start = (cp_abs - self.base) as usize;
         let mut result = None;
+        let spacing = self.spacing();
         for i in start..self.entries.len() {
             let abs_i = self.base + i as u64;
-            if abs_i > cp_abs && (abs_i - self.base).is_multiple_of(self.checkpoint_every as u64) {
+            if abs_i > cp_abs && (abs_i - self.base).is_multiple_of(spacing) {
                 self.checkpoints.push_back((abs_i, self.tracker.clone()));
             }
             let r = self.tracker.process(&self.entries[i].obs);
@@ -220,6 +280,7 @@ impl History {
         }
         let replayed = self.entries.len() - start;
         self.counters.replayed += replayed as u64;
+        self.thin_checkpoints();
         self.prune();
         match result {
             Some(result) => Ingest::Replayed { replayed, result },
@@ -232,9 +293,10 @@ impl History {
         let due = self
             .checkpoints
             .back()
-            .is_none_or(|(i, _)| abs - i >= self.checkpoint_every as u64);
+            .is_none_or(|(i, _)| abs - i >= self.spacing());
         if due && abs > 0 {
             self.checkpoints.push_back((abs, self.tracker.clone()));
+            self.thin_checkpoints();
         }
         let r = self.tracker.process(&obs);
         self.entries.push_back(Entry {

@@ -349,6 +349,18 @@ fn replay_mcap(path: &Path, out: &Path, cfg: Option<FusionConfig>) -> Result<()>
     };
     let mut fusion = fusion_center::service::Fusion::new(&cfg, "replay", max_future_s)
         .map_err(anyhow::Error::msg)?;
+    let snapshot = rec
+        .config
+        .as_ref()
+        .map(fusion_center::service::snapshot_from_recording)
+        .transpose()?
+        .flatten();
+    if let Some(snap) = snapshot {
+        eprintln!("starting from the snapshot the recorded fusion center restored");
+        fusion
+            .restore(snap)
+            .map_err(|e| anyhow::anyhow!("the recorded snapshot does not fit: {e}"))?;
+    }
     let mut tracks = Vec::new();
     for (t, key, raw) in &rec.observations {
         if let (fusion_center::service::SampleOutcome::Processed(Some(track)), _) =

@@ -299,23 +299,39 @@ pub(crate) fn kalman_update<const NS: usize>(
         }
     }
     *x += dx;
-    // P ← P − K·P_xzᵀ on the upper triangle, mirrored: symmetric by construction.
+    // P ← P − K·P_xzᵀ on the upper triangle, mirrored: symmetric by construction. One pass
+    // per column with the five rank-one terms applied in order (the same arithmetic as five
+    // passes, a fifth of the memory traffic), then the upper triangle is copied down in
+    // tiles (a strided copy missed the cache at every element): with a 510-state filter of a
+    // hundred cameras this function is most of the fusion center's time.
     {
-        let gain_data = gain.as_slice();
-        let pxz_data = p_xz.as_slice();
+        let g = gain.as_slice();
+        let c = p_xz.as_slice();
         let p_data = p.as_mut_slice();
-        for j in 0..n {
-            let col = &mut p_data[j * n..j * n + j + 1];
-            for k in 0..5 {
-                let c = pxz_data[k * n + j];
-                for (pv, gv) in col.iter_mut().zip(&gain_data[k * n..k * n + j + 1]) {
-                    *pv -= gv * c;
-                }
+        let gk: [&[f64]; 5] = std::array::from_fn(|k| &g[k * n..(k + 1) * n]);
+        for (j, col) in p_data.chunks_exact_mut(n).enumerate() {
+            let cj: [f64; 5] = std::array::from_fn(|k| c[k * n + j]);
+            let upper = &mut col[..=j];
+            for (i, pv) in upper.iter_mut().enumerate() {
+                let mut v = *pv;
+                v -= gk[0][i] * cj[0];
+                v -= gk[1][i] * cj[1];
+                v -= gk[2][i] * cj[2];
+                v -= gk[3][i] * cj[3];
+                v -= gk[4][i] * cj[4];
+                *pv = v;
             }
         }
-        for j in 0..n {
-            for i in 0..j {
-                p_data[i * n + j] = p_data[j * n + i];
+        const TILE: usize = 16;
+        for ib in (0..n).step_by(TILE) {
+            let i_end = (ib + TILE).min(n);
+            for jb in (ib..n).step_by(TILE) {
+                let j_end = (jb + TILE).min(n);
+                for i in ib..i_end {
+                    for j in jb.max(i + 1)..j_end {
+                        p_data[i * n + j] = p_data[j * n + i];
+                    }
+                }
             }
         }
     }

@@ -116,3 +116,47 @@ fn late_beyond_the_horizon_and_duplicates_are_counted() {
         h.checkpoints()
     );
 }
+
+#[test]
+fn a_checkpoint_budget_spaces_checkpoints_without_changing_the_result() {
+    let obs = observations(150, 1);
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(7);
+    let arrival = arrival_order(&obs, &mut rng, 0.2, 0.1);
+    let mut h = History::new(Tracker::new(FilterConfig::default()).unwrap(), 2.0, 1);
+    // Room for about six checkpoints of the 25-state tracker.
+    h.set_checkpoint_budget(6 * (25 * 25 + 100) * 8 + 6 * 4096);
+    let mut most = 0;
+    for o in arrival {
+        assert!(!matches!(h.push(o), Ingest::TooLate | Ingest::Duplicate));
+        most = most.max(h.checkpoints());
+    }
+    assert!(most <= 6, "{most} checkpoints held");
+    assert!(h.counters().rollbacks > 10);
+    assert_same(h.tracker(), &sorted_run(&obs), "budgeted history");
+}
+
+#[test]
+fn a_restored_tracker_continues_and_refuses_what_is_older() {
+    let obs = observations(60, 1);
+    let (first, second) = obs.split_at(obs.len() / 2);
+    let mut before = History::new(Tracker::new(FilterConfig::default()).unwrap(), 2.0, 8);
+    for o in first {
+        before.push(o.clone());
+    }
+    // A new process from the snapshot of the first half.
+    let state = before.tracker().to_state();
+    let restored = Tracker::from_state(state.clone()).unwrap();
+    assert_eq!(restored.to_state(), state);
+    let mut after = History::new(Tracker::new(FilterConfig::default()).unwrap(), 2.0, 8);
+    after.restart_from(restored);
+    assert_eq!(after.push(first[first.len() - 2].clone()), Ingest::TooLate);
+    for o in second {
+        before.push(o.clone());
+        after.push(o.clone());
+    }
+    assert_same(after.tracker(), before.tracker(), "restored");
+    // A state that does not fit its configuration is refused.
+    let mut bad = state;
+    bad.x.pop();
+    assert!(Tracker::from_state(bad).is_err());
+}

@@ -40,6 +40,8 @@
 //! chain and the jitter memory also advance during outages: they model the link's condition per
 //! message, not per delivered message.
 
+mod clock;
+pub use clock::ClockStep;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use rand_distr::StandardNormal;
@@ -198,6 +200,8 @@ pub struct ImpairmentConfig {
     pub clock_offset_ms: f64,
     /// Drift of the camera's clock, parts per million (positive: the camera clock runs fast).
     pub clock_drift_ppm: f64,
+    /// Steps of the camera's clock.
+    pub clock_steps: Vec<ClockStep>,
 }
 
 impl ImpairmentConfig {
@@ -292,6 +296,17 @@ impl ImpairmentConfig {
                         "must be finite and non-negative, got {} (outage {i})",
                         outage.duration_s
                     ),
+                ));
+            }
+        }
+        for (i, st) in self.clock_steps.iter().enumerate() {
+            let finite = st.start_s.is_finite()
+                && st.step_ms.is_finite()
+                && st.duration_s.is_none_or(|d| d.is_finite() && d >= 0.0);
+            if !finite || st.start_s < 0.0 {
+                return Err(invalid(
+                    "clock_steps",
+                    format!("step {i}: start_s and duration_s must be ≥ 0 and every value finite"),
                 ));
             }
         }
@@ -494,9 +509,10 @@ impl Link {
 
     /// The camera's clock reading at true time `t_s` (offset + drift), in seconds:
     /// `t_s·(1 + drift_ppm·10⁻⁶) + offset_ms·10⁻³`, so at the run start the clocks differ by the
-    /// offset alone.
+    /// offset alone; plus any [`ClockStep`] in force.
     pub fn camera_clock(&self, t_s: f64) -> f64 {
-        t_s * (1.0 + self.cfg.clock_drift_ppm * 1e-6) + self.cfg.clock_offset_ms * 1e-3
+        let steps: f64 = self.cfg.clock_steps.iter().map(|s| s.at(t_s)).sum();
+        t_s * (1.0 + self.cfg.clock_drift_ppm * 1e-6) + self.cfg.clock_offset_ms * 1e-3 + steps
     }
 
     /// Advances the loss model by one message and says whether that message is lost.

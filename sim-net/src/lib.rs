@@ -14,6 +14,7 @@ pub mod run;
 pub mod scenario;
 pub mod score;
 pub mod simulate;
+pub mod soak;
 pub mod throughput;
 pub mod trajectory;
 pub mod truth;

@@ -172,6 +172,31 @@ enum Command {
         #[arg(long, default_value = "out/throughput")]
         out: PathBuf,
     },
+    /// Soak: many virtual cameras through one fusion-center process in real time for a long
+    /// run; prints the loss accounting, the process's memory at start and end, and latency.
+    Soak {
+        /// Base scenario (trajectory, noise; its cameras are replaced by a ring of cameras).
+        #[arg(long)]
+        scenario: Option<PathBuf>,
+        /// Virtual cameras.
+        #[arg(long, default_value_t = 100)]
+        cameras: usize,
+        /// Frame rate of every camera (Hz).
+        #[arg(long, default_value_t = 30.0)]
+        rate_hz: f64,
+        /// Length of the run (s, real time).
+        #[arg(long, default_value_t = 600.0)]
+        duration: f64,
+        /// Bernoulli loss injected on every link (the only loss allowed).
+        #[arg(long, default_value_t = 0.0)]
+        loss: f64,
+        /// Run the fusion center without its MCAP recording.
+        #[arg(long)]
+        no_record: bool,
+        /// Output folder.
+        #[arg(long, default_value = "out/soak")]
+        out: PathBuf,
+    },
     /// Render what one camera of a scenario sees to an MJPG video plus its truth, camera
     /// description and poses (inputs of the edge-node detector tests).
     Render {
@@ -376,6 +401,38 @@ fn main() -> Result<()> {
             let table = sim_net::throughput::format_throughput(&rows);
             print!("{table}");
             std::fs::write(out.join("throughput.txt"), &table)
+                .with_context(|| format!("writing {}", out.display()))?;
+        }
+        Command::Soak {
+            scenario,
+            cameras,
+            rate_hz,
+            duration,
+            loss,
+            no_record,
+            out,
+        } => {
+            let sc = match scenario {
+                Some(p) => Scenario::load(&p)?,
+                None => sim_net::demo::default_scenario()?,
+            };
+            let opts = sim_net::soak::SoakOptions {
+                scenario: sc,
+                cameras,
+                rate_hz,
+                duration_s: duration,
+                loss,
+                record: !no_record,
+                out: out.clone(),
+                fusion_center: sim_net::demo::sibling_fusion_center()?,
+            };
+            eprintln!(
+                "soak: {cameras} cameras x {rate_hz} Hz for {duration} s (simulating the observations first)"
+            );
+            let report = sim_net::soak::run_soak(&opts)?;
+            let text = sim_net::soak::format_soak(&report);
+            print!("{text}");
+            std::fs::write(out.join("soak.txt"), &text)
                 .with_context(|| format!("writing {}", out.display()))?;
         }
         Command::Render {

@@ -332,3 +332,85 @@ fn a_mobile_camera_takes_its_pose_from_the_pose_topic_and_counts_malformed_sampl
     }
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+/// An edge node killed with SIGKILL mid-video and started again: the fusion center keeps
+/// running and fuses the restarted node's observations (new capture times, sequence from 0).
+#[test]
+fn a_killed_edge_node_restarts_and_is_fused_again() {
+    use std::process::Stdio;
+    use std::time::Duration;
+    let dir = tmpdir("edge-restart");
+    run(Command::new(binary("sim-net"))
+        .args(["render", "--camera", "cam1", "--duration", "8"])
+        .arg("--scenario")
+        .arg(repo("sim-net/scenarios/render.toml"))
+        .arg("--out")
+        .arg(&dir));
+    let cfg = edge_config(&dir, "cam1", &yolo_detector());
+    // Capture times from the host clock at each start (a live camera's behaviour).
+    let text = std::fs::read_to_string(&cfg).unwrap();
+    let live: String = text
+        .lines()
+        .filter(|l| !l.starts_with("start_ns"))
+        .map(|l| format!("{l}\n"))
+        .collect();
+    std::fs::write(&cfg, live).unwrap();
+    let port = integration_tests::free_port();
+    let endpoint = format!("tcp/127.0.0.1:{port}");
+    let mut fc = Command::new(binary("fusion-center"))
+        .args(["run", "--listen", &endpoint, "--no-multicast-scouting"])
+        .args(["--duration", "40", "--exit-when-idle", "6"])
+        .arg("--observations-out")
+        .arg(dir.join("received.csv"))
+        .arg("--summary-out")
+        .arg(dir.join("summary.json"))
+        .stdout(Stdio::null())
+        .stderr(Stdio::null())
+        .spawn()
+        .unwrap();
+    std::thread::sleep(Duration::from_millis(800));
+    let edge = || {
+        Command::new(binary("edge-node"))
+            .args(["run", "--connect", &endpoint, "--no-multicast-scouting"])
+            .arg("--config")
+            .arg(&cfg)
+            .env(
+                "ORT_DYLIB_PATH",
+                std::env::var("ORT_DYLIB_PATH").unwrap_or_default(),
+            )
+            .stdout(Stdio::null())
+            .stderr(Stdio::null())
+            .spawn()
+            .unwrap()
+    };
+    let mut first = edge();
+    std::thread::sleep(Duration::from_secs(4));
+    let _ = first.kill(); // SIGKILL, mid-video
+    let _ = first.wait();
+    let restarted_ns = std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .unwrap()
+        .as_nanos() as i64;
+    let mut second = edge();
+    let status = second.wait().unwrap();
+    assert!(
+        status.success(),
+        "the restarted edge node ran the video to its end"
+    );
+    let _ = fc.wait();
+    let received = protocol::files::read_observations(&dir.join("received.csv")).unwrap();
+    let before = received
+        .iter()
+        .filter(|r| r.observation.t_capture.ns() < restarted_ns)
+        .count();
+    let after = received.len() - before;
+    assert!(before > 10, "fused before the kill: {before}");
+    // The whole video again (240 frames), give or take the first ones before routes settle.
+    assert!(after > 200, "fused after the restart: {after}");
+    let summary: protocol::status::FusionStatus =
+        serde_json::from_str(&std::fs::read_to_string(dir.join("summary.json")).unwrap()).unwrap();
+    let cam = summary.cameras.iter().find(|c| c.camera == "cam1").unwrap();
+    assert_eq!(cam.too_late + cam.duplicate + cam.invalid, 0, "{cam:?}");
+    assert_eq!(cam.received as usize, received.len());
+    let _ = std::fs::remove_dir_all(&dir);
+}

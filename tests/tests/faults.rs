@@ -278,3 +278,120 @@ fn fusion_resumes_after_the_router_between_processes_restarts() {
     );
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+fn snapshot_fusion(connect: &str, node: &str, cfg: &Path, out: &Path, extra: &[&str]) -> Child {
+    std::fs::create_dir_all(out).unwrap();
+    Command::new(binary("fusion-center"))
+        .args(["run", "--node", node, "--connect", connect])
+        .arg("--no-multicast-scouting")
+        .arg("--config")
+        .arg(cfg)
+        .arg("--estimates-out")
+        .arg(out.join("estimates.csv"))
+        .arg("--observations-out")
+        .arg(out.join("received.csv"))
+        .args(extra)
+        .env("RUST_LOG", "info")
+        .stdout(Stdio::null())
+        .stderr(std::fs::File::create(out.join("stderr.txt")).unwrap())
+        .spawn()
+        .expect("starting fusion-center")
+}
+
+/// A fusion center killed with SIGKILL and started again restores its last periodic snapshot:
+/// it has the track from its first observation on, and within 1 s of data it agrees with a
+/// fusion center that never stopped.
+#[test]
+fn a_killed_fusion_center_restarts_from_its_snapshot() {
+    let dir = tmpdir("snapshot");
+    let port = free_port();
+    let endpoint = format!("tcp/127.0.0.1:{port}");
+    let with_snapshot = dir.join("fusion.toml");
+    std::fs::write(
+        &with_snapshot,
+        format!(
+            "[snapshot]\npath = {:?}\nevery_s = 0.2\n",
+            dir.join("fusion.snapshot").display().to_string()
+        ),
+    )
+    .unwrap();
+    let plain = dir.join("plain.toml");
+    std::fs::write(&plain, "").unwrap();
+    // The cameras listen and the fusion centers connect, so either side can go away.
+    let mut reference = snapshot_fusion(&endpoint, "reference", &plain, &dir.join("ref"), &[]);
+    let mut victim = snapshot_fusion(&endpoint, "fusion", &with_snapshot, &dir.join("v1"), &[]);
+    let mut cams = Command::new(binary("sim-net"))
+        .args(["cameras", "--scenario", &scenario(), "--speed", "1"])
+        .args(["--wait-for", "fusion", "--wait-for", "reference"])
+        .args(["--listen", &endpoint, "--no-multicast-scouting"])
+        .stdout(Stdio::null())
+        .stderr(Stdio::null())
+        .spawn()
+        .expect("starting sim-net cameras");
+    std::thread::sleep(Duration::from_secs(12));
+    kill(&mut victim); // SIGKILL
+    let mut restarted = snapshot_fusion(
+        &endpoint,
+        "fusion",
+        &with_snapshot,
+        &dir.join("v2"),
+        &[
+            "--duration",
+            "5",
+            "--record",
+            dir.join("v2.mcap").to_str().unwrap(),
+        ],
+    );
+    let _ = restarted.wait();
+    kill(&mut cams);
+    kill(&mut reference);
+    let log = std::fs::read_to_string(dir.join("v2/stderr.txt")).unwrap();
+    assert!(log.contains("restored the snapshot"), "{log}");
+    let received = protocol::files::read_observations(&dir.join("v2/received.csv")).unwrap();
+    let first = received
+        .iter()
+        .map(|r| r.observation.t_capture.ns())
+        .min()
+        .expect("the restarted fusion center received observations");
+    let est = protocol::files::read_estimates(&dir.join("v2/estimates.csv")).unwrap();
+    let reference = protocol::files::read_estimates(&dir.join("ref/estimates.csv")).unwrap();
+    assert!(
+        est.first().is_some_and(|e| e.t_ns - first < 100_000_000),
+        "a track from the first observations on"
+    );
+    // One second of data later: the same estimate as the fusion center that never stopped.
+    let at = est
+        .iter()
+        .find(|e| e.t_ns >= first + 1_000_000_000)
+        .expect("a track 1 s after the restart");
+    let twin = reference
+        .iter()
+        .min_by_key(|r| (r.t_ns - at.t_ns).abs())
+        .unwrap();
+    assert!((twin.t_ns - at.t_ns).abs() < 20_000_000);
+    let dp = (0..3)
+        .map(|k| (at.p[k] - twin.p[k]).powi(2))
+        .sum::<f64>()
+        .sqrt();
+    let dv = (0..3)
+        .map(|k| (at.v[k] - twin.v[k]).powi(2))
+        .sum::<f64>()
+        .sqrt();
+    eprintln!("1 s after the restart: position differs by {dp:.3} m, velocity by {dv:.3} m/s");
+    assert!(dp < 1.0 && dv < 1.5, "dp {dp} m, dv {dv} m/s");
+    // The recording carries the snapshot it started from, so a replay reproduces it.
+    let replay = Command::new(binary("fusion-center"))
+        .args(["replay", "--mcap"])
+        .arg(dir.join("v2.mcap"))
+        .arg("--out")
+        .arg(dir.join("v2-replay.csv"))
+        .output()
+        .unwrap();
+    let text = String::from_utf8_lossy(&replay.stdout);
+    assert!(
+        replay.status.success() && text.contains("reproduced exactly"),
+        "{text}{}",
+        String::from_utf8_lossy(&replay.stderr)
+    );
+    let _ = std::fs::remove_dir_all(&dir);
+}

@@ -130,9 +130,9 @@ fn the_system_runs_over_mutual_tls_and_the_router_refuses_intruders() {
         .arg(dir.join("received.csv"))
         .arg("--summary-out")
         .arg(dir.join("summary.json"))
-        .args(["--duration", "14"])
+        .args(["--duration", "20"])
         .stdout(Stdio::null())
-        .stderr(Stdio::null())
+        .stderr(std::fs::File::create(dir.join("fusion.log")).unwrap())
         .spawn()
         .expect("starting fusion-center");
     let scenario = repo("sim-net/scenarios/default.toml");
@@ -149,7 +149,7 @@ fn the_system_runs_over_mutual_tls_and_the_router_refuses_intruders() {
                 .args(["--mode", "client", "--zenoh-config"])
                 .arg(client(cam))
                 .stdout(Stdio::null())
-                .stderr(Stdio::null())
+                .stderr(std::fs::File::create(dir.join(format!("{cam}.log"))).unwrap())
                 .spawn()
                 .expect("starting sim-net cameras")
         })
@@ -240,7 +240,13 @@ fn the_system_runs_over_mutual_tls_and_the_router_refuses_intruders() {
             .iter()
             .filter(|o| o.observation.camera.0 == cam)
             .count();
-        assert!(n > 100, "{cam}: only {n} observations arrived over mTLS");
+        assert!(
+            n > 100,
+            "{cam}: only {n} observations arrived over mTLS\n{}\n{}\n{}",
+            std::fs::read_to_string(dir.join("fusion.log")).unwrap_or_default(),
+            std::fs::read_to_string(dir.join(format!("{cam}.log"))).unwrap_or_default(),
+            std::fs::read_to_string(dir.join("summary.json")).unwrap_or_default()
+        );
     }
     let forged = received
         .iter()

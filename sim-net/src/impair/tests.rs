@@ -585,3 +585,31 @@ fn scenario_file_syntax() {
     let back: ImpairmentConfig = toml::from_str(&text).unwrap();
     assert_eq!(back, demo);
 }
+
+#[test]
+fn clock_steps_move_the_camera_clock_inside_their_window_only() {
+    let cfg: ImpairmentConfig = toml::from_str(
+        r#"
+        clock_offset_ms = 10
+        [[clock_steps]]
+        start_s = 20.0
+        duration_s = 5.0
+        step_ms = -1000
+        [[clock_steps]]
+        start_s = 40.0
+        step_ms = 1000
+        "#,
+    )
+    .unwrap();
+    cfg.validate().unwrap();
+    let link = Link::new(&cfg, 1).unwrap();
+    let skew = |t: f64| link.camera_clock(t) - t;
+    assert!((skew(19.99) - 0.01).abs() < 1e-12);
+    assert!((skew(20.0) + 0.99).abs() < 1e-12);
+    assert!((skew(24.99) + 0.99).abs() < 1e-12);
+    assert!((skew(25.0) - 0.01).abs() < 1e-12);
+    assert!((skew(1e4) - 1.01).abs() < 1e-9);
+    let mut bad = cfg.clone();
+    bad.clock_steps[0].duration_s = Some(f64::NAN);
+    assert!(bad.validate().is_err());
+}

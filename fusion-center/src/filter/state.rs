@@ -1,0 +1,123 @@
+//! The tracker's whole estimate as plain data, for the fusion center's periodic snapshot: what
+//! a restarted process needs to carry on tracking instead of initialising again.
+
+use super::{CameraCounters, CameraSlot, Tracker, TrackerCounters};
+use crate::config::FilterConfig;
+use crate::layout::StateLayout;
+use nalgebra::{DMatrix, DVector};
+use protocol::{CameraId, CaptureTime};
+use serde::{Deserialize, Serialize};
+
+/// One camera's slot in a [`TrackerState`].
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct CameraState {
+    /// Camera id (layout order is the order of [`TrackerState::cameras`]).
+    pub id: CameraId,
+    /// Capture time of its last accepted update.
+    pub last_valid: Option<CaptureTime>,
+    /// Its counters.
+    pub counters: CameraCounters,
+}
+
+/// Everything a [`Tracker`] estimates, as plain data. Pending initialisation candidates are
+/// left out: without a track, a restarted filter simply collects new ones.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct TrackerState {
+    /// The filter configuration the state belongs to.
+    pub config: FilterConfig,
+    /// Camera slots in layout order.
+    pub cameras: Vec<CameraState>,
+    /// Augmented state.
+    pub x: Vec<f64>,
+    /// Augmented covariance, column-major.
+    pub p: Vec<f64>,
+    /// Random-walk rate of every state.
+    pub rw_rate: Vec<f64>,
+    /// Time of the state.
+    pub t: Option<CaptureTime>,
+    /// Whether a confirmed track exists.
+    pub target_valid: bool,
+    /// Capture time of the last accepted update of any camera.
+    pub last_accepted: Option<CaptureTime>,
+    /// Filter-wide counters.
+    pub counters: TrackerCounters,
+}
+
+impl Tracker {
+    /// The tracker's estimate as plain data ([`Tracker::from_state`] restores it).
+    pub fn to_state(&self) -> TrackerState {
+        TrackerState {
+            config: self.cfg.clone(),
+            cameras: self
+                .cameras
+                .iter()
+                .map(|c| CameraState {
+                    id: c.id.clone(),
+                    last_valid: c.last_valid,
+                    counters: c.counters,
+                })
+                .collect(),
+            x: self.x.as_slice().to_vec(),
+            p: self.p.as_slice().to_vec(),
+            rw_rate: self.rw_rate.as_slice().to_vec(),
+            t: self.t,
+            target_valid: self.target_valid,
+            last_accepted: self.last_accepted,
+            counters: self.counters,
+        }
+    }
+
+    /// A tracker continuing from `state`. Fails when the state does not fit its own
+    /// configuration (dimensions, too many cameras, duplicate ids) or holds non-finite numbers.
+    pub fn from_state(state: TrackerState) -> Result<Self, String> {
+        let mut tracker = Tracker::new(state.config)?;
+        if state.cameras.len() > tracker.cfg.max_cameras {
+            return Err(format!(
+                "{} cameras, more than max_cameras = {}",
+                state.cameras.len(),
+                tracker.cfg.max_cameras
+            ));
+        }
+        let mut layout = StateLayout::new(tracker.cfg.drag_state, tracker.cfg.tilt_bias_states);
+        for (i, c) in state.cameras.iter().enumerate() {
+            if state.cameras[..i].iter().any(|o| o.id == c.id) {
+                return Err(format!("camera `{}` appears twice", c.id));
+            }
+            layout.push_camera();
+        }
+        let n = layout.dim();
+        if state.x.len() != n || state.p.len() != n * n || state.rw_rate.len() != n {
+            return Err(format!(
+                "state dimensions do not match {} cameras ({n} states)",
+                state.cameras.len()
+            ));
+        }
+        if state
+            .x
+            .iter()
+            .chain(&state.p)
+            .chain(&state.rw_rate)
+            .any(|v| !v.is_finite())
+        {
+            return Err("the state holds non-finite numbers".into());
+        }
+        tracker.layout = layout;
+        tracker.x = DVector::from_vec(state.x);
+        tracker.p = DMatrix::from_vec(n, n, state.p);
+        tracker.rw_rate = DVector::from_vec(state.rw_rate);
+        tracker.cameras = state
+            .cameras
+            .into_iter()
+            .map(|c| CameraSlot {
+                id: c.id,
+                last_valid: c.last_valid,
+                counters: c.counters,
+            })
+            .collect();
+        tracker.t = state.t;
+        tracker.target_valid = state.target_valid;
+        tracker.last_accepted = state.last_accepted;
+        tracker.counters = state.counters;
+        Ok(tracker)
+    }
+}

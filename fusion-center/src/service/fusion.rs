@@ -1,0 +1,427 @@
+//! The fusion center's state outside Zenoh: one received sample at a time through signature,
+//! decoding, validation, the clock-step monitor and the roll-back history to the track, with
+//! every refusal counted by reason. No I/O, so a replay of a recording runs the same code.
+
+use super::now_ns;
+use crate::clock::{ClockConfig, ClockMonitor, ClockVerdict};
+use crate::config::FusionConfig;
+use crate::filter::{StepOutcome, Tracker};
+use crate::history::{History, Ingest};
+use crate::snapshot::Snapshot;
+use crate::GateDecision;
+use protocol::keys::camera_of_obs_key;
+use protocol::status::{CameraStatus, FusionStatus};
+use protocol::wire::decode_observation;
+use protocol::CameraId;
+use std::collections::{BTreeMap, VecDeque};
+
+/// Checkpoint spacing of the roll-back history (observations).
+const CHECKPOINT_EVERY: usize = 8;
+/// Most latency samples kept for the quantiles.
+const LATENCY_SAMPLES: usize = 20_000;
+
+#[derive(Default)]
+struct Counters {
+    received: u64,
+    duplicate: u64,
+    too_late: u64,
+    invalid_pre: u64,
+    rejected: BTreeMap<String, u64>,
+    soft: u64,
+    last_capture_ns: i64,
+}
+
+/// Why a sample was refused before the filter (the keys of `CameraStatus::rejected`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum RejectReason {
+    /// Empty, truncated, trailing bytes, or not a valid encoding.
+    Malformed,
+    /// A schema version this build does not read.
+    Version,
+    /// Decoded, but a field is out of range (NaN, ∞, bad sigma, too many detections, …).
+    InvalidValue,
+    /// The payload names another camera than its key.
+    CameraMismatch,
+    /// A camera not in the configured list, or a key that names no camera.
+    UnknownCamera,
+    /// Captured further in the future than the clock tolerance.
+    FutureTime,
+    /// No signature from a camera that must sign.
+    Unsigned,
+    /// A signature that does not verify.
+    Forged,
+    /// A validly signed observation seen before (sequence far behind, capture time not newer).
+    Replayed,
+    /// Stamped by a camera clock that stepped (quarantined, see [`crate::clock`]).
+    ClockStep,
+}
+
+impl RejectReason {
+    /// The counter name.
+    pub fn name(self) -> &'static str {
+        match self {
+            RejectReason::Malformed => "malformed",
+            RejectReason::Version => "version",
+            RejectReason::InvalidValue => "invalid_value",
+            RejectReason::CameraMismatch => "camera_mismatch",
+            RejectReason::UnknownCamera => "unknown_camera",
+            RejectReason::FutureTime => "future_time",
+            RejectReason::Unsigned => "unsigned",
+            RejectReason::Forged => "forged",
+            RejectReason::Replayed => "replayed",
+            RejectReason::ClockStep => "clock_step",
+        }
+    }
+
+    fn of(e: &protocol::wire::DecodeError) -> Self {
+        match e {
+            protocol::wire::DecodeError::UnknownVersion(_) => RejectReason::Version,
+            protocol::wire::DecodeError::Invalid(_) => RejectReason::InvalidValue,
+            _ => RejectReason::Malformed,
+        }
+    }
+}
+
+impl Counters {
+    fn reject(&mut self, reason: RejectReason) {
+        self.invalid_pre += 1;
+        *self.rejected.entry(reason.name().to_string()).or_default() += 1;
+    }
+}
+
+/// The newest [`LATENCY_SAMPLES`] latencies (a ring: dropping the oldest of a `Vec` moved
+/// 160 kB per published track once it was full).
+struct Latency {
+    processing_us: VecDeque<f64>,
+    age_ms: VecDeque<f64>,
+}
+
+fn quantile(v: &VecDeque<f64>, q: f64) -> f64 {
+    if v.is_empty() {
+        return 0.0;
+    }
+    let mut s: Vec<f64> = v.iter().copied().collect();
+    s.sort_by(f64::total_cmp);
+    s[((q * s.len() as f64).ceil() as usize).clamp(1, s.len()) - 1]
+}
+
+fn push_bounded(v: &mut VecDeque<f64>, x: f64) {
+    if v.len() >= LATENCY_SAMPLES {
+        v.pop_front();
+    }
+    v.push_back(x);
+}
+
+/// The service's state outside Zenoh, so that it can be driven by tests directly.
+pub struct Fusion {
+    site: String,
+    node: String,
+    max_future_ns: i64,
+    cameras: Vec<String>,
+    keys: BTreeMap<String, protocol::signing::CameraKey>,
+    require_signatures: bool,
+    replay_window: u64,
+    /// Newest sequence number and capture time of each signing camera.
+    signed_high: BTreeMap<String, (u64, i64)>,
+    clock: ClockConfig,
+    clocks: BTreeMap<String, ClockMonitor>,
+    pub(super) history: History,
+    counters: BTreeMap<String, Counters>,
+    latency: Latency,
+    /// Gate decision of the last processed observation, for the recording.
+    pub last_gate: Option<crate::record::GateRecord>,
+    /// Latest nominal position of every camera, for the 3-D scene.
+    pub camera_positions: BTreeMap<String, [f64; 3]>,
+    /// When set, [`Fusion::handle`] does not compute the track (it returns
+    /// `Processed(None)`); the caller asks [`Fusion::track`] when it publishes. The service
+    /// sets it while samples are queued behind the current one (see [`run`]).
+    pub defer_track: bool,
+}
+
+/// What one received sample led to.
+#[derive(Debug, Clone, PartialEq)]
+pub enum SampleOutcome {
+    /// Refused before the filter (the reason is in the message).
+    Invalid(String),
+    /// Dropped as a duplicate.
+    Duplicate,
+    /// Dropped as older than the horizon.
+    TooLate,
+    /// Went through the filter; the track to publish, if one exists.
+    Processed(Option<protocol::TrackEstimate>),
+}
+
+impl Fusion {
+    /// A fusion center for a configuration.
+    pub fn new(cfg: &FusionConfig, node: &str, max_future_s: f64) -> Result<Self, String> {
+        let tracker = Tracker::new(cfg.filter.clone())?;
+        let mut keys = BTreeMap::new();
+        for (camera, hex) in &cfg.signing.public_keys {
+            let key = protocol::signing::CameraKey::from_hex(
+                hex,
+                &format!("signing.public_keys.{camera}"),
+            )
+            .map_err(|e| e.to_string())?;
+            keys.insert(camera.clone(), key);
+        }
+        Ok(Self {
+            keys,
+            require_signatures: cfg.signing.require_all,
+            replay_window: cfg.signing.replay_window,
+            signed_high: BTreeMap::new(),
+            clock: cfg.clock.clone(),
+            clocks: BTreeMap::new(),
+            site: cfg.site.clone(),
+            node: node.to_string(),
+            max_future_ns: (max_future_s * 1e9) as i64,
+            cameras: cfg.cameras.clone(),
+            history: History::new(tracker, cfg.reorder_horizon_s, CHECKPOINT_EVERY),
+            counters: BTreeMap::new(),
+            latency: Latency {
+                processing_us: VecDeque::new(),
+                age_ms: VecDeque::new(),
+            },
+            last_gate: None,
+            camera_positions: BTreeMap::new(),
+            defer_track: false,
+        })
+    }
+
+    /// The tracker after everything received so far.
+    pub fn tracker(&self) -> &Tracker {
+        self.history.tracker()
+    }
+
+    /// Handles one received sample (key expression, payload, arrival time).
+    pub fn handle(
+        &mut self,
+        key: &str,
+        payload: &[u8],
+        arrival_ns: i64,
+    ) -> (SampleOutcome, Option<protocol::Observation>) {
+        let named = camera_of_obs_key(&self.site, key);
+        let known =
+            named.is_some_and(|id| self.cameras.is_empty() || self.cameras.iter().any(|c| c == id));
+        // Unlisted cameras share one counter row: a flood of invented ids must not grow the
+        // status without bound.
+        let camera = match named {
+            Some(id) if known => id.to_string(),
+            _ => "?".to_string(),
+        };
+        let c = self.counters.entry(camera.clone()).or_default();
+        c.received += 1;
+        if !known {
+            c.reject(RejectReason::UnknownCamera);
+            return (
+                SampleOutcome::Invalid(format!("{key}: not the key of a configured camera")),
+                None,
+            );
+        }
+        let camera_key = self.keys.get(&camera);
+        let body = match camera_key.map(|k| k.verify(payload)) {
+            Some(Ok(body)) => body,
+            Some(Err(e)) => {
+                c.reject(match e {
+                    protocol::signing::SignatureError::Unsigned => RejectReason::Unsigned,
+                    protocol::signing::SignatureError::Forged => RejectReason::Forged,
+                });
+                return (SampleOutcome::Invalid(format!("{key}: {e}")), None);
+            }
+            None if self.require_signatures => {
+                c.reject(RejectReason::Unsigned);
+                return (
+                    SampleOutcome::Invalid(format!("{key}: unsigned, and every camera must sign")),
+                    None,
+                );
+            }
+            None => payload,
+        };
+        let signed = camera_key.is_some();
+        let obs = match decode_observation(body) {
+            Ok(o) => o,
+            Err(e) => {
+                c.reject(RejectReason::of(&e));
+                return (SampleOutcome::Invalid(format!("{key}: {e}")), None);
+            }
+        };
+        if obs.camera.as_str() != camera {
+            c.reject(RejectReason::CameraMismatch);
+            return (
+                SampleOutcome::Invalid(format!("{key}: observation names camera `{}`", obs.camera)),
+                None,
+            );
+        }
+        if obs.t_capture.ns() > arrival_ns.saturating_add(self.max_future_ns) {
+            c.reject(RejectReason::FutureTime);
+            return (
+                SampleOutcome::Invalid(format!(
+                    "{key}: capture time {} ns is in the future",
+                    obs.t_capture.ns()
+                )),
+                None,
+            );
+        }
+        if signed {
+            let (seq, t) = (obs.seq.0, obs.t_capture.ns());
+            let high = self.signed_high.entry(camera.clone()).or_insert((seq, t));
+            if seq.saturating_add(self.replay_window) <= high.0 && t <= high.1 {
+                c.reject(RejectReason::Replayed);
+                return (
+                    SampleOutcome::Invalid(format!(
+                        "{key}: replayed observation (seq {seq}, newest {})",
+                        high.0
+                    )),
+                    None,
+                );
+            }
+            *high = (high.0.max(seq), high.1.max(t));
+        }
+        let monitor = self.clocks.entry(camera.clone()).or_default();
+        match monitor.check(&self.clock, obs.seq.0, obs.t_capture.ns(), arrival_ns) {
+            ClockVerdict::Trusted => {}
+            ClockVerdict::Quarantined { step_s, new } => {
+                if new {
+                    tracing::warn!(
+                        camera = %camera,
+                        step_s,
+                        "camera clock stepped; quarantining its observations"
+                    );
+                }
+                c.reject(RejectReason::ClockStep);
+                return (
+                    SampleOutcome::Invalid(format!(
+                        "{key}: capture time on a clock that stepped by {step_s:.3} s"
+                    )),
+                    None,
+                );
+            }
+            ClockVerdict::Reanchored { step_s } => tracing::warn!(
+                camera = %camera,
+                step_s,
+                "camera stayed on its stepped clock; trusting its new time"
+            ),
+        }
+        c.last_capture_ns = c.last_capture_ns.max(obs.t_capture.ns());
+        let ingest = self.history.push(obs.clone());
+        let outcome = match &ingest {
+            Ingest::Duplicate => {
+                c.duplicate += 1;
+                SampleOutcome::Duplicate
+            }
+            Ingest::TooLate => {
+                c.too_late += 1;
+                SampleOutcome::TooLate
+            }
+            Ingest::Applied(r) | Ingest::Replayed { result: r, .. } => {
+                if let Ok(rep) = r {
+                    if let StepOutcome::Fused {
+                        decision: GateDecision::Soft,
+                        ..
+                    } = rep.outcome
+                    {
+                        c.soft += 1;
+                    }
+                }
+                if self.defer_track {
+                    SampleOutcome::Processed(None)
+                } else {
+                    SampleOutcome::Processed(self.track())
+                }
+            }
+        };
+        (outcome, Some(obs))
+    }
+
+    /// The state a restarted fusion center continues from.
+    pub fn snapshot(&self) -> Snapshot {
+        Snapshot {
+            site: self.site.clone(),
+            written_ns: now_ns(),
+            tracker: self.history.tracker().to_state(),
+            signed_high: self.signed_high.clone(),
+        }
+    }
+
+    /// Continues from `snap`: its tracker replaces the current one (observations older than its
+    /// time count as too late) and its replay guard is kept. Refused, with the reason, when it
+    /// was written for another site or another filter configuration.
+    pub fn restore(&mut self, snap: Snapshot) -> Result<(), String> {
+        if snap.site != self.site {
+            return Err(format!("written for site `{}`", snap.site));
+        }
+        if &snap.tracker.config != self.history.tracker().config() {
+            return Err("written with another [filter] configuration".into());
+        }
+        let tracker = Tracker::from_state(snap.tracker)?;
+        self.history.restart_from(tracker);
+        self.signed_high = snap.signed_high;
+        Ok(())
+    }
+
+    /// The current track (state, covariance, τ-ahead prediction), if one exists.
+    pub fn track(&self) -> Option<protocol::TrackEstimate> {
+        self.history.tracker().estimate()
+    }
+
+    /// Records the latency of a published track.
+    pub fn record_latency(&mut self, arrival_ns: i64, capture_ns: i64) {
+        let t = now_ns();
+        push_bounded(
+            &mut self.latency.processing_us,
+            (t - arrival_ns) as f64 * 1e-3,
+        );
+        push_bounded(&mut self.latency.age_ms, (t - capture_ns) as f64 * 1e-6);
+    }
+
+    /// The current status.
+    pub fn status(&self) -> FusionStatus {
+        let tracker = self.history.tracker();
+        let buckets = self.history.buckets_by_camera();
+        let hc = self.history.counters();
+        let cameras = self
+            .counters
+            .iter()
+            .map(|(id, c)| {
+                let b = buckets
+                    .get(&CameraId::new(id.clone()))
+                    .copied()
+                    .unwrap_or([0; 3]);
+                let att = tracker
+                    .camera_index(&CameraId::new(id.clone()))
+                    .map(|i| tracker.attitude_error(i).map(f64::to_degrees))
+                    .map_or([0.0; 3], |v| [v.x, v.y, v.z]);
+                CameraStatus {
+                    camera: id.clone(),
+                    received: c.received,
+                    fused: b[0],
+                    soft: c.soft,
+                    gated: b[1],
+                    too_late: c.too_late,
+                    duplicate: c.duplicate,
+                    invalid: c.invalid_pre + b[2],
+                    rejected: {
+                        let mut r = c.rejected.clone();
+                        if b[2] > 0 {
+                            r.insert("filter_refused".to_string(), b[2]);
+                        }
+                        r
+                    },
+                    last_capture_ns: c.last_capture_ns,
+                    attitude_error_deg: att,
+                }
+            })
+            .collect();
+        FusionStatus {
+            node: self.node.clone(),
+            t_ns: now_ns(),
+            has_track: tracker.has_track(),
+            cameras,
+            rollbacks: hc.rollbacks,
+            replayed: hc.replayed,
+            latency_p50_us: quantile(&self.latency.processing_us, 0.5),
+            latency_p99_us: quantile(&self.latency.processing_us, 0.99),
+            age_p50_ms: quantile(&self.latency.age_ms, 0.5),
+            age_p99_ms: quantile(&self.latency.age_ms, 0.99),
+        }
+    }
+}
