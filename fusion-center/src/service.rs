@@ -48,6 +48,18 @@ pub struct ServiceOptions {
     pub exit_when_idle_s: Option<f64>,
 }
 
+/// Samples queued between the receive threads and the service loop.
+const RECEIVE_QUEUE: usize = 65_536;
+
+/// One received sample: arrival time (the fusion center's clock, on the receive thread), key,
+/// payload (recorded as is) and its stateless checks.
+struct Received {
+    arrival: i64,
+    key: String,
+    payload: Vec<u8>,
+    prepared: Prepared,
+}
+
 /// Most consecutive updates whose track is not published while samples queue up.
 const OUTPUT_COALESCE_MAX: usize = 64;
 /// Longest time without a published track while samples queue up.
@@ -60,7 +72,7 @@ fn now_ns() -> i64 {
 }
 
 mod fusion;
-pub use fusion::{Fusion, RejectReason, SampleOutcome};
+pub use fusion::{Fusion, Intake, Prepared, RejectReason, SampleOutcome};
 
 /// Runs the service until `stop` is set (SIGINT/SIGTERM) or the duration has passed.
 pub fn run(opts: ServiceOptions, stop: Arc<AtomicBool>) -> anyhow::Result<FusionStatus> {
@@ -73,9 +85,26 @@ pub fn run(opts: ServiceOptions, stop: Arc<AtomicBool>) -> anyhow::Result<Fusion
     let mut snapshots = (!snapshot_path.as_os_str().is_empty())
         .then(|| SnapshotWriter::start(snapshot_path.clone()));
     let session = opts.zenoh.open()?;
-    let subscriber = session
+    // The receive threads stamp the arrival time and run the stateless checks (signature,
+    // decoding) in parallel with this thread; a full queue blocks them (back-pressure, as
+    // zenoh's own FIFO handler does) rather than losing samples.
+    let (queue_tx, queue) = flume::bounded::<Received>(RECEIVE_QUEUE);
+    let intake = fusion.intake();
+    let _subscriber = session
         .declare_subscriber(obs_subscription(&site))
-        .with(zenoh::handlers::FifoChannel::new(65_536))
+        .callback(move |sample| {
+            let arrival = now_ns();
+            let key = sample.key_expr().as_str().to_string();
+            let payload = sample.payload().to_bytes().to_vec();
+            let prepared = intake.prepare(&key, &payload);
+            // Fails only once the service loop has ended.
+            let _ = queue_tx.send(Received {
+                arrival,
+                key,
+                payload,
+                prepared,
+            });
+        })
         .wait()
         .map_err(|e| anyhow::anyhow!("subscribing to {}: {e}", obs_subscription(&site)))?;
     let track_pub = session
@@ -141,27 +170,28 @@ pub fn run(opts: ServiceOptions, stop: Arc<AtomicBool>) -> anyhow::Result<Fusion
                 break;
             }
         }
-        let sample = subscriber
-            .recv_timeout(Duration::from_millis(50))
-            .map_err(|e| anyhow::anyhow!("subscriber closed: {e}"))?;
-        if let Some(sample) = sample {
+        let sample = match queue.recv_timeout(Duration::from_millis(50)) {
+            Ok(s) => Some(s),
+            Err(flume::RecvTimeoutError::Timeout) => None,
+            Err(flume::RecvTimeoutError::Disconnected) => anyhow::bail!("subscriber closed"),
+        };
+        if let Some(Received {
+            arrival,
+            key,
+            payload,
+            prepared,
+        }) = sample
+        {
             last_sample = Some(Instant::now());
-            let arrival = now_ns();
-            let key = sample.key_expr().as_str().to_string();
-            let payload = sample.payload().to_bytes();
             if let Some(r) = recorder.as_ref() {
-                r.send(Item::Observation(
-                    arrival.max(0) as u64,
-                    key.clone(),
-                    payload.to_vec(),
-                ))?;
+                r.send(Item::Observation(arrival.max(0) as u64, key, payload))?;
             }
             // Samples queued behind this one: their updates supersede its track, so publish
             // only the newest (at least every OUTPUT_COALESCE_MAX updates or 10 ms).
-            fusion.defer_track = !subscriber.is_empty()
+            fusion.defer_track = !queue.is_empty()
                 && deferred < OUTPUT_COALESCE_MAX
                 && last_publish.elapsed() < OUTPUT_COALESCE_AGE;
-            let (outcome, obs) = fusion.handle(&key, &payload, arrival);
+            let (outcome, obs) = fusion.handle_prepared(prepared, arrival);
             if fusion.defer_track && outcome == SampleOutcome::Processed(None) {
                 deferred += 1;
                 if let (Some(r), Some(g)) = (recorder.as_ref(), fusion.last_gate.take()) {
@@ -181,7 +211,7 @@ pub fn run(opts: ServiceOptions, stop: Arc<AtomicBool>) -> anyhow::Result<Fusion
                 _ => {}
             }
             let flush = deferred > 0
-                && (subscriber.is_empty()
+                && (queue.is_empty()
                     || deferred >= OUTPUT_COALESCE_MAX
                     || last_publish.elapsed() >= OUTPUT_COALESCE_AGE);
             if to_publish.is_none() && flush {

@@ -39,6 +39,11 @@ pub struct CameraOptions {
     pub skip_s: f64,
     /// Folder of `<camera>.key` files: sign each camera's observations with its key.
     pub signing_keys: Option<PathBuf>,
+    /// Block instead of dropping when the local Zenoh queue is congested. Cameras drop (the
+    /// deployed behaviour, DESIGN.md); the soak blocks, so that what it counts as lost is lost
+    /// on the way to or inside the fusion center, not by a publisher starved of CPU on the
+    /// same machine.
+    pub block_when_congested: bool,
 }
 
 /// What one link did.
@@ -118,7 +123,11 @@ pub fn run_cameras(
         }
         let publisher = session
             .declare_publisher(obs_key(&opts.site, &c.id))
-            .congestion_control(CongestionControl::Drop)
+            .congestion_control(if opts.block_when_congested {
+                CongestionControl::Block
+            } else {
+                CongestionControl::Drop
+            })
             .priority(Priority::RealTime)
             .express(true)
             .wait()

@@ -132,6 +132,7 @@ pub fn run_demo(opts: &DemoOptions) -> anyhow::Result<DemoReport> {
         record: Some(opts.out.join("harness.mcap")),
         skip_s: 0.0,
         signing_keys: None,
+        block_when_congested: false,
     };
     let links = run_cameras(&opts.scenario, &cam_opts, Arc::new(AtomicBool::new(false)));
     for c in &mut children {

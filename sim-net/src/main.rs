@@ -193,6 +193,10 @@ enum Command {
         /// Run the fusion center without its MCAP recording.
         #[arg(long)]
         no_record: bool,
+        /// Let the virtual cameras drop when their Zenoh queue is congested, as deployed
+        /// cameras do (by default they block, so that only the fusion center's losses count).
+        #[arg(long)]
+        drop_when_congested: bool,
         /// Output folder.
         #[arg(long, default_value = "out/soak")]
         out: PathBuf,
@@ -310,6 +314,7 @@ fn main() -> Result<()> {
                 record,
                 skip_s: skip,
                 signing_keys,
+                block_when_congested: false,
             };
             for r in run_cameras(&sc, &opts, stop)?.links {
                 println!(
@@ -410,6 +415,7 @@ fn main() -> Result<()> {
             duration,
             loss,
             no_record,
+            drop_when_congested,
             out,
         } => {
             let sc = match scenario {
@@ -423,6 +429,7 @@ fn main() -> Result<()> {
                 duration_s: duration,
                 loss,
                 record: !no_record,
+                drop_when_congested,
                 out: out.clone(),
                 fusion_center: sim_net::demo::sibling_fusion_center()?,
             };

@@ -39,6 +39,9 @@ pub struct SoakOptions {
     pub loss: f64,
     /// Record the fusion center's MCAP (as deployed).
     pub record: bool,
+    /// Cameras drop when their Zenoh queue is congested (deployed behaviour) instead of
+    /// blocking.
+    pub drop_when_congested: bool,
     /// Output folder.
     pub out: PathBuf,
     /// The `fusion-center` executable.
@@ -75,6 +78,8 @@ pub struct SoakReport {
     pub track_latency_ms: (f64, f64, f64),
     /// Tracks the harness received.
     pub tracks: u64,
+    /// Whether the cameras dropped when congested.
+    pub drop_when_congested: bool,
     /// Largest fusion-center p99 (arrival → published, µs) among its once-a-second statuses.
     pub worst_status_p99_us: f64,
 }
@@ -190,6 +195,12 @@ pub fn run_soak(opts: &SoakOptions) -> anyhow::Result<SoakReport> {
     let text = std::fs::read_to_string(&summary)
         .with_context(|| format!("reading the fusion center's summary {}", summary.display()))?;
     let status: FusionStatus = serde_json::from_str(&text)?;
+    let mut csv = String::from("t_s,rss_mib,peak_mib\n");
+    for m in &memory {
+        let _ = writeln!(csv, "{:.1},{:.1},{:.1}", m.t_s, m.rss_mib, m.peak_mib);
+    }
+    let mem_path = opts.out.join("memory.csv");
+    std::fs::write(&mem_path, csv).with_context(|| format!("writing {}", mem_path.display()))?;
     let mut lat = latencies;
     lat.sort_by(f64::total_cmp);
     Ok(SoakReport {
@@ -205,6 +216,7 @@ pub fn run_soak(opts: &SoakOptions) -> anyhow::Result<SoakReport> {
             lat.last().copied().unwrap_or(f64::NAN),
         ),
         tracks: lat.len() as u64,
+        drop_when_congested: opts.drop_when_congested,
         worst_status_p99_us: worst_p99,
     })
 }
@@ -283,6 +295,7 @@ fn drive(
         record: None,
         skip_s: 0.0,
         signing_keys: None,
+        block_when_congested: !opts.drop_when_congested,
     };
     let run = run_cameras(sc, &cam_opts, Arc::new(AtomicBool::new(false)));
     // The fusion center exits 3 s after its last sample and then writes its summary.
@@ -334,8 +347,11 @@ pub fn format_soak(r: &SoakReport) -> String {
     }
     let _ = writeln!(
         s,
-        "soak: {} cameras x {} Hz for {:.0} s through one fusion center",
-        r.cameras, r.rate_hz, r.duration_s
+        "soak: {} cameras x {} Hz for {:.0} s through one fusion center (cameras {} when congested)",
+        r.cameras,
+        r.rate_hz,
+        r.duration_s,
+        if r.drop_when_congested { "drop" } else { "block" }
     );
     let _ = writeln!(s, "  sent                 {sent}");
     let _ = writeln!(s, "  dropped by harness   {injected}");

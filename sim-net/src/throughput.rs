@@ -166,6 +166,7 @@ fn offer(
         record: None,
         skip_s: 0.0,
         signing_keys: None,
+        block_when_congested: false,
     };
     let run = run_cameras(&opts.scenario, &cam_opts, Arc::new(AtomicBool::new(false)))?;
     let (first, last) = (

@@ -14,6 +14,7 @@ use protocol::status::{CameraStatus, FusionStatus};
 use protocol::wire::decode_observation;
 use protocol::CameraId;
 use std::collections::{BTreeMap, VecDeque};
+use std::sync::Arc;
 
 /// Checkpoint spacing of the roll-back history (observations).
 const CHECKPOINT_EVERY: usize = 8;
@@ -112,14 +113,97 @@ fn push_bounded(v: &mut VecDeque<f64>, x: f64) {
     v.push_back(x);
 }
 
+/// A received sample after the checks that need no state of the fusion center: the camera
+/// named by the key, its signature, decoding, and the camera named in the payload.
+#[derive(Debug, Clone)]
+pub struct Prepared {
+    key: String,
+    /// The counter row: the camera id, or `?` for keys of no configured camera.
+    camera: String,
+    /// The observation and whether it was signed, or why it was refused (with a message).
+    result: Result<(protocol::Observation, bool), (RejectReason, String)>,
+}
+
+/// The stateless part of the intake: which cameras are allowed, their keys. Shared with the
+/// receive threads, which run signature verification and decoding in parallel with the
+/// filter thread.
+#[derive(Debug)]
+pub struct Intake {
+    site: String,
+    cameras: Vec<String>,
+    keys: BTreeMap<String, protocol::signing::CameraKey>,
+    require_signatures: bool,
+}
+
+impl Intake {
+    /// Checks and decodes one sample (key expression, payload).
+    pub fn prepare(&self, key: &str, payload: &[u8]) -> Prepared {
+        let named = camera_of_obs_key(&self.site, key);
+        let known =
+            named.is_some_and(|id| self.cameras.is_empty() || self.cameras.iter().any(|c| c == id));
+        // Unlisted cameras share one counter row: a flood of invented ids must not grow the
+        // status without bound.
+        let camera = match named {
+            Some(id) if known => id.to_string(),
+            _ => "?".to_string(),
+        };
+        let result = self.check(key, &camera, known, payload);
+        Prepared {
+            key: key.to_string(),
+            camera,
+            result,
+        }
+    }
+
+    fn check(
+        &self,
+        key: &str,
+        camera: &str,
+        known: bool,
+        payload: &[u8],
+    ) -> Result<(protocol::Observation, bool), (RejectReason, String)> {
+        if !known {
+            return Err((
+                RejectReason::UnknownCamera,
+                format!("{key}: not the key of a configured camera"),
+            ));
+        }
+        let camera_key = self.keys.get(camera);
+        let body = match camera_key.map(|k| k.verify(payload)) {
+            Some(Ok(body)) => body,
+            Some(Err(e)) => {
+                let reason = match e {
+                    protocol::signing::SignatureError::Unsigned => RejectReason::Unsigned,
+                    protocol::signing::SignatureError::Forged => RejectReason::Forged,
+                };
+                return Err((reason, format!("{key}: {e}")));
+            }
+            None if self.require_signatures => {
+                return Err((
+                    RejectReason::Unsigned,
+                    format!("{key}: unsigned, and every camera must sign"),
+                ));
+            }
+            None => payload,
+        };
+        let obs =
+            decode_observation(body).map_err(|e| (RejectReason::of(&e), format!("{key}: {e}")))?;
+        if obs.camera.as_str() != camera {
+            return Err((
+                RejectReason::CameraMismatch,
+                format!("{key}: observation names camera `{}`", obs.camera),
+            ));
+        }
+        Ok((obs, camera_key.is_some()))
+    }
+}
+
 /// The service's state outside Zenoh, so that it can be driven by tests directly.
 pub struct Fusion {
     site: String,
     node: String,
     max_future_ns: i64,
-    cameras: Vec<String>,
-    keys: BTreeMap<String, protocol::signing::CameraKey>,
-    require_signatures: bool,
+    intake: Arc<Intake>,
     replay_window: u64,
     /// Newest sequence number and capture time of each signing camera.
     signed_high: BTreeMap<String, (u64, i64)>,
@@ -165,8 +249,12 @@ impl Fusion {
             keys.insert(camera.clone(), key);
         }
         Ok(Self {
-            keys,
-            require_signatures: cfg.signing.require_all,
+            intake: Arc::new(Intake {
+                site: cfg.site.clone(),
+                cameras: cfg.cameras.clone(),
+                keys,
+                require_signatures: cfg.signing.require_all,
+            }),
             replay_window: cfg.signing.replay_window,
             signed_high: BTreeMap::new(),
             clock: cfg.clock.clone(),
@@ -174,7 +262,6 @@ impl Fusion {
             site: cfg.site.clone(),
             node: node.to_string(),
             max_future_ns: (max_future_s * 1e9) as i64,
-            cameras: cfg.cameras.clone(),
             history: History::new(tracker, cfg.reorder_horizon_s, CHECKPOINT_EVERY),
             counters: BTreeMap::new(),
             latency: Latency {
@@ -192,6 +279,11 @@ impl Fusion {
         self.history.tracker()
     }
 
+    /// The stateless checks, shareable with the receive threads ([`Intake::prepare`]).
+    pub fn intake(&self) -> Arc<Intake> {
+        self.intake.clone()
+    }
+
     /// Handles one received sample (key expression, payload, arrival time).
     pub fn handle(
         &mut self,
@@ -199,58 +291,32 @@ impl Fusion {
         payload: &[u8],
         arrival_ns: i64,
     ) -> (SampleOutcome, Option<protocol::Observation>) {
-        let named = camera_of_obs_key(&self.site, key);
-        let known =
-            named.is_some_and(|id| self.cameras.is_empty() || self.cameras.iter().any(|c| c == id));
-        // Unlisted cameras share one counter row: a flood of invented ids must not grow the
-        // status without bound.
-        let camera = match named {
-            Some(id) if known => id.to_string(),
-            _ => "?".to_string(),
-        };
+        let prepared = self.intake.prepare(key, payload);
+        self.handle_prepared(prepared, arrival_ns)
+    }
+
+    /// [`Fusion::handle`] for a sample whose stateless checks already ran
+    /// ([`Intake::prepare`], on a receive thread): counting, time checks, the replay guard, the
+    /// clock monitor and the filter, in arrival order.
+    pub fn handle_prepared(
+        &mut self,
+        prepared: Prepared,
+        arrival_ns: i64,
+    ) -> (SampleOutcome, Option<protocol::Observation>) {
+        let Prepared {
+            key,
+            camera,
+            result,
+        } = prepared;
         let c = self.counters.entry(camera.clone()).or_default();
         c.received += 1;
-        if !known {
-            c.reject(RejectReason::UnknownCamera);
-            return (
-                SampleOutcome::Invalid(format!("{key}: not the key of a configured camera")),
-                None,
-            );
-        }
-        let camera_key = self.keys.get(&camera);
-        let body = match camera_key.map(|k| k.verify(payload)) {
-            Some(Ok(body)) => body,
-            Some(Err(e)) => {
-                c.reject(match e {
-                    protocol::signing::SignatureError::Unsigned => RejectReason::Unsigned,
-                    protocol::signing::SignatureError::Forged => RejectReason::Forged,
-                });
-                return (SampleOutcome::Invalid(format!("{key}: {e}")), None);
-            }
-            None if self.require_signatures => {
-                c.reject(RejectReason::Unsigned);
-                return (
-                    SampleOutcome::Invalid(format!("{key}: unsigned, and every camera must sign")),
-                    None,
-                );
-            }
-            None => payload,
-        };
-        let signed = camera_key.is_some();
-        let obs = match decode_observation(body) {
-            Ok(o) => o,
-            Err(e) => {
-                c.reject(RejectReason::of(&e));
-                return (SampleOutcome::Invalid(format!("{key}: {e}")), None);
+        let (obs, signed) = match result {
+            Ok(ok) => ok,
+            Err((reason, message)) => {
+                c.reject(reason);
+                return (SampleOutcome::Invalid(message), None);
             }
         };
-        if obs.camera.as_str() != camera {
-            c.reject(RejectReason::CameraMismatch);
-            return (
-                SampleOutcome::Invalid(format!("{key}: observation names camera `{}`", obs.camera)),
-                None,
-            );
-        }
         if obs.t_capture.ns() > arrival_ns.saturating_add(self.max_future_ns) {
             c.reject(RejectReason::FutureTime);
             return (
