@@ -85,28 +85,43 @@ pub fn run(opts: ServiceOptions, stop: Arc<AtomicBool>) -> anyhow::Result<Fusion
     let mut snapshots = (!snapshot_path.as_os_str().is_empty())
         .then(|| SnapshotWriter::start(snapshot_path.clone()));
     let session = opts.zenoh.open()?;
-    // The receive threads stamp the arrival time and run the stateless checks (signature,
-    // decoding) in parallel with this thread; a full queue blocks them (back-pressure, as
-    // zenoh's own FIFO handler does) rather than losing samples.
+    // Zenoh's receive threads only stamp the arrival time and queue the sample; an intake
+    // thread runs the stateless checks (signature, decoding) in arrival order, in parallel with
+    // this thread. Full queues block (back-pressure, as zenoh's own FIFO handler does) rather
+    // than lose samples.
+    let (raw_tx, raw) = flume::bounded::<(i64, String, Vec<u8>)>(RECEIVE_QUEUE);
     let (queue_tx, queue) = flume::bounded::<Received>(RECEIVE_QUEUE);
     let intake = fusion.intake();
-    let _subscriber = session
+    let intake_thread = std::thread::Builder::new()
+        .name("intake".into())
+        .spawn(move || {
+            for (arrival, key, payload) in raw.iter() {
+                let prepared = intake.prepare(&key, &payload);
+                let received = Received {
+                    arrival,
+                    key,
+                    payload,
+                    prepared,
+                };
+                if queue_tx.send(received).is_err() {
+                    break; // the service loop has ended
+                }
+            }
+        })
+        .context("starting the intake thread")?;
+    let pending = raw_tx.clone();
+    let subscriber = session
         .declare_subscriber(obs_subscription(&site))
         .callback(move |sample| {
             let arrival = now_ns();
             let key = sample.key_expr().as_str().to_string();
             let payload = sample.payload().to_bytes().to_vec();
-            let prepared = intake.prepare(&key, &payload);
-            // Fails only once the service loop has ended.
-            let _ = queue_tx.send(Received {
-                arrival,
-                key,
-                payload,
-                prepared,
-            });
+            // Fails only once the service has ended.
+            let _ = raw_tx.send((arrival, key, payload));
         })
         .wait()
         .map_err(|e| anyhow::anyhow!("subscribing to {}: {e}", obs_subscription(&site)))?;
+    let queued = || !queue.is_empty() || !pending.is_empty();
     let track_pub = session
         .declare_publisher(opts.track_key.clone().unwrap_or_else(|| track_key(&site)))
         .congestion_control(CongestionControl::Drop)
@@ -188,7 +203,7 @@ pub fn run(opts: ServiceOptions, stop: Arc<AtomicBool>) -> anyhow::Result<Fusion
             }
             // Samples queued behind this one: their updates supersede its track, so publish
             // only the newest (at least every OUTPUT_COALESCE_MAX updates or 10 ms).
-            fusion.defer_track = !queue.is_empty()
+            fusion.defer_track = queued()
                 && deferred < OUTPUT_COALESCE_MAX
                 && last_publish.elapsed() < OUTPUT_COALESCE_AGE;
             let (outcome, obs) = fusion.handle_prepared(prepared, arrival);
@@ -211,7 +226,7 @@ pub fn run(opts: ServiceOptions, stop: Arc<AtomicBool>) -> anyhow::Result<Fusion
                 _ => {}
             }
             let flush = deferred > 0
-                && (queue.is_empty()
+                && (!queued()
                     || deferred >= OUTPUT_COALESCE_MAX
                     || last_publish.elapsed() >= OUTPUT_COALESCE_AGE);
             if to_publish.is_none() && flush {
@@ -296,6 +311,12 @@ pub fn run(opts: ServiceOptions, stop: Arc<AtomicBool>) -> anyhow::Result<Fusion
             }
         }
     }
+    // The intake thread ends at its next sample or once the subscriber's callback is gone; it
+    // holds nothing that needs finishing, so it is not waited for.
+    drop(subscriber);
+    drop(pending);
+    drop(queue);
+    drop(intake_thread);
     let status = fusion.status();
     if let Some(w) = snapshots {
         if w.skipped > 0 {

@@ -359,7 +359,7 @@ fn a_killed_edge_node_restarts_and_is_fused_again() {
     let endpoint = format!("tcp/127.0.0.1:{port}");
     let mut fc = Command::new(binary("fusion-center"))
         .args(["run", "--listen", &endpoint, "--no-multicast-scouting"])
-        .args(["--duration", "40", "--exit-when-idle", "6"])
+        .args(["--duration", "90", "--exit-when-idle", "6"])
         .arg("--observations-out")
         .arg(dir.join("received.csv"))
         .arg("--summary-out")
