@@ -26,7 +26,7 @@ use protocol::{CameraId, CaptureTime, Observation, Seq};
 use std::path::PathBuf;
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::sync::{Arc, Mutex};
-use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};
+use std::time::{Duration, Instant};
 use zenoh::qos::{CongestionControl, Priority};
 use zenoh::Wait;
 
@@ -52,9 +52,7 @@ const POSE_WAIT: Duration = Duration::from_secs(2);
 
 /// Wall-clock now (ns since the Unix epoch).
 fn now_ns() -> i64 {
-    SystemTime::now()
-        .duration_since(UNIX_EPOCH)
-        .map_or(0, |d| d.as_nanos() as i64)
+    protocol::CaptureTime::now().ns()
 }
 
 enum Detector {

@@ -14,7 +14,7 @@ use protocol::wire::encode;
 use std::path::PathBuf;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Arc;
-use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};
+use std::time::{Duration, Instant};
 use zenoh::qos::{CongestionControl, Priority};
 use zenoh::Wait;
 
@@ -66,9 +66,7 @@ const OUTPUT_COALESCE_MAX: usize = 64;
 const OUTPUT_COALESCE_AGE: Duration = Duration::from_millis(10);
 
 fn now_ns() -> i64 {
-    SystemTime::now()
-        .duration_since(UNIX_EPOCH)
-        .map_or(0, |d| d.as_nanos().min(i64::MAX as u128) as i64)
+    protocol::CaptureTime::now().ns()
 }
 
 mod fusion;

@@ -32,6 +32,14 @@ impl fmt::Display for CameraId {
 pub struct CaptureTime(pub i64);
 
 impl CaptureTime {
+    /// This host's clock now (0 before the epoch, saturating far after it): the capture time
+    /// of a live frame and the arrival time at a receiver.
+    pub fn now() -> CaptureTime {
+        let ns = std::time::SystemTime::now()
+            .duration_since(std::time::UNIX_EPOCH)
+            .map_or(0, |d| d.as_nanos().min(i64::MAX as u128) as i64);
+        CaptureTime(ns)
+    }
     /// Nanoseconds since the epoch.
     pub fn ns(self) -> i64 {
         self.0

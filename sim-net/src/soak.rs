@@ -5,6 +5,7 @@
 use crate::cameras::{run_cameras, CameraOptions, LinkReport};
 use crate::demo::free_port;
 use crate::impair::{ImpairmentConfig, LossModel};
+use crate::render::quantile;
 use crate::scenario::{CameraConfig, Pointing, Scenario};
 use anyhow::Context;
 use protocol::keys::track_key;
@@ -16,7 +17,7 @@ use std::path::{Path, PathBuf};
 use std::process::{Command, Stdio};
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::{Arc, Mutex};
-use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};
+use std::time::{Duration, Instant};
 use zenoh::Wait;
 
 /// Site of the soak's keys.
@@ -119,9 +120,7 @@ pub fn soak_scenario(base: &Scenario, n: usize, rate_hz: f64, duration_s: f64) -
 }
 
 fn now_ns() -> i64 {
-    SystemTime::now()
-        .duration_since(UNIX_EPOCH)
-        .map_or(0, |d| d.as_nanos() as i64)
+    protocol::CaptureTime::now().ns()
 }
 
 /// `(rss, peak)` of a process from `/proc/<pid>/status`, MiB.
@@ -135,13 +134,6 @@ fn memory_of(pid: u32) -> Option<(f64, f64)> {
             .map(|kib| kib / 1024.0)
     };
     Some((field("VmRSS:")?, field("VmHWM:")?))
-}
-
-fn quantile(sorted: &[f64], q: f64) -> f64 {
-    if sorted.is_empty() {
-        return f64::NAN;
-    }
-    sorted[((sorted.len() - 1) as f64 * q).round() as usize]
 }
 
 /// Runs the soak.
