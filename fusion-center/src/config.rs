@@ -57,8 +57,40 @@ impl FilterConfig {
             ("tau_s", self.tau_s >= 0.0 && self.tau_s < 60.0),
             ("process.jerk_psd", self.process.jerk_psd > 0.0),
             (
+                "process.jerk_psd_vertical",
+                self.process.jerk_psd_vertical > 0.0,
+            ),
+            (
+                "process.adaptive.window_s",
+                self.process.adaptive.window_s > 0.0,
+            ),
+            (
+                "process.adaptive.min_scale",
+                self.process.adaptive.min_scale > 0.0 && self.process.adaptive.min_scale <= 1.0,
+            ),
+            (
+                "process.adaptive.rise_speedup",
+                self.process.adaptive.rise_speedup >= 1.0
+                    && self.process.adaptive.rise_speedup <= 100.0,
+            ),
+            (
+                "process.adaptive.max_scale",
+                self.process.adaptive.max_scale >= 1.0 && self.process.adaptive.max_scale < 1e6,
+            ),
+            (
                 "process.attitude_rw_deg_per_sqrt_s",
                 self.process.attitude_rw_deg_per_sqrt_s >= 0.0,
+            ),
+            (
+                "process.attitude_rw_moving_deg_per_sqrt_s",
+                self.process.attitude_rw_moving_deg_per_sqrt_s >= 0.0,
+            ),
+            (
+                "process.attitude_rw_per_camera",
+                self.process
+                    .attitude_rw_per_camera
+                    .values()
+                    .all(|v| *v >= 0.0 && v.is_finite()),
             ),
             (
                 "process.bias_rw_deg_per_sqrt_s",
@@ -117,10 +149,23 @@ impl FilterConfig {
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct ProcessNoiseConfig {
-    /// Power spectral density of the white jerk driving each axis (m²/s⁵).
+    /// Power spectral density of the white jerk driving each horizontal axis (m²/s⁵); the
+    /// nominal value that the maneuver adaptation scales.
     pub jerk_psd: f64,
-    /// Random walk of each camera attitude-error angle (deg/√s).
+    /// The same for the vertical axis (m²/s⁵): rotorcraft climb and descend far more gently
+    /// than they turn.
+    pub jerk_psd_vertical: f64,
+    /// Maneuver adaptation of the jerk PSDs.
+    pub adaptive: AdaptiveConfig,
+    /// Random walk of each attitude-error angle of a fixed camera (deg/√s).
     pub attitude_rw_deg_per_sqrt_s: f64,
+    /// The same for a moving camera (deg/√s): a gimbal or a camera on a vehicle, recognised
+    /// by a nominal pose that changes between its observations. Gimbal encoders, mount
+    /// flex and odometry drift make its attitude error wander far more than a fixed mount's.
+    pub attitude_rw_moving_deg_per_sqrt_s: f64,
+    /// Per-camera override of the attitude random walk (deg/√s), by camera id; wins over
+    /// the fixed/moving default.
+    pub attitude_rw_per_camera: std::collections::BTreeMap<String, f64>,
     /// Random walk of each tilt bias (deg/√s).
     pub bias_rw_deg_per_sqrt_s: f64,
     /// Random walk of the drag coefficient (1/s/√s).
@@ -131,9 +176,53 @@ impl Default for ProcessNoiseConfig {
     fn default() -> Self {
         Self {
             jerk_psd: 5.0,
+            jerk_psd_vertical: 1.0,
+            adaptive: AdaptiveConfig::default(),
             attitude_rw_deg_per_sqrt_s: 0.0005,
+            attitude_rw_moving_deg_per_sqrt_s: 0.002,
+            attitude_rw_per_camera: Default::default(),
             bias_rw_deg_per_sqrt_s: 0.01,
             drag_rw_per_sqrt_s: 0.001,
+        }
+    }
+}
+
+/// Maneuver adaptation: the filter scales its horizontal and vertical jerk PSDs so that the
+/// corrections it makes to the acceleration match the size it predicts for them
+/// (covariance matching, a Sage–Husa/Mehra-style estimator on the acceleration states). A
+/// maneuver the model did not expect makes the corrections too large and the PSD grows; a
+/// steady flight makes them small and it shrinks, so the filter is quiet in cruise and quick
+/// in turns without a per-flight tuning.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct AdaptiveConfig {
+    /// Adapt the jerk PSDs. `false` keeps them at their configured values.
+    pub enabled: bool,
+    /// Time constant of the running correction energies and of the scale's response (s).
+    pub window_s: f64,
+    /// Smallest scale of the configured PSD.
+    pub min_scale: f64,
+    /// Largest scale of the configured PSD.
+    pub max_scale: f64,
+    /// How many times faster the scale rises than it falls: a maneuver must not be lagged
+    /// through, a quiet spell may be trusted slowly.
+    pub rise_speedup: f64,
+    /// Adapt the vertical PSD from the vertical corrections alone. `false` (default) scales
+    /// both PSDs by one factor from the pooled corrections: the vertical acceleration is
+    /// weakly observed (tilt sees the thrust's direction, not its magnitude), and on its own
+    /// its scale wandered to the clamp on the suite.
+    pub separate_vertical: bool,
+}
+
+impl Default for AdaptiveConfig {
+    fn default() -> Self {
+        Self {
+            enabled: true,
+            window_s: 2.0,
+            min_scale: 0.3,
+            max_scale: 20.0,
+            rise_speedup: 10.0,
+            separate_vertical: false,
         }
     }
 }
@@ -197,7 +286,10 @@ pub struct GateConfig {
     pub s_r: f64,
     /// Regulariser `ε_R` added to the diagonal of `R_eff`.
     pub epsilon_r: f64,
-    /// Gain κ of the time-since-last-valid position widening (paper eq. Ppos).
+    /// Gain κ of the time-since-last-valid position widening (paper eq. Ppos). The time is
+    /// that since the track's last accepted update from any camera, not since this camera's:
+    /// `R_eff` already holds the filter's predicted covariance (defect 4), and one camera's gap
+    /// while the others keep the track says nothing about the target.
     pub kappa: f64,
     /// The time since the camera's last valid detection is capped at this value (s) in eq. Ppos.
     pub widen_cap_s: f64,

@@ -1,114 +1,31 @@
 //! The augmented UKF tracker (paper section 4, algorithm 1): one observation at a time, in
 //! capture order, with per-camera gating, attitude-error, drag and tilt-bias states.
 
+use crate::adapt::ManeuverAdaptation;
 use crate::config::FilterConfig;
 use crate::gate::{GateDecision, GateThresholds};
 use crate::init::{InitialFix, Initialiser};
 use crate::layout::{StateLayout, ACC, POS, TARGET_DIM, VEL};
-use crate::motion::{propagate, MotionModel};
-use crate::observe::{components, pitch_magnitude_mode, Component, ComponentMeasurement};
+use crate::motion::{propagate, transition};
+use crate::observe::{components, pitch_magnitude_mode, ComponentMeasurement};
 use crate::update::{block_stats, gate_d2, kalman_update, BlockContext, Masked};
 use nalgebra::{DMatrix, DVector, Matrix3, Vector3};
-use protocol::{CameraId, CaptureTime, Observation, TrackEstimate, ValidationError};
-use thiserror::Error;
+use protocol::{CameraId, CaptureTime, Observation, TrackEstimate};
 
+mod report;
 mod state;
+pub use report::{CameraCounters, StepError, StepOutcome, StepReport, TrackerCounters};
 pub use state::{CameraState, TrackerState};
-
-/// Counters of one camera, as exposed in status and the results table.
-#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
-pub struct CameraCounters {
-    /// Observations processed (frames).
-    pub observations: u64,
-    /// Frames with no detection.
-    pub empty: u64,
-    /// Blocks accepted normally.
-    pub accepted: u64,
-    /// Blocks accepted with inflated covariance.
-    pub soft: u64,
-    /// Blocks rejected by the hard gate.
-    pub rejected: u64,
-    /// Frames with detections seen before the track was confirmed.
-    pub initialising: u64,
-    /// Updates refused because the numerics produced non-finite values.
-    pub numeric_failures: u64,
-}
-
-/// Why an observation was not processed at all.
-#[derive(Debug, Clone, PartialEq, Error)]
-pub enum StepError {
-    /// The observation failed validation.
-    #[error("invalid observation: {0}")]
-    Invalid(#[from] ValidationError),
-    /// Its capture time is before the filter's time (the caller must reorder or roll back).
-    #[error("observation at {t} ns is older than the filter time {filter_t} ns")]
-    OutOfOrder {
-        /// Observation time.
-        t: i64,
-        /// Filter time.
-        filter_t: i64,
-    },
-    /// A new camera arrived when the configured maximum is already reached.
-    #[error("camera `{0}` exceeds the configured maximum number of cameras")]
-    TooManyCameras(CameraId),
-}
-
-/// What one observation did to the filter.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub enum StepOutcome {
-    /// The frame had no detection; the state was propagated only.
-    NoDetection,
-    /// The track is not confirmed yet; the detections became candidates.
-    Initialising,
-    /// This observation confirmed a candidate and started the track.
-    Initialised,
-    /// A detection was fused.
-    Fused {
-        /// Index of the detection used.
-        detection: usize,
-        /// Gate statistic `d²` of its geometric sub-block.
-        d2: f64,
-        /// Accept or soft.
-        decision: GateDecision,
-    },
-    /// The best detection failed the hard gate.
-    Rejected {
-        /// Its gate statistic.
-        d2: f64,
-    },
-    /// The update produced non-finite numbers and was discarded.
-    NumericFailure,
-}
-
-/// Diagnostics of one processed observation.
-#[derive(Debug, Clone, PartialEq)]
-pub struct StepReport {
-    /// Camera index in the layout.
-    pub camera: usize,
-    /// What happened.
-    pub outcome: StepOutcome,
-    /// Innovation of the fused detection (components in [`StepReport::components`] order).
-    pub innovation: Vec<f64>,
-    /// Components of the fused detection.
-    pub components: Vec<Component>,
-}
-
-/// Filter-wide counters.
-#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
-pub struct TrackerCounters {
-    /// Tracks started.
-    pub initialisations: u64,
-    /// Tracks dropped after `lost_after_s` without an accepted update.
-    pub track_losses: u64,
-    /// Factorisations that needed jitter or eigenvalue clamping.
-    pub repaired_factorisations: u64,
-}
 
 #[derive(Debug, Clone)]
 struct CameraSlot {
     id: CameraId,
     last_valid: Option<CaptureTime>,
     counters: CameraCounters,
+    /// The nominal pose of its last observation (position, `world_from_cam` w-first).
+    last_pose: Option<([f64; 3], [f64; 4])>,
+    /// Its nominal pose has changed between observations: a gimbal or a vehicle camera.
+    moving: bool,
 }
 
 /// The augmented UKF. Cheap to clone, so callers can checkpoint it for roll-back and replay.
@@ -116,7 +33,7 @@ struct CameraSlot {
 pub struct Tracker {
     cfg: FilterConfig,
     layout: StateLayout,
-    motion: MotionModel,
+    adaptation: ManeuverAdaptation,
     thresholds: GateThresholds,
     x: DVector<f64>,
     p: DMatrix<f64>,
@@ -148,9 +65,7 @@ impl Tracker {
         }
         Ok(Self {
             thresholds: GateThresholds::new(&cfg.gate),
-            motion: MotionModel {
-                jerk_psd: cfg.process.jerk_psd,
-            },
+            adaptation: ManeuverAdaptation::default(),
             cfg,
             layout,
             x,
@@ -193,6 +108,10 @@ impl Tracker {
     pub fn camera_ids(&self) -> Vec<CameraId> {
         self.cameras.iter().map(|c| c.id.clone()).collect()
     }
+    /// Whether camera `c` (layout order) has been recognised as moving (gimbal, vehicle).
+    pub fn camera_is_moving(&self, c: usize) -> Option<bool> {
+        self.cameras.get(c).map(|s| s.moving)
+    }
     /// Counters of camera `c` (layout order).
     pub fn camera_counters(&self, c: usize) -> Option<CameraCounters> {
         self.cameras.get(c).map(|s| s.counters)
@@ -209,6 +128,10 @@ impl Tracker {
     /// Estimated tilt bias (roll, pitch; rad) of camera `c`, if estimated.
     pub fn tilt_bias(&self, c: usize) -> Option<[f64; 2]> {
         self.layout.bias(c).map(|i| [self.x[i], self.x[i + 1]])
+    }
+    /// The maneuver adaptation's state (PSD scales).
+    pub fn adaptation(&self) -> &ManeuverAdaptation {
+        &self.adaptation
     }
     /// Estimated drag coefficient (1/s), if estimated.
     pub fn drag(&self) -> Option<f64> {
@@ -250,7 +173,7 @@ impl Tracker {
         let att = self.layout.attitude(c);
         let (sa, ra) = (
             self.cfg.init.sigma_attitude_deg.to_radians(),
-            self.cfg.process.attitude_rw_deg_per_sqrt_s.to_radians(),
+            self.attitude_rw(id.as_str(), false),
         );
         for i in att..att + 3 {
             self.p[(i, i)] = sa * sa;
@@ -271,8 +194,43 @@ impl Tracker {
             id: id.clone(),
             last_valid: None,
             counters: CameraCounters::default(),
+            last_pose: None,
+            moving: false,
         });
         Ok(c)
+    }
+
+    /// Attitude random walk (rad/√s) of a camera: its override, else the default of its kind.
+    fn attitude_rw(&self, id: &str, moving: bool) -> f64 {
+        let p = &self.cfg.process;
+        let deg = match p.attitude_rw_per_camera.get(id) {
+            Some(v) => *v,
+            None if moving => p.attitude_rw_moving_deg_per_sqrt_s,
+            None => p.attitude_rw_deg_per_sqrt_s,
+        };
+        deg.to_radians()
+    }
+
+    /// Notes camera `c`'s nominal pose; the first change marks it as moving and gives its
+    /// attitude states the moving camera's random walk.
+    fn note_pose(&mut self, c: usize, obs: &Observation) {
+        let pose = (obs.cam_position, obs.world_from_cam);
+        let slot = &self.cameras[c];
+        if let Some((p0, q0)) = slot.last_pose {
+            let moved = (0..3).any(|k| (p0[k] - pose.0[k]).abs() > 1e-3);
+            // |⟨q0, q⟩| < cos(θ/2) for a rotation of more than θ ≈ 0.01°.
+            let dot: f64 = (0..4).map(|k| q0[k] * pose.1[k]).sum();
+            let turned = dot.abs() < (0.5 * 0.01f64.to_radians()).cos();
+            if !slot.moving && (moved || turned) {
+                let ra = self.attitude_rw(slot.id.as_str(), true);
+                self.cameras[c].moving = true;
+                let att = self.layout.attitude(c);
+                for i in att..att + 3 {
+                    self.rw_rate[i] = ra * ra;
+                }
+            }
+        }
+        self.cameras[c].last_pose = Some(pose);
     }
 
     /// Propagates the state to `t` (no-op before the first observation).
@@ -280,7 +238,7 @@ impl Tracker {
         if let Some(t0) = self.t {
             let dt = t.seconds_since(t0);
             if dt > 0.0 {
-                let tr = self.motion.for_dt(dt);
+                let tr = transition(dt, self.adaptation.psd(&self.cfg.process));
                 propagate(
                     &mut self.x,
                     &mut self.p,
@@ -306,6 +264,7 @@ impl Tracker {
             }
         }
         let c = self.ensure_camera(&obs.camera)?;
+        self.note_pose(c, obs);
         self.cameras[c].counters.observations += 1;
         let report = |outcome| StepReport {
             camera: c,
@@ -328,7 +287,14 @@ impl Tracker {
                 self.cameras[c].counters.empty += 1;
                 return Ok(report(StepOutcome::NoDetection));
             }
-            let pose = obs.nominal_pose();
+            // The camera's attitude-error estimate survives a track loss: a new fix from its
+            // corrected pose starts where the camera really looks (review item; the first round
+            // used the nominal pose). The fix's covariance carries the full attitude prior, so
+            // leaving out its cross-covariance with the (much better known) estimate is
+            // conservative.
+            let pose = obs
+                .nominal_pose()
+                .with_attitude_error(&self.attitude_error(c));
             let seen = self.cameras.len();
             let fix = self.initialiser.offer(
                 &self.cfg.init,
@@ -341,6 +307,13 @@ impl Tracker {
             return match fix {
                 Some(fix) => {
                     self.start_track(&fix);
+                    // A fix built from this detection already holds it: fusing it again would
+                    // count one measurement twice (review item; the first round did).
+                    if fix.includes_new {
+                        self.cameras[c].last_valid = Some(obs.t_capture);
+                        self.cameras[c].counters.accepted += 1;
+                        return Ok(report(StepOutcome::Initialised));
+                    }
                     let mut r = self.update(c, obs);
                     if matches!(
                         r.outcome,
@@ -382,6 +355,7 @@ impl Tracker {
             self.p[(ACC + k, ACC + k)] = self.cfg.init.sigma_acceleration_mps2.powi(2);
         }
         self.t = Some(fix.t);
+        self.adaptation.reset(fix.t);
         self.target_valid = true;
         self.last_accepted = Some(fix.t);
         self.counters.initialisations += 1;
@@ -428,6 +402,11 @@ impl Tracker {
             has_drag: self.layout.drag().is_some(),
             has_bias: self.layout.has_bias(),
             pitch_abs,
+            pitch_abs_sigma: obs
+                .detections
+                .iter()
+                .find_map(|d| d.pitch_abs.or(d.pitch).map(|m| m.sigma))
+                .unwrap_or(0.0),
             ukf: &self.cfg.ukf,
         };
         let stats = self
@@ -443,9 +422,13 @@ impl Tracker {
         if stats.repaired {
             self.counters.repaired_factorisations += 1;
         }
-        // Paper eq. (Ppos): widening by the time since this camera's last valid detection.
-        let widen_dt = self.cameras[c]
-            .last_valid
+        // Paper eq. (Ppos), with the time since the *track's* last accepted update (review
+        // item): while other cameras keep the track, one camera's gap says nothing about the
+        // target, and widening by it let false detections metres off through; when the whole
+        // track went unconfirmed, the white-jerk covariance understates how far a maneuvering
+        // target may be, and the widening re-acquires it.
+        let widen_dt = self
+            .last_accepted
             .map_or(self.cfg.gate.widen_cap_s, |t| {
                 obs.t_capture.seconds_since(t)
             })
@@ -459,17 +442,46 @@ impl Tracker {
                 (comps, masked)
             })
             .collect();
-        let (best, d2) = candidates
+        // The most plausible detection: the smallest χ² tail probability of its d² for its own
+        // dof (review item: comparing d² across detections with and without range favoured
+        // the one with fewer components); d² breaks ties and is the rule for one dof count.
+        let scored: Vec<(usize, f64, f64)> = candidates
             .iter()
             .enumerate()
-            .map(|(k, (_, m))| (k, gate_d2(&stats, m, &self.cfg.gate, widen_dt, &pose)))
-            .fold(
-                (0, f64::INFINITY),
-                |acc, (k, d2)| if d2 < acc.1 { (k, d2) } else { acc },
-            );
+            .map(|(k, (_, m))| {
+                let d2 = gate_d2(&stats, m, &self.cfg.gate, widen_dt, &pose);
+                (k, d2, m.geometric_dof() as f64)
+            })
+            .collect();
+        let mixed_dof = scored.windows(2).any(|w| w[0].2 != w[1].2);
+        let plausibility = |d2: f64, dof: f64| {
+            if mixed_dof {
+                statrs::distribution::ChiSquared::new(dof)
+                    .map(|c| statrs::distribution::ContinuousCDF::cdf(&c, d2))
+                    .unwrap_or(1.0)
+            } else {
+                0.0
+            }
+        };
+        let (best, d2, _) = scored
+            .iter()
+            .map(|&(k, d2, dof)| (k, d2, plausibility(d2, dof)))
+            .fold((0, f64::INFINITY, f64::INFINITY), |acc, (k, d2, p)| {
+                if !d2.is_finite() {
+                    acc
+                } else if p < acc.2 || (p == acc.2 && d2 < acc.1) {
+                    (k, d2, p)
+                } else {
+                    acc
+                }
+            });
         let (comps, masked) = &candidates[best];
         let decision = self.thresholds.decide(d2, masked.geometric_dof());
         if decision == GateDecision::Reject {
+            if let Some(last) = self.last_accepted {
+                self.adaptation
+                    .rejected(&self.cfg.process.adaptive, obs.t_capture, last);
+            }
             self.cameras[c].counters.rejected += 1;
             report.outcome = StepOutcome::Rejected { d2 };
             return report;
@@ -479,12 +491,48 @@ impl Tracker {
         } else {
             1.0
         };
-        let Some(nu) = kalman_update(&mut self.x, &mut self.p, &stats, masked, inflation) else {
+        // The tilt components are gated on their own (1 dof each, the hard threshold): an
+        // outlier roll or pitch is left out while the bearing is still fused.
+        let mut masked = *masked;
+        let nu_all = masked.innovation(&stats.zbar);
+        let (_, hard_1dof) = self.thresholds.for_dof(1);
+        for k in 3..5 {
+            if masked.present[k] {
+                let var = stats.s[(k, k)] + inflation * masked.sigma[k] * masked.sigma[k];
+                let within = nu_all[k] * nu_all[k] <= hard_1dof * var;
+                if !within {
+                    masked.present[k] = false;
+                    masked.value[k] = 0.0;
+                    masked.sigma[k] = 1.0;
+                    self.cameras[c].counters.tilt_rejected += 1;
+                }
+            }
+        }
+        let masked = &masked;
+        let Some(applied) = kalman_update(&mut self.x, &mut self.p, &stats, masked, inflation)
+        else {
             self.cameras[c].counters.numeric_failures += 1;
             return report;
         };
-        report.innovation = comps.iter().map(|m| nu[m.component.slot()]).collect();
-        report.components = comps.iter().map(|m| m.component).collect();
+        let nu = applied.nu;
+        // Soft-gated updates count too: at a maneuver's onset they are the evidence.
+        self.adaptation.observe(
+            &self.cfg.process.adaptive,
+            obs.t_capture,
+            applied.acc_correction,
+            applied.acc_correction_var,
+        );
+        if let Some(d) = self.layout.drag() {
+            // Rotor drag is dissipative: k_d < 0 has no physical meaning, and an estimate
+            // pushed below 0 by noise would tilt the predicted thrust against the velocity.
+            self.x[d] = self.x[d].max(0.0);
+        }
+        let fused: Vec<&ComponentMeasurement> = comps
+            .iter()
+            .filter(|m| masked.present[m.component.slot()])
+            .collect();
+        report.innovation = fused.iter().map(|m| nu[m.component.slot()]).collect();
+        report.components = fused.iter().map(|m| m.component).collect();
         let counters = &mut self.cameras[c].counters;
         match decision {
             GateDecision::Soft => counters.soft += 1,
@@ -503,7 +551,7 @@ impl Tracker {
     /// Position, velocity and acceleration `tau` seconds ahead of the current state, with the
     /// position covariance (CA model, state and covariance propagated together).
     pub fn predict_ahead(&self, tau: f64) -> (nalgebra::SVector<f64, 9>, Matrix3<f64>) {
-        let tr = self.motion.for_dt(tau.max(0.0));
+        let tr = transition(tau.max(0.0), self.adaptation.psd(&self.cfg.process));
         let x9 = tr.f * self.x.fixed_rows::<TARGET_DIM>(0);
         let p9 = self.p.fixed_view::<TARGET_DIM, TARGET_DIM>(0, 0);
         let pp = tr.f * p9 * tr.f.transpose() + tr.q;
@@ -537,76 +585,4 @@ impl Tracker {
 }
 
 #[cfg(test)]
-mod tests {
-    use super::*;
-    use crate::observe::{predict_block, BlockState};
-    use protocol::geometry::{world_from_cam_from_ypr, CameraPose};
-
-    #[test]
-    fn position_jacobian_matches_analytic_bearing_derivatives() {
-        // Camera at the origin looking north: az = atan2(y, x), el = atan2(z, hypot(x, y)).
-        let pose = CameraPose::new(Vector3::zeros(), world_from_cam_from_ypr(0.0, 0.0, 0.0));
-        let (x, y, z) = (80.0, 15.0, -20.0);
-        let mean = BlockState {
-            p: Vector3::new(x, y, z),
-            v: Vector3::zeros(),
-            a: Vector3::zeros(),
-            attitude_error: Vector3::zeros(),
-            k_d: 0.0,
-            bias: [0.0; 2],
-        };
-        let j = crate::update::position_jacobian(&pose, &mean);
-        let rho2 = x * x + y * y;
-        let rho = rho2.sqrt();
-        let r2 = rho2 + z * z;
-        let r = r2.sqrt();
-        #[rustfmt::skip]
-        let expected = [
-            [-y / rho2,               x / rho2,               0.0],
-            [-x * z / (r2 * rho),     -y * z / (r2 * rho),    rho / r2],
-            [x / r,                   y / r,                  z / r],
-        ];
-        for (i, row) in expected.iter().enumerate() {
-            for (k, e) in row.iter().enumerate() {
-                assert!(
-                    (j[(i, k)] - e).abs() < 1e-12,
-                    "J[{i},{k}] = {} vs {e}",
-                    j[(i, k)]
-                );
-            }
-        }
-    }
-
-    #[test]
-    fn position_jacobian_matches_central_differences_with_attitude_error() {
-        let pose = CameraPose::new(
-            Vector3::new(5.0, -3.0, -1.0),
-            world_from_cam_from_ypr(0.7, 0.3, 0.05),
-        );
-        let mean = BlockState {
-            p: Vector3::new(60.0, 50.0, -25.0),
-            v: Vector3::zeros(),
-            a: Vector3::zeros(),
-            attitude_error: Vector3::new(0.01, -0.02, 0.015),
-            k_d: 0.0,
-            bias: [0.0; 2],
-        };
-        let j = crate::update::position_jacobian(&pose, &mean);
-        for k in 0..3 {
-            let (mut plus, mut minus) = (mean, mean);
-            plus.p[k] += 1e-4;
-            minus.p[k] -= 1e-4;
-            let (zp, zm) = (
-                predict_block(&pose, &plus, false),
-                predict_block(&pose, &minus, false),
-            );
-            for i in 0..3 {
-                let fd = (zp[i] - zm[i]) / 2e-4;
-                assert!(
-                    (j[(i, k)] - fd).abs() < 1e-7 * (1.0 + fd.abs()),
-                    "J[{i},{k}]"
-                );
-            }
-        }
-    }
-}
+mod tests;

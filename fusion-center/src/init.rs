@@ -29,6 +29,10 @@ pub(crate) struct InitialFix {
     pub t: CaptureTime,
     pub p: Vector3<f64>,
     pub cov: Matrix3<f64>,
+    /// The confirming detection's measurement is already in `p` and `cov` (its range point or
+    /// its ray in a triangulation), so it must not be fused again; `false` when the fix is
+    /// the older candidate's point carried forward and the new bearing is still unused.
+    pub includes_new: bool,
 }
 
 /// Position of a detection with range and its covariance, by a central-difference Jacobian of
@@ -156,12 +160,14 @@ fn confirm(cfg: &InitConfig, old: &Candidate, new: &Candidate) -> Option<Initial
                     t: new.t,
                     p: *p_new,
                     cov: *cov_new,
+                    includes_new: true,
                 });
             }
             Some(InitialFix {
                 t: new.t,
                 p: *p_old,
                 cov: cov_old + motion_cov,
+                includes_new: false,
             })
         }
         (None, Some((p_new, cov_new))) => {
@@ -174,6 +180,7 @@ fn confirm(cfg: &InitConfig, old: &Candidate, new: &Candidate) -> Option<Initial
                 t: new.t,
                 p: *p_new,
                 cov: *cov_new,
+                includes_new: true,
             })
         }
         (None, None) => triangulate(old, new, motion),
@@ -236,6 +243,7 @@ fn triangulate(a: &Candidate, b: &Candidate, motion: f64) -> Option<InitialFix> 
         t: b.t,
         p: (p1 + p2) * 0.5,
         cov: Matrix3::identity() * (sigma * sigma + motion * motion),
+        includes_new: true,
     })
 }
 

@@ -1,6 +1,7 @@
 //! The tiltfuse fusion center: the augmented UKF with image-domain tilt observations
 //! (paper section 4), per-camera gating, reordering and replay of observation streams.
 
+pub mod adapt;
 pub mod clock;
 pub mod config;
 pub mod filter;
@@ -17,6 +18,7 @@ pub mod replay;
 pub mod selfcheck;
 pub mod service;
 pub mod snapshot;
+pub mod tune;
 pub mod ukf;
 mod update;
 

@@ -50,6 +50,22 @@ enum Command {
         #[arg(long)]
         self_consistency: bool,
     },
+    /// Choose the process-noise settings from recorded observations alone (no ground truth)
+    /// and write a complete fusion.toml with them.
+    Tune {
+        /// Observations CSV of a recorded flight (arrival order).
+        #[arg(long)]
+        observations: PathBuf,
+        /// fusion.toml to write.
+        #[arg(long)]
+        out: PathBuf,
+        /// Base configuration whose other settings are kept; defaults apply without it.
+        #[arg(long)]
+        config: Option<PathBuf>,
+        /// Overwrite an existing output file.
+        #[arg(long)]
+        force: bool,
+    },
     /// Run the live fusion center over Zenoh until SIGINT/SIGTERM.
     Run {
         /// fusion.toml; defaults apply without it.
@@ -167,8 +183,9 @@ fn print_counters(label: &str, out: &ReplayOutput) {
         );
     }
     println!(
-        "  too late (dropped by reorder buffer): {}, refused: {}, track starts: {}, losses: {}",
+        "  too late (dropped by reorder buffer): {}, duplicates (dropped): {}, refused: {}, track starts: {}, losses: {}",
         out.too_late,
+        out.duplicates,
         out.refused.len(),
         out.tracker_counters.initialisations,
         out.tracker_counters.track_losses
@@ -193,6 +210,12 @@ fn main() -> Result<()> {
                 println!("{camera} = \"{public}\"");
             }
         }
+        Command::Tune {
+            observations,
+            out,
+            config,
+            force,
+        } => tune_command(&observations, &out, config.as_deref(), force)?,
         Command::Config { config } => {
             let cfg = load_config(config.as_deref())?;
             print!(
@@ -319,6 +342,61 @@ fn main() -> Result<()> {
 /// Re-runs a recording's samples through the service logic and compares the tracks.
 /// Without `cfg`, the configuration recorded in the file is used (`--config` is then not
 /// needed); a recording made before configurations were recorded falls back to the defaults.
+/// `fusion-center tune`: the grid search of `fusion_center::tune` with a progress bar, the
+/// evaluated candidates printed, and the resolved configuration written.
+fn tune_command(observations: &Path, out: &Path, config: Option<&Path>, force: bool) -> Result<()> {
+    use fusion_center::tune::{tune, TuneGrid};
+    anyhow::ensure!(
+        force || !out.exists(),
+        "{} exists (use --force to overwrite)",
+        out.display()
+    );
+    let mut cfg = load_config(config)?;
+    let records = read_observations(observations)?;
+    let obs: Vec<_> = records.into_iter().map(|r| r.observation).collect();
+    let grid = TuneGrid::default();
+    let total = (grid.horizontal.len() * 2 + grid.vertical_ratio.len()) as u64;
+    let pb = if std::io::IsTerminal::is_terminal(&std::io::stderr()) {
+        indicatif::ProgressBar::new(total)
+    } else {
+        indicatif::ProgressBar::hidden()
+    };
+    let report = tune(&obs, &cfg.filter, &grid, |done, _| {
+        pb.set_position(done as u64)
+    })
+    .with_context(|| format!("tuning on {}", observations.display()))?;
+    pb.finish_and_clear();
+    println!("candidate                                   score (m^2)  samples");
+    for e in &report.evaluated {
+        let c = e.candidate;
+        println!(
+            "jerk_psd {:>6} vertical {:>8.4} adaptive {:<5} {:>12} {:>8}{}",
+            c.jerk_psd,
+            c.jerk_psd_vertical,
+            c.adaptive,
+            e.score.map_or("-".into(), |s| format!("{s:.5}")),
+            e.samples,
+            if *e == report.best { "  <- best" } else { "" }
+        );
+    }
+    cfg.filter = report.config;
+    let b = report.best.candidate;
+    let text = format!(
+        "# Written by `fusion-center tune --observations {}`: process noise chosen from the\n\
+         # observations alone (trimmed mean-square 0.5 s-ahead cross-range residual {:.5} m^2).\n\
+         # jerk_psd = {}, jerk_psd_vertical = {}, adaptive = {}.\n{}",
+        observations.display(),
+        report.best.score.unwrap_or(f64::NAN),
+        b.jerk_psd,
+        b.jerk_psd_vertical,
+        b.adaptive,
+        toml::to_string_pretty(&cfg).context("serialising the config")?
+    );
+    std::fs::write(out, text).with_context(|| format!("writing {}", out.display()))?;
+    println!("wrote {}", out.display());
+    Ok(())
+}
+
 fn replay_mcap(path: &Path, out: &Path, cfg: Option<FusionConfig>) -> Result<()> {
     let rec = fusion_center::record::read_recording(path)?;
     if rec.truncated {
@@ -369,6 +447,7 @@ fn replay_mcap(path: &Path, out: &Path, cfg: Option<FusionConfig>) -> Result<()>
             tracks.push(track);
         }
     }
+    let duplicates: u64 = fusion.status().cameras.iter().map(|c| c.duplicate).sum();
     let mut w = CsvWriter::estimates(out)?;
     for t in &tracks {
         w.write_estimate(&protocol::files::EstimateRow::from(t))?;
@@ -384,8 +463,9 @@ fn replay_mcap(path: &Path, out: &Path, cfg: Option<FusionConfig>) -> Result<()>
     }) && recorded.last().map(|r| protocol::wire::encode(*r))
         == tracks.last().map(protocol::wire::encode);
     println!(
-        "replayed {} samples: {} tracks, recorded {}: {}",
+        "replayed {} samples ({} duplicates dropped): {} tracks, recorded {}: {}",
         rec.observations.len(),
+        duplicates,
         tracks.len(),
         recorded.len(),
         if same {

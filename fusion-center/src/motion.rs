@@ -34,34 +34,45 @@ impl MotionModel {
         )
     }
 
-    /// Per-axis Q(Δt) of white jerk with PSD q, integrated exactly over Δt.
+    /// Per-axis Q(Δt) of white jerk with unit PSD, integrated exactly over Δt.
     #[rustfmt::skip]
-    pub fn axis_q(&self, dt: f64) -> Matrix3<f64> {
+    pub fn unit_axis_q(dt: f64) -> Matrix3<f64> {
         let (d2, d3) = (dt * dt, dt * dt * dt);
         let (d4, d5) = (d3 * dt, d3 * d2);
         Matrix3::new(
             d5 / 20.0, d4 / 8.0, d3 / 6.0,
             d4 / 8.0,  d3 / 3.0, d2 / 2.0,
             d3 / 6.0,  d2 / 2.0, dt,
-        ) * self.jerk_psd
+        )
+    }
+
+    /// Per-axis Q(Δt) of white jerk with PSD q, integrated exactly over Δt.
+    pub fn axis_q(&self, dt: f64) -> Matrix3<f64> {
+        Self::unit_axis_q(dt) * self.jerk_psd
     }
 
     /// The transition of all three axes for a given Δt (s), states ordered `[p, v, a]`.
     pub fn for_dt(&self, dt: f64) -> Transition {
-        let fa = Self::axis_f(dt);
-        let qa = self.axis_q(dt);
-        let mut f = Matrix9::zeros();
-        let mut q = Matrix9::zeros();
-        for i in 0..3 {
-            for j in 0..3 {
-                for axis in 0..3 {
-                    f[(3 * i + axis, 3 * j + axis)] = fa[(i, j)];
-                    q[(3 * i + axis, 3 * j + axis)] = qa[(i, j)];
-                }
+        transition(dt, [self.jerk_psd; 3])
+    }
+}
+
+/// The transition over Δt (s) with a white-jerk PSD per axis (north, east, down; m²/s⁵):
+/// the maneuver-adaptive filter drives the horizontal and vertical axes separately.
+pub fn transition(dt: f64, jerk_psd: [f64; 3]) -> Transition {
+    let fa = MotionModel::axis_f(dt);
+    let qa = MotionModel::unit_axis_q(dt);
+    let mut f = Matrix9::zeros();
+    let mut q = Matrix9::zeros();
+    for i in 0..3 {
+        for j in 0..3 {
+            for (axis, psd) in jerk_psd.iter().enumerate() {
+                f[(3 * i + axis, 3 * j + axis)] = fa[(i, j)];
+                q[(3 * i + axis, 3 * j + axis)] = qa[(i, j)] * psd;
             }
         }
-        Transition { f, q }
     }
+    Transition { f, q }
 }
 
 /// Applies F(Δt) to a `[p, v, a]` vector in place: `p += Δt·v + ½Δt²·a`, `v += Δt·a`.
@@ -141,6 +152,22 @@ mod tests {
         // Q of the acceleration is q·Δt, of the position q·Δt⁵/20.
         assert!((tr.q[(6, 6)] - 2.0).abs() < 1e-12);
         assert!((tr.q[(0, 0)] - 32.0 / 20.0).abs() < 1e-12);
+    }
+
+    #[test]
+    fn per_axis_transition_two_steps_equal_one_double_step() {
+        let psd = [4.0, 4.0, 0.3];
+        let dt = 0.05;
+        let (one, two) = (transition(dt, psd), transition(2.0 * dt, psd));
+        let q_twice = one.f * one.q * one.f.transpose() + one.q;
+        assert!(max_abs(&(q_twice - two.q)) < 1e-15 * max_abs(&two.q).max(1.0));
+        // Axis 2 (down) carries its own PSD: Q_aa = q_v·Δt, the others q_h·Δt.
+        assert!((one.q[(8, 8)] - 0.3 * dt).abs() < 1e-15);
+        assert!((one.q[(6, 6)] - 4.0 * dt).abs() < 1e-15);
+        assert_eq!(one.q[(6, 8)], 0.0);
+        // The isotropic model is the special case of equal PSDs.
+        let iso = MotionModel { jerk_psd: 4.0 }.for_dt(dt);
+        assert_eq!(iso, transition(dt, [4.0; 3]));
     }
 
     #[test]

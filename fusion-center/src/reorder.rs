@@ -2,10 +2,13 @@
 //!
 //! Observations are held until the newest capture time seen is `horizon` past them, then
 //! released in capture order. One arriving after a later one was already released is too late:
-//! it is dropped and counted, never silently lost.
+//! it is dropped and counted, never silently lost. The same `(capture time, camera, seq)` again
+//! (a repeated delivery) is a duplicate, dropped and counted as the live service's
+//! [`History`](crate::history::History) does: keys are remembered back to the horizon before the
+//! newest capture time; an older repeat is too late.
 
 use protocol::{CameraId, Observation};
-use std::collections::BTreeMap;
+use std::collections::{BTreeMap, BTreeSet};
 
 type Key = (i64, CameraId, u64);
 
@@ -18,9 +21,12 @@ fn key(o: &Observation) -> Key {
 pub struct ReorderBuffer {
     horizon_ns: i64,
     pending: BTreeMap<Key, Observation>,
+    /// Keys accepted within the horizon before `newest_ns` (released ones included).
+    recent: BTreeSet<Key>,
     newest_ns: Option<i64>,
     last_released: Option<Key>,
     too_late: u64,
+    duplicates: u64,
 }
 
 /// Why `push` refused an observation.
@@ -28,6 +34,8 @@ pub struct ReorderBuffer {
 pub enum Refused {
     /// Older than an observation already released.
     TooLate,
+    /// The same `(capture time, camera, seq)` was accepted before.
+    Duplicate,
 }
 
 impl ReorderBuffer {
@@ -36,26 +44,36 @@ impl ReorderBuffer {
         Self {
             horizon_ns: (horizon_s.max(0.0) * 1e9).min(i64::MAX as f64 / 4.0) as i64,
             pending: BTreeMap::new(),
+            recent: BTreeSet::new(),
             newest_ns: None,
             last_released: None,
             too_late: 0,
+            duplicates: 0,
         }
     }
 
-    /// Adds an observation. Rows of one frame that arrive separately are merged.
+    /// Adds an observation; a repeated one is refused as a duplicate (within the horizon) or
+    /// as too late.
     pub fn push(&mut self, obs: Observation) -> Result<(), Refused> {
         let k = key(&obs);
+        if self.recent.contains(&k) || self.pending.contains_key(&k) {
+            self.duplicates += 1;
+            return Err(Refused::Duplicate);
+        }
         if self.last_released.as_ref().is_some_and(|lr| &k <= lr) {
             self.too_late += 1;
             return Err(Refused::TooLate);
         }
-        self.newest_ns = Some(self.newest_ns.map_or(k.0, |n| n.max(k.0)));
-        match self.pending.get_mut(&k) {
-            Some(existing) => existing.detections.extend(obs.detections),
-            None => {
-                self.pending.insert(k, obs);
-            }
+        let newest = self.newest_ns.map_or(k.0, |n| n.max(k.0));
+        self.newest_ns = Some(newest);
+        let cutoff = newest.saturating_sub(self.horizon_ns);
+        while self.recent.first().is_some_and(|f| f.0 < cutoff) {
+            self.recent.pop_first();
         }
+        if k.0 >= cutoff {
+            self.recent.insert(k.clone());
+        }
+        self.pending.insert(k, obs);
         Ok(())
     }
 
@@ -83,6 +101,11 @@ impl ReorderBuffer {
     /// Observations dropped as too late so far.
     pub fn too_late(&self) -> u64 {
         self.too_late
+    }
+
+    /// Observations dropped as duplicates so far.
+    pub fn duplicates(&self) -> u64 {
+        self.duplicates
     }
 
     /// Observations currently held.
@@ -130,5 +153,31 @@ mod tests {
             .map(|o| o.t_capture.ns())
             .collect();
         assert_eq!(rest, vec![1_081_000_000, 1_100_000_000]);
+    }
+
+    #[test]
+    fn repeats_within_the_horizon_are_duplicates_older_ones_too_late() {
+        let mut b = ReorderBuffer::new(0.1);
+        b.push(obs(1000, "a", 1)).unwrap();
+        assert_eq!(b.push(obs(1000, "a", 1)), Err(Refused::Duplicate), "held");
+        // Another capture time under the same seq is another frame (as in the history).
+        b.push(obs(1001, "a", 1)).unwrap();
+        b.push(obs(1100, "a", 2)).unwrap();
+        assert_eq!(b.pop_ready().unwrap().t_capture.ns(), 1_000_000_000);
+        // Released, but exactly at the horizon: still remembered, like the live history.
+        assert_eq!(
+            b.push(obs(1000, "a", 1)),
+            Err(Refused::Duplicate),
+            "released"
+        );
+        b.push(obs(1102, "a", 3)).unwrap();
+        while b.pop_ready().is_some() {}
+        assert_eq!(
+            b.push(obs(1000, "a", 1)),
+            Err(Refused::TooLate),
+            "forgotten"
+        );
+        assert_eq!((b.duplicates(), b.too_late()), (2, 1));
+        assert!(b.recent.len() <= 3, "{:?}", b.recent);
     }
 }

@@ -1,5 +1,6 @@
 //! Runs the tracker over a stream of observations in arrival order: the one code path used by
-//! `fusion-center replay`, by the simulator and by the tests.
+//! `fusion-center replay`, by the simulator and by the tests. Repeated deliveries of a message
+//! are dropped and counted as the live service does (see [`crate::reorder`]).
 
 use crate::filter::{CameraCounters, StepError, StepOutcome, Tracker, TrackerCounters};
 use crate::motion::MotionModel;
@@ -55,6 +56,8 @@ pub struct ReplayOutput {
     pub tracker_counters: TrackerCounters,
     /// Observations dropped by the reorder buffer as too late.
     pub too_late: u64,
+    /// Repeated deliveries of an observation already received, dropped.
+    pub duplicates: u64,
     /// Observations refused by the filter, with the reason.
     pub refused: Vec<(CameraId, StepError)>,
     /// Final drag estimate.
@@ -85,7 +88,8 @@ fn step_record(tracker: &Tracker, camera: usize, outcome: StepOutcome) -> Option
     })
 }
 
-/// Replays observations given in arrival order through a reorder buffer and the tracker.
+/// Replays observations given in arrival order through a reorder buffer and the tracker;
+/// duplicates and too-late ones are dropped and counted.
 pub fn replay<'a>(
     observations: impl IntoIterator<Item = &'a Observation>,
     cfg: &FilterConfig,
@@ -102,6 +106,7 @@ pub fn replay<'a>(
         camera_counters: Vec::new(),
         tracker_counters: TrackerCounters::default(),
         too_late: 0,
+        duplicates: 0,
         refused: Vec::new(),
         drag: None,
         tilt_bias: Vec::new(),
@@ -131,7 +136,7 @@ pub fn replay<'a>(
         }
     };
     for obs in observations {
-        // A too-late observation is counted by the buffer.
+        // A too-late or duplicate observation is counted by the buffer.
         let _ = buffer.push(obs.clone());
         while let Some(ready) = buffer.pop_ready() {
             run(ready, &mut out, &mut tracker);
@@ -141,6 +146,7 @@ pub fn replay<'a>(
         run(ready, &mut out, &mut tracker);
     }
     out.too_late = buffer.too_late();
+    out.duplicates = buffer.duplicates();
     out.camera_ids = tracker.camera_ids();
     out.camera_counters = (0..out.camera_ids.len())
         .filter_map(|c| tracker.camera_counters(c))

@@ -22,9 +22,33 @@ pub struct SelfConsistency {
     pub integral_normalised: f64,
     /// Number of observations evaluated.
     pub samples: u64,
+    /// Squared cross-range residual (m²) of every evaluated observation: the bearing residual
+    /// times the predicted range. With the measurement noise independent of the prediction,
+    /// its mean is the τ-ahead prediction error's mean square across the line of sight plus a
+    /// floor that no filter setting changes, so `fusion-center tune` minimises it.
+    pub cross_range_sq: Vec<f64>,
 }
 
 impl SelfConsistency {
+    /// Mean of the squared cross-range residuals after dropping the largest `trim` fraction
+    /// (false detections and re-acquisitions, which no process noise explains); `None`
+    /// without samples.
+    pub fn trimmed_cross_range_ms(&self, trim: f64) -> Option<f64> {
+        let mut v: Vec<f64> = self
+            .cross_range_sq
+            .iter()
+            .copied()
+            .filter(|x| x.is_finite())
+            .collect();
+        if v.is_empty() {
+            return None;
+        }
+        v.sort_by(f64::total_cmp);
+        let keep = ((v.len() as f64) * (1.0 - trim.clamp(0.0, 0.5))).ceil() as usize;
+        let kept = &v[..keep.clamp(1, v.len())];
+        Some(kept.iter().sum::<f64>() / kept.len() as f64)
+    }
+
     /// A metric for horizon `tau_s`.
     pub fn new(tau_s: f64) -> Self {
         Self {
@@ -36,6 +60,7 @@ impl SelfConsistency {
             integral: 0.0,
             integral_normalised: 0.0,
             samples: 0,
+            cross_range_sq: Vec::new(),
         }
     }
 
@@ -97,6 +122,12 @@ impl SelfConsistency {
                 geo(a).total_cmp(&geo(b))
             });
         let Some(r) = best else { return };
+        if r.len() >= 2 {
+            let (range, el) = (z[2], z[1]);
+            let across = range * el.cos() * r[0].0;
+            let up = range * r[1].0;
+            self.cross_range_sq.push(across * across + up * up);
+        }
         let k = r.len().max(1) as f64;
         let e = (r.iter().map(|x| x.0 * x.0).sum::<f64>() / k).sqrt();
         let e_norm = (r.iter().map(|x| x.1 * x.1).sum::<f64>() / k).sqrt();

@@ -9,7 +9,7 @@ use std::io::Write as _;
 use std::path::{Path, PathBuf};
 
 /// First bytes of a snapshot file.
-const MAGIC: &[u8; 8] = b"TFSNAP\0\x01";
+const MAGIC: &[u8; 8] = b"TFSNAP\0\x02";
 
 /// What a restarted fusion center needs to continue.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -214,7 +214,7 @@ mod tests {
         longer.push(0);
         assert!(Snapshot::decode(&longer, p).is_err());
         let mut other_version = bytes;
-        other_version[7] = 2;
+        other_version[7] = 1;
         assert!(Snapshot::decode(&other_version, p).is_err());
         assert_eq!(Snapshot::from_hex(&s.to_hex(), p).unwrap(), s);
         assert!(Snapshot::from_hex("0g", p).is_err());

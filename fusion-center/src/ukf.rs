@@ -45,6 +45,11 @@ pub enum Factorisation {
 
 /// Cholesky of a symmetric matrix with fallbacks: diagonal jitter, then eigenvalue clamping.
 /// Returns `None` only for non-finite input.
+///
+/// The repairs work on the correlation matrix `D⁻¹ M D⁻¹` (`D = sqrt|diag M|`), so the jitter
+/// and the eigenvalue floor are relative to each state's own variance: a covariance that mixes
+/// m² position states with rad² attitude states is repaired without swamping the small ones
+/// (review item: a jitter scaled by the trace was ~50 % of an attitude variance).
 pub fn robust_cholesky(m: &DMatrix<f64>) -> Option<(Cholesky<f64, Dyn>, Factorisation)> {
     if m.iter().any(|v| !v.is_finite()) {
         return None;
@@ -53,25 +58,28 @@ pub fn robust_cholesky(m: &DMatrix<f64>) -> Option<(Cholesky<f64, Dyn>, Factoris
         return Some((c, Factorisation::Direct));
     }
     let n = m.nrows();
-    let scale = (m.trace().abs() / n.max(1) as f64).max(1e-300);
-    let mut jitter = scale * 1e-12;
+    let d: Vec<f64> = (0..n).map(|i| m[(i, i)].abs().max(1e-300).sqrt()).collect();
+    let corr = DMatrix::from_fn(n, n, |i, j| m[(i, j)] / (d[i] * d[j]));
+    let scaled = |c: &DMatrix<f64>| DMatrix::from_fn(n, n, |i, j| c[(i, j)] * d[i] * d[j]);
+    let mut jitter = 1e-12;
     for _ in 0..6 {
-        let mut j = m.clone();
+        let mut j = corr.clone();
         for i in 0..n {
             j[(i, i)] += jitter;
         }
-        if let Some(c) = Cholesky::new(j) {
-            return Some((c, Factorisation::Jitter));
+        if Cholesky::new(j.clone()).is_some() {
+            if let Some(c) = Cholesky::new(scaled(&j)) {
+                return Some((c, Factorisation::Jitter));
+            }
         }
         jitter *= 100.0;
     }
-    let eig = SymmetricEigen::new(m.clone());
-    let floor = scale * 1e-12;
-    let clamped = eig.eigenvalues.map(|l| l.max(floor));
+    let eig = SymmetricEigen::new(corr);
+    let clamped = eig.eigenvalues.map(|l| l.max(1e-9));
     let rebuilt =
         &eig.eigenvectors * DMatrix::from_diagonal(&clamped) * eig.eigenvectors.transpose();
     let rebuilt = (&rebuilt + rebuilt.transpose()) * 0.5;
-    Cholesky::new(rebuilt).map(|c| (c, Factorisation::EigenClamp))
+    Cholesky::new(scaled(&rebuilt)).map(|c| (c, Factorisation::EigenClamp))
 }
 
 /// Makes a matrix exactly symmetric.
@@ -148,5 +156,28 @@ mod tests {
         assert!(robust_cholesky(&singular).is_some());
         let nan = DMatrix::from_row_slice(1, 1, &[f64::NAN]);
         assert!(robust_cholesky(&nan).is_none());
+    }
+
+    /// Review item: a nearly singular attitude block (rad²) beside m² position states. The
+    /// repair keeps the small variances within a part per million; a trace-scaled jitter
+    /// (the first round's) moved them by tens of per cent.
+    #[test]
+    fn repair_is_relative_to_each_states_own_variance() {
+        let (big, small) = (1e4, 1e-8);
+        let mut m = DMatrix::zeros(4, 4);
+        m[(0, 0)] = big;
+        m[(1, 1)] = big;
+        m[(2, 2)] = small;
+        m[(3, 3)] = small;
+        // Correlation 1 + 1e-14: indefinite by rounding, as after many updates.
+        m[(2, 3)] = small * (1.0 + 1e-14);
+        m[(3, 2)] = m[(2, 3)];
+        let (c, how) = robust_cholesky(&m).unwrap();
+        assert_ne!(how, Factorisation::Direct);
+        let rebuilt = c.l() * c.l().transpose();
+        for i in 0..4 {
+            let rel = (rebuilt[(i, i)] - m[(i, i)]).abs() / m[(i, i)];
+            assert!(rel < 1e-6, "variance {i} moved by {rel}");
+        }
     }
 }

@@ -8,6 +8,7 @@
 //! matrix keeps a fixed 5×5 (or 3×3) size.
 
 use crate::config::{GateConfig, UkfConfig};
+use crate::layout::ACC;
 use crate::observe::{
     rotation_from_sin_cos, BlockModel, BlockState, Component, ComponentMeasurement,
 };
@@ -57,7 +58,26 @@ pub(crate) struct BlockContext<'a> {
     pub has_bias: bool,
     /// The pitch slot predicts `|pitch|` (see [`crate::observe::pitch_magnitude_mode`]).
     pub pitch_abs: bool,
+    /// Standard deviation (rad) of the measured magnitude's underlying signed pitch: the
+    /// predicted magnitude is the folded-normal mean `E|pitch + n|`, not `|pitch|`.
+    pub pitch_abs_sigma: f64,
     pub ukf: &'a UkfConfig,
+}
+
+/// `E|μ + n|` for `n ~ N(0, σ²)`: what a magnitude-only detector reads on average when the
+/// signed value is `μ`. Near `μ = 0` it is `σ·√(2/π)`, not 0 (review item: predicting `|μ|`
+/// biased the pitch of a level target towards the noise); far from 0 it is `|μ|`.
+pub(crate) fn folded_normal_mean(mu: f64, sigma: f64) -> f64 {
+    let informative = sigma > 0.0;
+    if !informative {
+        return mu.abs();
+    }
+    let u = mu / sigma;
+    if u.abs() > 8.0 {
+        return mu.abs();
+    }
+    sigma * (2.0 / std::f64::consts::PI).sqrt() * (-0.5 * u * u).exp()
+        + mu * statrs::function::erf::erf(u / std::f64::consts::SQRT_2)
 }
 
 fn lower_factor<const NS: usize>(
@@ -91,7 +111,7 @@ pub(crate) fn block_stats<const NS: usize>(
             ctx.with_tilt,
         ));
         if ctx.pitch_abs {
-            z[4] = z[4].abs();
+            z[4] = folded_normal_mean(z[4], ctx.pitch_abs_sigma);
         }
         z
     };
@@ -239,15 +259,26 @@ pub(crate) fn gate_d2<const NS: usize>(
     }
 }
 
-/// Applies the Kalman update of the full state in place. Returns the innovation, or `None`
-/// (state untouched) when the numbers are not finite or the covariance would lose positivity.
+/// What one applied update did.
+pub(crate) struct Applied {
+    /// The innovation.
+    pub nu: Vector5<f64>,
+    /// The correction made to the acceleration states (north, east, down).
+    pub acc_correction: [f64; 3],
+    /// The variance predicted for that correction, `diag(K S Kᵀ)` of the acceleration states.
+    pub acc_correction_var: [f64; 3],
+}
+
+/// Applies the Kalman update of the full state in place. Returns the innovation and the
+/// acceleration correction, or `None` (state untouched) when the numbers are not finite or the
+/// covariance would lose positivity.
 pub(crate) fn kalman_update<const NS: usize>(
     x: &mut DVector<f64>,
     p: &mut DMatrix<f64>,
     stats: &BlockStats<NS>,
     m: &Masked,
     inflation: f64,
-) -> Option<Vector5<f64>> {
+) -> Option<Applied> {
     let nu = m.innovation(&stats.zbar);
     let mut pzz = stats.s;
     let mut m_cols = stats.m;
@@ -292,12 +323,17 @@ pub(crate) fn kalman_update<const NS: usize>(
     {
         return None;
     }
+    let mut acc_correction_var = [0.0; 3];
     for i in 0..n {
         let reduction: f64 = (0..5).map(|k| gain[(i, k)] * p_xz[(i, k)]).sum();
         if p[(i, i)] - reduction <= 0.0 {
             return None;
         }
+        if (ACC..ACC + 3).contains(&i) {
+            acc_correction_var[i - ACC] = reduction;
+        }
     }
+    let acc_correction = [dx[ACC], dx[ACC + 1], dx[ACC + 2]];
     *x += dx;
     // P ← P − K·P_xzᵀ on the upper triangle, mirrored: symmetric by construction. One pass
     // per column with the five rank-one terms applied in order (the same arithmetic as five
@@ -335,5 +371,44 @@ pub(crate) fn kalman_update<const NS: usize>(
             }
         }
     }
-    Some(nu)
+    Some(Applied {
+        nu,
+        acc_correction,
+        acc_correction_var,
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::folded_normal_mean;
+    use rand::{Rng, SeedableRng};
+    use rand_distr::{Distribution, Normal};
+
+    /// Against a Monte-Carlo average of `|μ + n|`.
+    #[test]
+    fn folded_normal_mean_matches_sampling() {
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(11);
+        for (mu, sigma) in [
+            (0.0, 0.05),
+            (0.03, 0.05),
+            (-0.08, 0.05),
+            (0.5, 0.05),
+            (0.2, 0.0),
+        ] {
+            let n = 200_000;
+            let mc: f64 = if sigma > 0.0 {
+                let d: Normal<f64> = Normal::new(mu, sigma).unwrap();
+                (0..n).map(|_| f64::abs(d.sample(&mut rng))).sum::<f64>() / n as f64
+            } else {
+                f64::abs(mu)
+            };
+            let f = folded_normal_mean(mu, sigma);
+            assert!((f - mc).abs() < 5e-4, "mu {mu} sigma {sigma}: {f} vs {mc}");
+            let _ = rng.random::<u8>();
+        }
+        assert!(
+            (folded_normal_mean(0.0, 0.1) - 0.1 * (2.0 / std::f64::consts::PI).sqrt()).abs()
+                < 1e-15
+        );
+    }
 }

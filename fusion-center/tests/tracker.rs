@@ -245,6 +245,20 @@ fn a_pitch_magnitude_is_compared_with_the_predicted_magnitude() {
     let p = Vector3::new(1.0, 1.0, -30.0);
     let cams = cameras();
     let mut tr = started(FilterConfig::default(), &p);
+    // Half a second of hovering seen by cameras 0 and 1 pins the acceleration down (a fresh
+    // track's σ_a = 4 m/s² spreads the predicted |pitch| over ±20°).
+    for k in 1..=15u64 {
+        for (cam, pose) in cams.iter().enumerate().take(2) {
+            let t = T0 + 10_000_000 + (k * 33_000_000) as i64 + cam as i64 * 5_000_000;
+            tr.process(&observation(
+                cam,
+                k,
+                t,
+                vec![detection(pose, &p, &Vector3::zeros())],
+            ))
+            .unwrap();
+        }
+    }
     let mut d = detection(&cams[2], &p, &Vector3::zeros());
     let signed = d.pitch.take().unwrap();
     // A level target above the camera reads a clearly negative pitch: taking the magnitude
@@ -252,7 +266,7 @@ fn a_pitch_magnitude_is_compared_with_the_predicted_magnitude() {
     assert!(signed.value < -0.1, "{}", signed.value);
     d.pitch_abs = Some(Measured::new(signed.value.abs(), signed.sigma));
     let rep = tr
-        .process(&observation(2, 1, T0 + 50_000_000, vec![d]))
+        .process(&observation(2, 1, T0 + 600_000_000, vec![d]))
         .unwrap();
     let k = rep
         .components
@@ -370,4 +384,355 @@ fn prediction_ahead_follows_constant_acceleration() {
         cov[(0, 0)] > tr.covariance()[(0, 0)],
         "prediction is less certain"
     );
+}
+
+/// Review item: a roll read 80° off (a near-square box's axis taken for the other one) was
+/// fused at its nominal σ. Now the tilt components are gated on their own: the bearing and
+/// range are fused, the roll is left out and counted.
+#[test]
+fn an_outlier_roll_is_gated_out_while_the_bearing_is_fused() {
+    let p = Vector3::new(1.0, 1.0, -30.0);
+    let cams = cameras();
+    let mut tr = started(FilterConfig::default(), &p);
+    let mut d = detection(&cams[2], &p, &Vector3::zeros());
+    let roll = d.roll.as_mut().unwrap();
+    roll.value = wrap_half_pi(roll.value + 80f64.to_radians());
+    let rep = tr
+        .process(&observation(2, 1, T0 + 50_000_000, vec![d]))
+        .unwrap();
+    assert!(matches!(rep.outcome, StepOutcome::Fused { .. }), "{rep:?}");
+    assert_eq!(
+        rep.components,
+        vec![
+            Component::Az,
+            Component::El,
+            Component::Range,
+            Component::Pitch
+        ]
+    );
+    assert_eq!(tr.camera_counters(2).unwrap().tilt_rejected, 1);
+    // A roll 2σ off is still fused.
+    let mut d = detection(&cams[2], &p, &Vector3::zeros());
+    d.roll.as_mut().unwrap().value += 2.0 * SIG[3];
+    let rep = tr
+        .process(&observation(2, 2, T0 + 80_000_000, vec![d]))
+        .unwrap();
+    assert!(rep.components.contains(&Component::Roll));
+    assert_eq!(tr.camera_counters(2).unwrap().tilt_rejected, 1);
+}
+
+/// Review item: rotor drag is dissipative. Tilts that lean the thrust against the velocity
+/// (what a negative drag would predict) must not drive `k_d` below zero.
+#[test]
+fn the_drag_estimate_never_goes_negative() {
+    let cams = cameras();
+    let mut tr = Tracker::new(FilterConfig::default()).unwrap();
+    let v = Vector3::new(8.0, 3.0, 0.0);
+    let p0 = Vector3::new(-20.0, 0.0, -30.0);
+    let mut min_drag = f64::INFINITY;
+    for k in 0..600u64 {
+        let cam = (k % 3) as usize;
+        let t = k as f64 * 0.011;
+        let p = p0 + v * t;
+        let p_cam = cams[cam].cam_from_world(&p);
+        let b = bearing_range(&p_cam);
+        // Thrust of a "negative drag" −0.4/s: leaning backwards at constant velocity.
+        let n = thrust_direction(&Vector3::zeros(), &v, -0.4);
+        let tilt = image_tilt(&cams[cam].dir_cam_from_world(&n), &p_cam);
+        let d = Detection {
+            az: Measured::new(b.az, SIG[0]),
+            el: Measured::new(b.el, SIG[1]),
+            range: Some(Measured::new(b.range, SIG[2])),
+            roll: Some(Measured::new(wrap_half_pi(tilt.roll), SIG[3])),
+            pitch: Some(Measured::new(tilt.pitch, SIG[4])),
+            pitch_abs: None,
+            confidence: 1.0,
+        };
+        tr.process(&observation(cam, k, T0 + (t * 1e9) as i64, vec![d]))
+            .unwrap();
+        if let Some(kd) = tr.drag() {
+            if tr.has_track() {
+                min_drag = min_drag.min(kd);
+            }
+        }
+    }
+    assert!(tr.has_track());
+    assert!(min_drag >= 0.0, "k_d reached {min_drag}");
+}
+
+/// Review item: after a track loss the new fix comes from the cameras' corrected poses (their
+/// attitude-error estimates survive the loss), not from the nominal ones, which put it
+/// range × attitude error away from the target.
+#[test]
+fn a_restarted_track_starts_from_the_corrected_camera_poses() {
+    let p = Vector3::new(1.0, 1.0, -30.0);
+    let mut tr = started(FilterConfig::default(), &p);
+    let errors = [Vector3::new(0.0, 0.8, -1.0), Vector3::new(0.5, -0.9, 1.2)]
+        .map(|e: Vector3<f64>| e.map(f64::to_radians));
+    let mut x = tr.state().clone();
+    let mut cov = tr.covariance().clone();
+    for (cam, e) in errors.iter().enumerate() {
+        let i = tr.layout().attitude(cam);
+        for k in 0..3 {
+            x[i + k] = e[k];
+            cov[(i + k, i + k)] = 1e-10;
+        }
+    }
+    tr.overwrite_state(x, cov).unwrap();
+    // Lost (no update for longer than lost_after_s), then seen again through the true poses.
+    let cams = cameras();
+    let t = T0 + 3_500_000_000;
+    for (k, cam) in [0usize, 1].into_iter().enumerate() {
+        let true_pose = cams[cam].with_attitude_error(&errors[cam]);
+        tr.process(&observation(
+            cam,
+            5,
+            t + k as i64 * 10_000_000,
+            vec![detection(&true_pose, &p, &Vector3::zeros())],
+        ))
+        .unwrap();
+    }
+    assert!(tr.has_track());
+    assert_eq!(tr.counters().initialisations, 2);
+    let start = Vector3::new(tr.state()[0], tr.state()[1], tr.state()[2]);
+    assert!(
+        (start - p).norm() < 0.05,
+        "the new fix is {:.3} m from the target",
+        (start - p).norm()
+    );
+}
+
+/// Review item: the paper's time-since-last-valid widening (eq. Ppos) adds position growth
+/// that the filter's own predicted covariance, inside R_eff since defect 4, already holds. The
+/// widening now runs on the time since the track's last accepted update: a detection 4 m off
+/// (along a 10 m/s flight, where κ·|v|·Δt = 5 m) from a camera that saw nothing for 0.5 s while
+/// the others kept the track is rejected; after 0.5 s in which no camera confirmed the track,
+/// the same detection is accepted (re-acquisition of a target the model may have lost).
+#[test]
+fn a_detection_4m_off_after_a_camera_gap_is_rejected_after_a_track_gap_accepted() {
+    let cams = cameras();
+    for (others_report, rejected) in [(true, true), (false, false)] {
+        let mut tr = Tracker::new(FilterConfig::default()).unwrap();
+        let v = Vector3::new(10.0, 0.0, 0.0);
+        let p0 = Vector3::new(-20.0, 0.0, -30.0);
+        let at = |t: f64| p0 + v * t;
+        let mut seq = 0;
+        let mut t = 0.0;
+        // 3 s of all three cameras, then 0.5 s of cameras 0 and 1 only (or of none).
+        while t < 3.5 {
+            for (cam, pose) in cams.iter().enumerate() {
+                if t > 3.0 && (cam == 2 || !others_report) {
+                    continue;
+                }
+                let tc = t + cam as f64 * 0.003;
+                tr.process(&observation(
+                    cam,
+                    seq,
+                    T0 + (tc * 1e9) as i64,
+                    vec![detection(pose, &at(tc), &Vector3::zeros())],
+                ))
+                .unwrap();
+            }
+            seq += 1;
+            t += 1.0 / 30.0;
+        }
+        let tc = t + 0.006;
+        let off = at(tc) + Vector3::new(4.0, 0.0, 0.0);
+        let d = detection(&cams[2], &off, &Vector3::zeros());
+        let rep = tr
+            .process(&observation(2, seq, T0 + (tc * 1e9) as i64, vec![d]))
+            .unwrap();
+        assert_eq!(
+            matches!(rep.outcome, StepOutcome::Rejected { .. }),
+            rejected,
+            "others report {others_report}: {:?}",
+            rep.outcome
+        );
+    }
+}
+
+/// Review item: a camera whose nominal pose changes (gimbal, vehicle) gets the moving
+/// camera's attitude random walk; a fixed one keeps the small default.
+#[test]
+fn a_moving_camera_gets_its_own_attitude_random_walk() {
+    let p = Vector3::new(1.0, 1.0, -30.0);
+    let cfg = FilterConfig::default();
+    let mut tr = started(cfg.clone(), &p);
+    let cams = cameras();
+    // Camera 2 reports twice with a pose turned by 1°.
+    for (k, yaw) in [0.0f64, 1.0].into_iter().enumerate() {
+        let mut obs = observation(
+            2,
+            k as u64,
+            T0 + 20_000_000 + k as i64 * 30_000_000,
+            vec![detection(&cams[2], &p, &Vector3::zeros())],
+        );
+        let q = cams[2].world_from_cam
+            * nalgebra::UnitQuaternion::from_euler_angles(0.0, 0.0, yaw.to_radians());
+        obs.world_from_cam = quaternion_to_wxyz(&q);
+        // Keep the detection consistent with the turned pose.
+        obs.detections = vec![detection(
+            &CameraPose::new(cams[2].position, q),
+            &p,
+            &Vector3::zeros(),
+        )];
+        tr.process(&obs).unwrap();
+    }
+    assert_eq!(tr.camera_is_moving(0), Some(false));
+    assert_eq!(tr.camera_is_moving(2), Some(true));
+    let before = tr.covariance().clone();
+    let t = tr.time().unwrap();
+    tr.predict_to(t.plus_seconds(100.0));
+    let growth = |cam: usize| {
+        let i = tr.layout().attitude(cam);
+        tr.covariance()[(i, i)] - before[(i, i)]
+    };
+    let expect = |deg: f64| deg.to_radians().powi(2) * 100.0;
+    let (fixed, moving) = (growth(0), growth(2));
+    assert!((fixed - expect(cfg.process.attitude_rw_deg_per_sqrt_s)).abs() < 1e-12);
+    assert!(
+        (moving - expect(cfg.process.attitude_rw_moving_deg_per_sqrt_s)).abs() < 1e-12,
+        "{moving}"
+    );
+}
+
+/// Sets the target state to a hover at `p` and the camera states to zero, all with a 1e-4
+/// standard deviation.
+fn pin(tr: &mut Tracker, p: &Vector3<f64>) {
+    let n = tr.layout().dim();
+    let mut x = tr.state().clone();
+    for k in 0..n {
+        x[k] = if k < 3 { p[k] } else { 0.0 };
+    }
+    if let Some(d) = tr.layout().drag() {
+        x[d] = 0.0;
+    }
+    tr.overwrite_state(x, DMatrix::identity(n, n) * 1e-8)
+        .unwrap();
+}
+
+/// Review item: a magnitude-only detector reads `|pitch + n|`, whose mean for a level target
+/// (pitch 0) is `σ·√(2/π)`, not 0. The filter predicts that folded mean, so the average reading
+/// gives no innovation; predicting `|pitch|` pulled every such update towards a tilt.
+#[test]
+fn a_magnitude_near_zero_is_predicted_as_the_folded_mean() {
+    // Level with camera 0 (z = −1): its image pitch of a hovering target is 0.
+    let p = Vector3::new(0.0, 5.0, -1.0);
+    let cams = cameras();
+    let mut cfg = FilterConfig::default();
+    cfg.process.adaptive.enabled = false;
+    let mut tr = started(cfg, &p);
+    for k in 1..=30u64 {
+        for (cam, pose) in cams.iter().enumerate() {
+            let t = T0 + 10_000_000 + (k * 33_000_000) as i64 + cam as i64 * 5_000_000;
+            tr.process(&observation(
+                cam,
+                k,
+                t,
+                vec![detection(pose, &p, &Vector3::zeros())],
+            ))
+            .unwrap();
+        }
+    }
+    // Pin the state down (hovering at p, every state known to 1e-4), so that the prediction's
+    // own spread does not fold into the predicted magnitude.
+    pin(&mut tr, &p);
+    let mut d = detection(&cams[0], &p, &Vector3::zeros());
+    let signed = d.pitch.take().unwrap();
+    assert!(signed.value.abs() < 1e-9, "{}", signed.value);
+    let mean_reading = SIG[4] * (2.0 / std::f64::consts::PI).sqrt();
+    d.pitch_abs = Some(Measured::new(mean_reading, SIG[4]));
+    let rep = tr
+        .process(&observation(
+            0,
+            31,
+            tr.time().unwrap().ns() + 1_000_000,
+            vec![d],
+        ))
+        .unwrap();
+    let k = rep
+        .components
+        .iter()
+        .position(|c| *c == Component::PitchAbs)
+        .expect("the magnitude is fused");
+    assert!(
+        rep.innovation[k].abs() < 0.25 * SIG[4],
+        "innovation {} of a reading {mean_reading}",
+        rep.innovation[k]
+    );
+}
+
+/// Review item: with two detections in one frame, one with range (3 dof) and one without
+/// (2 dof), the smaller d² is not the more plausible one. The filter compares the χ² tail
+/// probabilities: a ranged detection at d² ≈ 5.4 (p ≈ 0.86) beats a bare one at d² = 4.6
+/// (p ≈ 0.90), which a plain d² comparison would pick.
+#[test]
+fn detections_with_different_dof_are_compared_by_probability() {
+    let p = Vector3::new(1.0, 1.0, -30.0);
+    let cams = cameras();
+    let mut tr = started(FilterConfig::default(), &p);
+    pin(&mut tr, &p);
+    // Camera 1 is known (its attitude pinned too) and the prediction spans 1 ms.
+    let t = tr.time().unwrap().ns() + 1_000_000;
+    let d2_of = |d: Detection| {
+        let mut probe = tr.clone();
+        match probe
+            .process(&observation(2, 1, t, vec![d]))
+            .unwrap()
+            .outcome
+        {
+            StepOutcome::Fused { d2, .. } => d2,
+            other => panic!("{other:?}"),
+        }
+    };
+    // Offsets across the line of sight, scaled to the wanted d² (d² is quadratic in them).
+    let with_offset = |k: f64, ranged: bool| {
+        let mut d = detection(&cams[1], &p, &Vector3::zeros());
+        d.az.value += k * SIG[0];
+        if !ranged {
+            d.range = None;
+            d.el.value -= k * SIG[1];
+        }
+        d
+    };
+    // The ranged detection as it is (its range innovation makes d² ≈ 5.4, p ≈ 0.86); the bare
+    // one pushed across the line of sight until d² = 4.6 (p ≈ 0.90), found by a scan and a
+    // bisection (d² is not exactly quadratic in the offset: the prediction error adds a
+    // constant innovation).
+    let ranged = with_offset(0.0, true);
+    let d2_ranged = d2_of(ranged.clone());
+    assert!(d2_ranged > 4.9 && d2_ranged < 6.0, "{d2_ranged}");
+    let target = 4.6;
+    let (mut lo, mut hi) = (0.0, 0.0);
+    while d2_of(with_offset(hi, false)) < target {
+        lo = hi;
+        hi += 0.5;
+        assert!(hi < 500.0);
+    }
+    for _ in 0..50 {
+        let mid = 0.5 * (lo + hi);
+        if d2_of(with_offset(mid, false)) < target {
+            lo = mid;
+        } else {
+            hi = mid;
+        }
+    }
+    let bare = with_offset(0.5 * (lo + hi), false);
+    let d2_bare = d2_of(bare.clone());
+    assert!((d2_bare - target).abs() < 0.01, "{d2_bare}");
+    let cdf = |d2: f64, dof: f64| {
+        statrs::distribution::ContinuousCDF::cdf(
+            &statrs::distribution::ChiSquared::new(dof).unwrap(),
+            d2,
+        )
+    };
+    assert!(d2_bare < d2_ranged && cdf(d2_bare, 2.0) > cdf(d2_ranged, 3.0));
+    let mut tr = tr.clone();
+    let rep = tr
+        .process(&observation(2, 1, t, vec![bare, ranged]))
+        .unwrap();
+    match rep.outcome {
+        StepOutcome::Fused { detection, .. } => assert_eq!(detection, 1, "the ranged one"),
+        other => panic!("{other:?}"),
+    }
 }

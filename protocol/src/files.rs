@@ -305,8 +305,13 @@ fn for_each_row_of(
     }
 }
 
-/// Reads an observations CSV; consecutive rows with the same `(t_capture_ns, camera, seq)` form
-/// one observation, in file (arrival) order. Rows are validated as observations.
+/// Reads an observations CSV, in file (arrival) order; rows are validated as observations.
+///
+/// Consecutive rows with the same `(t_capture_ns, camera, seq, t_arrival_ns)` form one message
+/// (one row per detection, or a single row with empty measurement fields for a frame without
+/// detections; an empty row inside a message with other rows is an error). A row that repeats
+/// an earlier message's key after other rows, or the same frame with another arrival time,
+/// starts a new message: a repeated delivery, which the replay counts and drops as a duplicate.
 pub fn read_observations(path: &Path) -> Result<Vec<ObservationRecord>, FileError> {
     let mut out: Vec<ObservationRecord> = Vec::new();
     let extended = observation_header_written();
@@ -352,16 +357,20 @@ pub fn read_observations(path: &Path) -> Result<Vec<ObservationRecord>, FileErro
             (None, _) => return Err(r.err(11, "a detection needs az and el")),
             (Some(_), None) => return Err(r.err(12, "a detection needs az and el")),
         };
-        let same_frame = out.last().is_some_and(|last| {
+        let same_message = out.last_mut().filter(|last| {
             let o = &last.observation;
-            o.t_capture == t_capture && o.camera == camera && o.seq == seq
+            last.t_arrival_ns == t_arrival_ns
+                && o.t_capture == t_capture
+                && o.camera == camera
+                && o.seq == seq
         });
-        if same_frame {
-            if let Some(last) = out.last_mut() {
-                match detection {
-                    Some(d) => last.observation.detections.push(d),
-                    None => return Err(r.err(11, "an empty row repeats a frame that has rows")),
+        if let Some(last) = same_message {
+            // A message with no detections was read from its one empty row.
+            match detection {
+                Some(d) if !last.observation.detections.is_empty() => {
+                    last.observation.detections.push(d)
                 }
+                _ => return Err(r.err(11, "an empty row shares its message with other rows")),
             }
         } else {
             out.push(ObservationRecord {
@@ -652,6 +661,48 @@ mod tests {
             err.contains("line 2") && err.contains("confidence"),
             "{err}"
         );
+    }
+
+    #[test]
+    fn repeated_deliveries_are_separate_messages() {
+        let path = tmp("obs-dup.csv");
+        let again = |r: &ObservationRecord, dt: i64| ObservationRecord {
+            t_arrival_ns: r.t_arrival_ns + dt,
+            ..r.clone()
+        };
+        let (empty, two) = (record(2, 0), record(3, 2));
+        // The empty frame again right after itself, the two-detection frame after another one.
+        let recs = vec![
+            record(1, 1),
+            empty.clone(),
+            again(&empty, 7),
+            two.clone(),
+            record(4, 1),
+            again(&two, 9),
+        ];
+        write_observations(&path, &recs).unwrap();
+        assert_eq!(read_observations(&path).unwrap(), recs);
+    }
+
+    #[test]
+    fn empty_row_inside_a_message_is_an_error() {
+        let path = tmp("obs-empty-in.csv");
+        write_observations(&path, &[record(3, 1)]).unwrap();
+        let text = std::fs::read_to_string(&path).unwrap();
+        let rows: Vec<&str> = text.lines().collect();
+        let empty = rows[1].split(',').take(11).collect::<Vec<_>>().join(",") + ",,,,,,,,,,,,,";
+        for (body, line) in [
+            (format!("{}\n{}\n", rows[1], empty), 3),
+            (format!("{empty}\n{}\n", rows[1]), 3),
+            (format!("{empty}\n{empty}\n"), 3),
+        ] {
+            std::fs::write(&path, format!("{}\n{body}", rows[0])).unwrap();
+            let err = read_observations(&path).unwrap_err().to_string();
+            assert!(
+                err.contains(&format!("line {line}")) && err.contains("az_rad"),
+                "{err}"
+            );
+        }
     }
 
     #[test]

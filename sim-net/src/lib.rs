@@ -15,6 +15,7 @@ pub mod scenario;
 pub mod score;
 pub mod simulate;
 pub mod soak;
+pub mod suite;
 pub mod throughput;
 pub mod trajectory;
 pub mod truth;

@@ -70,6 +70,29 @@ enum Command {
         #[arg(long, default_value = "out/run")]
         out: PathBuf,
     },
+    /// Run the scenario suite: baseline, default tilt, oracle (best fixed process noise by a
+    /// grid search against truth) and tuned (from the observations alone) per scenario;
+    /// prints the table and writes `DIR/suite.csv`.
+    Suite {
+        /// Folder of scenario files.
+        #[arg(long, default_value = "sim-net/scenarios/suite")]
+        scenarios: PathBuf,
+        /// Override every scenario's duration (s).
+        #[arg(long)]
+        duration: Option<f64>,
+        /// Skip the truth-free tuning (faster).
+        #[arg(long)]
+        no_tune: bool,
+        /// Use this fusion.toml's `[filter]` for every scenario instead of the scenarios' own.
+        #[arg(long)]
+        config: Option<PathBuf>,
+        /// Worker threads.
+        #[arg(long, default_value_t = 2)]
+        threads: usize,
+        /// Output folder.
+        #[arg(long, default_value = "out/suite")]
+        out: PathBuf,
+    },
     /// Score an estimates CSV against a truth CSV.
     Score {
         /// Truth CSV.
@@ -255,6 +278,42 @@ fn main() -> Result<()> {
             let report = run_scenario(&sc, Some(&out), std::io::stderr().is_terminal())?;
             print!("{}", format_table(&report));
             println!("\nWrote observations.csv, truth.csv, estimates-*.csv, figures and results.txt to {}", out.display());
+        }
+        Command::Suite {
+            scenarios,
+            duration,
+            no_tune,
+            config,
+            threads,
+            out,
+        } => {
+            let filter = match config {
+                Some(path) => Some(fusion_center::config::FusionConfig::load(&path)?.filter),
+                None => None,
+            };
+            let opts = sim_net::suite::SuiteOptions {
+                duration_s: duration,
+                tune: !no_tune,
+                threads,
+                filter,
+                ..Default::default()
+            };
+            let n = sim_net::suite::scenario_files(&scenarios)?.len() as u64;
+            let pb = sim_net::run::bar(n, std::io::stderr().is_terminal(), "suite");
+            let rows = sim_net::suite::run_suite(&scenarios, &opts, |name| {
+                pb.set_message(name.to_string());
+                pb.inc(1);
+            })?;
+            pb.finish_and_clear();
+            std::fs::create_dir_all(&out).with_context(|| format!("creating {}", out.display()))?;
+            let csv = out.join("suite.csv");
+            std::fs::write(&csv, sim_net::suite::format_csv(&rows))
+                .with_context(|| format!("writing {}", csv.display()))?;
+            let table = sim_net::suite::format_table(&rows);
+            std::fs::write(out.join("suite.txt"), &table)
+                .with_context(|| format!("writing {}", out.display()))?;
+            print!("{table}");
+            println!("\nWrote {}", csv.display());
         }
         Command::Score {
             truth,

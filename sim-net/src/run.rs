@@ -90,7 +90,7 @@ pub enum RunError {
 }
 
 /// A progress bar (hidden unless `show`): the harness's long jobs all look alike.
-pub(crate) fn bar(len: u64, show: bool, msg: &str) -> ProgressBar {
+pub fn bar(len: u64, show: bool, msg: &str) -> ProgressBar {
     if !show {
         return ProgressBar::hidden();
     }

@@ -2,6 +2,7 @@
 //! a restarted process needs to carry on tracking instead of initialising again.
 
 use super::{CameraCounters, CameraSlot, Tracker, TrackerCounters};
+use crate::adapt::ManeuverAdaptation;
 use crate::config::FilterConfig;
 use crate::layout::StateLayout;
 use nalgebra::{DMatrix, DVector};
@@ -17,6 +18,10 @@ pub struct CameraState {
     pub last_valid: Option<CaptureTime>,
     /// Its counters.
     pub counters: CameraCounters,
+    /// Nominal pose of its last observation.
+    pub last_pose: Option<([f64; 3], [f64; 4])>,
+    /// Recognised as a moving camera.
+    pub moving: bool,
 }
 
 /// Everything a [`Tracker`] estimates, as plain data. Pending initialisation candidates are
@@ -41,6 +46,8 @@ pub struct TrackerState {
     pub last_accepted: Option<CaptureTime>,
     /// Filter-wide counters.
     pub counters: TrackerCounters,
+    /// The maneuver adaptation's state.
+    pub adaptation: ManeuverAdaptation,
 }
 
 impl Tracker {
@@ -55,6 +62,8 @@ impl Tracker {
                     id: c.id.clone(),
                     last_valid: c.last_valid,
                     counters: c.counters,
+                    last_pose: c.last_pose,
+                    moving: c.moving,
                 })
                 .collect(),
             x: self.x.as_slice().to_vec(),
@@ -64,6 +73,7 @@ impl Tracker {
             target_valid: self.target_valid,
             last_accepted: self.last_accepted,
             counters: self.counters,
+            adaptation: self.adaptation,
         }
     }
 
@@ -112,12 +122,24 @@ impl Tracker {
                 id: c.id,
                 last_valid: c.last_valid,
                 counters: c.counters,
+                last_pose: c.last_pose,
+                moving: c.moving,
             })
             .collect();
         tracker.t = state.t;
         tracker.target_valid = state.target_valid;
         tracker.last_accepted = state.last_accepted;
         tracker.counters = state.counters;
+        let a = state.adaptation;
+        if a.scale
+            .iter()
+            .chain(&a.made)
+            .chain(&a.predicted)
+            .any(|v| !v.is_finite() || *v < 0.0)
+        {
+            return Err("the maneuver adaptation holds invalid numbers".into());
+        }
+        tracker.adaptation = a;
         Ok(tracker)
     }
 }

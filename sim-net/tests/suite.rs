@@ -1,0 +1,139 @@
+//! The scenario suite and the truth-free tuning: the committed suite covers what the issue
+//! asks for, a suite run produces the oracle and tuned columns, and `fusion-center tune`'s
+//! choice, made without truth, is close to the best choice made with it.
+
+use fusion_center::tune::{evaluate, tune, Candidate, TuneGrid};
+use fusion_center::FilterConfig;
+use sim_net::scenario::{Pointing, Scenario};
+use sim_net::score::score;
+use sim_net::simulate::simulate;
+use sim_net::suite::{run_one, scenario_files, SuiteOptions};
+use std::path::Path;
+
+fn suite_dir() -> std::path::PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("scenarios/suite")
+}
+
+#[test]
+fn the_suite_spans_the_deployments_the_issue_names() {
+    let files = scenario_files(&suite_dir()).unwrap();
+    assert!(files.len() >= 8, "{} scenarios", files.len());
+    let suite: Vec<Scenario> = files.iter().map(|f| Scenario::load(f).unwrap()).collect();
+    let cams: Vec<usize> = suite.iter().map(|s| s.cameras.len()).collect();
+    assert_eq!(cams.iter().min(), Some(&2));
+    assert!(cams.iter().max() >= Some(&6));
+    let all = || suite.iter().flat_map(|s| s.cameras.iter());
+    let fov = all().map(|c| c.fov_x_deg);
+    let (fmin, fmax) = fov.fold((f64::MAX, 0.0f64), |(a, b), f| (a.min(f), b.max(f)));
+    assert!(fmin <= 10.0 && fmax >= 60.0, "FOV {fmin}..{fmax}");
+    let rates = all().map(|c| c.frame_rate_hz);
+    let (rmin, rmax) = rates.fold((f64::MAX, 0.0f64), |(a, b), f| (a.min(f), b.max(f)));
+    assert!(rmin <= 10.0 && rmax >= 60.0, "rates {rmin}..{rmax}");
+    assert!(all().any(|c| c.pointing == Pointing::Track && c.path.is_empty()));
+    assert!(all().any(|c| !c.path.is_empty()), "a mobile camera");
+    assert!(all().any(|c| c.pointing == Pointing::Fixed));
+    assert!(suite
+        .iter()
+        .any(|s| s.tilt_truth.drag_per_s > 0.0
+            && s.cameras.iter().any(|c| c.tilt_bias_deg != [0.0; 2])));
+    let pd = suite.iter().map(|s| s.detection.true_probability);
+    assert!(pd.clone().fold(1.0f64, f64::min) <= 0.7);
+    assert!(suite.iter().any(|s| s.detection.false_probability >= 0.1));
+    // Ranges from ~50 m to ~600 m between a camera and the geofence centre.
+    let ranges: Vec<f64> = suite
+        .iter()
+        .flat_map(|s| {
+            let c = s.trajectory.geofence_center;
+            s.cameras.iter().map(move |cam| {
+                let d: Vec<f64> = (0..3).map(|k| cam.position[k] - c[k]).collect();
+                (d[0] * d[0] + d[1] * d[1] + d[2] * d[2]).sqrt()
+            })
+        })
+        .collect();
+    let (lo, hi) = ranges
+        .iter()
+        .fold((f64::MAX, 0.0f64), |(a, b), r| (a.min(*r), b.max(*r)));
+    assert!(lo <= 60.0 && hi >= 500.0, "ranges {lo:.0}..{hi:.0} m");
+}
+
+/// One suite row on a short run: every column is filled, the oracle is the grid's best, and
+/// the tilt filter beats the baseline on an aggressive flight.
+#[test]
+fn a_suite_row_has_baseline_tilt_oracle_and_tuned() {
+    let mut sc = Scenario::load(&suite_dir().join("racing-aggressive.toml")).unwrap();
+    sc.duration_s = 40.0;
+    let opts = SuiteOptions {
+        oracle_grid: vec![0.5, 5.0, 50.0],
+        tune: true,
+        ..SuiteOptions::default()
+    };
+    let row = run_one(&sc, &opts).unwrap();
+    assert!(
+        row.accel_rms_mps2 > 3.0,
+        "aggressive: {}",
+        row.accel_rms_mps2
+    );
+    assert!(row.tilt.mean < row.baseline.mean, "{row:?}");
+    assert!(opts.oracle_grid.contains(&row.oracle_jerk_psd));
+    assert!(row.tuned.is_some() && row.tuned_settings.is_some());
+    let csv = sim_net::suite::format_csv(&[row]);
+    let header: Vec<&str> = csv.lines().next().unwrap().split(',').collect();
+    for col in [
+        "scenario",
+        "baseline_mean_m",
+        "tilt_mean_m",
+        "oracle_tilt_mean_m",
+        "oracle_jerk_psd",
+        "tuned_tilt_mean_m",
+    ] {
+        assert!(header.contains(&col), "{col}");
+    }
+    assert_eq!(csv.lines().nth(1).unwrap().split(',').count(), header.len());
+}
+
+/// The truth-free criterion ranks process-noise settings like the truth does: on a simulated
+/// flight, the setting `tune` picks from the observations alone predicts within 5 % of the
+/// best setting of the same grid judged against truth, and a badly wrong PSD scores worse.
+#[test]
+fn tuning_without_truth_finds_what_truth_would() {
+    let mut sc = Scenario::load(&suite_dir().join("patrol-moderate.toml")).unwrap();
+    sc.duration_s = 80.0;
+    let sim = simulate(&sc, |_| {});
+    let obs: Vec<_> = sim.records.iter().map(|r| r.observation.clone()).collect();
+    let from_ns = sim.truth.span().unwrap().0 + 10_000_000_000;
+    let base = FilterConfig::default();
+    let grid = TuneGrid {
+        horizontal: vec![0.05, 0.5, 5.0, 50.0],
+        vertical_ratio: vec![0.2],
+        try_fixed: true,
+    };
+    let truth_mean = |cfg: &FilterConfig| {
+        let out = fusion_center::replay::replay(&obs, cfg, Default::default()).expect("replay");
+        let rows: Vec<_> = out.steps.iter().map(|s| s.row).collect();
+        score(&sim.truth, &rows, from_ns).mean
+    };
+    let report = tune(&obs, &base, &grid, |_, _| {}).unwrap();
+    let best_by_truth = report
+        .evaluated
+        .iter()
+        .map(|e| truth_mean(&e.candidate.apply(&base)))
+        .fold(f64::INFINITY, f64::min);
+    let tuned = truth_mean(&report.config);
+    assert!(
+        tuned <= best_by_truth * 1.05,
+        "tuned {tuned:.3} m vs best of the grid by truth {best_by_truth:.3} m"
+    );
+    let wrong = evaluate(
+        &obs,
+        &base,
+        Candidate {
+            jerk_psd: 0.05,
+            jerk_psd_vertical: 0.01,
+            adaptive: false,
+        },
+    )
+    .unwrap();
+    assert!(wrong.score.unwrap() > report.best.score.unwrap());
+    // The written configuration is a complete, valid fusion.toml filter table.
+    report.config.validate().unwrap();
+}
