@@ -478,7 +478,7 @@ impl Tracker {
         let (comps, masked) = &candidates[best];
         let decision = self.thresholds.decide(d2, masked.geometric_dof());
         if decision == GateDecision::Reject {
-            if let Some(last) = self.last_accepted {
+            if let (Some(last), false) = (self.last_accepted, pitch_abs) {
                 self.adaptation
                     .rejected(&self.cfg.process.adaptive, obs.t_capture, last);
             }
@@ -515,13 +515,18 @@ impl Tracker {
             return report;
         };
         let nu = applied.nu;
-        // Soft-gated updates count too: at a maneuver's onset they are the evidence.
-        self.adaptation.observe(
-            &self.cfg.process.adaptive,
-            obs.t_capture,
-            applied.acc_correction,
-            applied.acc_correction_var,
-        );
+        // Soft-gated updates count too: at a maneuver's onset they are the evidence. A
+        // magnitude-only pitch is left out: its folded, sign-ambiguous correction is far from
+        // the Gaussian the matching assumes, and fed to it the scale ran away (the default
+        // scenario with |pitch| cameras diverged); such blocks keep the PSD in force.
+        if !pitch_abs {
+            self.adaptation.observe(
+                &self.cfg.process.adaptive,
+                obs.t_capture,
+                applied.acc_correction,
+                applied.acc_correction_var,
+            );
+        }
         if let Some(d) = self.layout.drag() {
             // Rotor drag is dissipative: k_d < 0 has no physical meaning, and an estimate
             // pushed below 0 by noise would tilt the predicted thrust against the velocity.
