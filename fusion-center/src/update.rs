@@ -381,7 +381,7 @@ pub(crate) fn kalman_update<const NS: usize>(
 #[cfg(test)]
 mod tests {
     use super::folded_normal_mean;
-    use rand::{Rng, SeedableRng};
+    use rand::SeedableRng;
     use rand_distr::{Distribution, Normal};
 
     /// Against a Monte-Carlo average of `|μ + n|`.
@@ -404,7 +404,6 @@ mod tests {
             };
             let f = folded_normal_mean(mu, sigma);
             assert!((f - mc).abs() < 5e-4, "mu {mu} sigma {sigma}: {f} vs {mc}");
-            let _ = rng.random::<u8>();
         }
         assert!(
             (folded_normal_mean(0.0, 0.1) - 0.1 * (2.0 / std::f64::consts::PI).sqrt()).abs()

@@ -33,10 +33,21 @@ fn cameras() -> Vec<CameraPose> {
 }
 
 fn detection(pose: &CameraPose, p: &Vector3<f64>, a: &Vector3<f64>) -> Detection {
+    moving_detection(pose, p, &Vector3::zeros(), a, 0.0)
+}
+
+/// A detection of a target with velocity `v`, acceleration `a` and rotor drag `k_d`.
+fn moving_detection(
+    pose: &CameraPose,
+    p: &Vector3<f64>,
+    v: &Vector3<f64>,
+    a: &Vector3<f64>,
+    k_d: f64,
+) -> Detection {
     let p_cam = pose.cam_from_world(p);
     let b = bearing_range(&p_cam);
     let tilt = image_tilt(
-        &pose.dir_cam_from_world(&thrust_direction(a, &Vector3::zeros(), 0.0)),
+        &pose.dir_cam_from_world(&thrust_direction(a, v, k_d)),
         &p_cam,
     );
     Detection {
@@ -434,20 +445,8 @@ fn the_drag_estimate_never_goes_negative() {
         let cam = (k % 3) as usize;
         let t = k as f64 * 0.011;
         let p = p0 + v * t;
-        let p_cam = cams[cam].cam_from_world(&p);
-        let b = bearing_range(&p_cam);
         // Thrust of a "negative drag" −0.4/s: leaning backwards at constant velocity.
-        let n = thrust_direction(&Vector3::zeros(), &v, -0.4);
-        let tilt = image_tilt(&cams[cam].dir_cam_from_world(&n), &p_cam);
-        let d = Detection {
-            az: Measured::new(b.az, SIG[0]),
-            el: Measured::new(b.el, SIG[1]),
-            range: Some(Measured::new(b.range, SIG[2])),
-            roll: Some(Measured::new(wrap_half_pi(tilt.roll), SIG[3])),
-            pitch: Some(Measured::new(tilt.pitch, SIG[4])),
-            pitch_abs: None,
-            confidence: 1.0,
-        };
+        let d = moving_detection(&cams[cam], &p, &v, &Vector3::zeros(), -0.4);
         tr.process(&observation(cam, k, T0 + (t * 1e9) as i64, vec![d]))
             .unwrap();
         if let Some(kd) = tr.drag() {
