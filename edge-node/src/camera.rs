@@ -3,56 +3,10 @@
 
 use crate::config::CameraModelConfig;
 use anyhow::Context as _;
-use protocol::geometry::{CameraModel, FovModel, PinholeModel};
+use nalgebra::Vector3;
+pub use protocol::geometry::Distortion;
+use protocol::geometry::{bearing_range, los_from_bearing, CameraModel, FovModel, PinholeModel};
 use std::path::Path;
-
-/// Brown–Conrady distortion `[k1, k2, p1, p2, k3]` of a pinhole camera (OpenCV's convention).
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct Distortion {
-    /// Focal lengths and principal point (px).
-    pub fx: f64,
-    /// Focal length along v (px).
-    pub fy: f64,
-    /// Principal point u (px).
-    pub cx: f64,
-    /// Principal point v (px).
-    pub cy: f64,
-    /// `[k1, k2, p1, p2, k3]`.
-    pub k: [f64; 5],
-}
-
-impl Distortion {
-    /// Distorted pixel of an ideal normalised point `(x, y)` (forward model).
-    pub fn distort_normalised(&self, x: f64, y: f64) -> (f64, f64) {
-        let [k1, k2, p1, p2, k3] = self.k;
-        let r2 = x * x + y * y;
-        let radial = 1.0 + r2 * (k1 + r2 * (k2 + r2 * k3));
-        let xd = x * radial + 2.0 * p1 * x * y + p2 * (r2 + 2.0 * x * x);
-        let yd = y * radial + p1 * (r2 + 2.0 * y * y) + 2.0 * p2 * x * y;
-        (self.cx + self.fx * xd, self.cy + self.fy * yd)
-    }
-
-    /// The ideal (undistorted) pixel of a distorted one, by the fixed-point iteration OpenCV's
-    /// `undistortPoints` uses (converges for the moderate distortion of real lenses).
-    pub fn undistort_pixel(&self, u: f64, v: f64) -> (f64, f64) {
-        let [k1, k2, p1, p2, k3] = self.k;
-        let (xd, yd) = ((u - self.cx) / self.fx, (v - self.cy) / self.fy);
-        let (mut x, mut y) = (xd, yd);
-        for _ in 0..20 {
-            let r2 = x * x + y * y;
-            let radial = 1.0 + r2 * (k1 + r2 * (k2 + r2 * k3));
-            let dx = 2.0 * p1 * x * y + p2 * (r2 + 2.0 * x * x);
-            let dy = p1 * (r2 + 2.0 * y * y) + 2.0 * p2 * x * y;
-            let (nx, ny) = ((xd - dx) / radial, (yd - dy) / radial);
-            let converged = (nx - x).abs() < 1e-12 && (ny - y).abs() < 1e-12;
-            (x, y) = (nx, ny);
-            if converged {
-                break;
-            }
-        }
-        (self.cx + self.fx * x, self.cy + self.fy * y)
-    }
-}
 
 /// A camera's pixel geometry.
 pub struct CameraGeometry {
@@ -78,13 +32,7 @@ impl CameraGeometry {
                     fov_x_rad: fov_x_deg.to_radians(),
                     fov_y_rad: fov_y_deg.to_radians(),
                 };
-                let (rx, ry) = m.rad_per_px();
-                Ok(Self {
-                    model: Box::new(m),
-                    distortion: None,
-                    rad_per_px: 0.5 * (rx + ry),
-                    size: (*width, *height),
-                })
+                Ok(Self::fov(m, (*width, *height)))
             }
             CameraModelConfig::Pinhole {
                 fx,
@@ -100,6 +48,17 @@ impl CameraGeometry {
                 distortion,
             )),
             CameraModelConfig::Calibration { file } => read_calibration(file),
+        }
+    }
+
+    /// The geometry of a linear field-of-view model (the paper's eq. uv_fov) of `size` pixels.
+    pub fn fov(m: FovModel, size: (u32, u32)) -> Self {
+        let (rx, ry) = m.rad_per_px();
+        Self {
+            model: Box::new(m),
+            distortion: None,
+            rad_per_px: 0.5 * (rx + ry),
+            size,
         }
     }
 
@@ -138,6 +97,26 @@ impl CameraGeometry {
             None => (u, v),
         };
         self.model.bearing_from_pixel(u, v)
+    }
+
+    /// Unit line of sight (camera FRD) of a (distorted) image pixel: the lens inverse.
+    pub fn ray(&self, u: f64, v: f64) -> Vector3<f64> {
+        let (az, el) = self.bearing(u, v);
+        los_from_bearing(az, el)
+    }
+
+    /// The (distorted) pixel a camera-frame direction images to: the lens forward model;
+    /// `None` behind the camera or for a non-finite direction.
+    pub fn pixel(&self, dir_cam: &Vector3<f64>) -> Option<(f64, f64)> {
+        if !(dir_cam.iter().all(|x| x.is_finite()) && dir_cam.x > 0.0) {
+            return None;
+        }
+        let b = bearing_range(dir_cam);
+        let (u, v) = self.model.pixel_from_bearing(b.az, b.el)?;
+        Some(match &self.distortion {
+            Some(d) => d.distort_normalised((u - d.cx) / d.fx, (v - d.cy) / d.fy),
+            None => (u, v),
+        })
     }
 
     /// Angle one pixel subtends near the image centre (rad).

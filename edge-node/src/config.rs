@@ -25,7 +25,7 @@ pub enum ConfigError {
         /// The parser's message (names the key and line).
         source: toml::de::Error,
     },
-    /// A value is out of its valid range.
+    /// A value is out of its valid range (label configs).
     #[error("{}: {message}", path.display())]
     Invalid {
         /// What is wrong.
@@ -33,6 +33,50 @@ pub enum ConfigError {
         /// The file.
         path: PathBuf,
     },
+    /// An edge-node config value is out of its valid range.
+    #[error("{}: {source}", path.display())]
+    Range {
+        /// The file.
+        path: PathBuf,
+        /// What is wrong.
+        source: InvalidEdgeConfig,
+    },
+}
+
+/// An edge-node config value out of its valid range ([`EdgeConfig::validate`]); the message
+/// names the field and the value.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum InvalidEdgeConfig {
+    /// A camera id or site that cannot be a Zenoh key segment.
+    #[error("{what} `{value}` is not a valid key segment")]
+    KeySegment {
+        /// `camera id` or `site`.
+        what: &'static str,
+        /// The value.
+        value: String,
+    },
+    /// A value that must be finite and positive.
+    #[error("{field} must be positive, got {value}")]
+    NotPositive {
+        /// The field.
+        field: &'static str,
+        /// The value.
+        value: f64,
+    },
+    /// A value that must be finite and non-negative.
+    #[error("{field} must be finite and >= 0, got {value}")]
+    Negative {
+        /// The field.
+        field: &'static str,
+        /// The value.
+        value: f64,
+    },
+    /// More than five distortion coefficients.
+    #[error("model.distortion has at most 5 coefficients")]
+    Distortion,
+    /// A fixed attitude that is not a unit quaternion.
+    #[error("extrinsics.world_from_cam_wxyz must be a unit quaternion (norm {0})")]
+    NotUnit(f64),
 }
 
 /// The whole edge-node configuration.
@@ -380,6 +424,8 @@ pub struct TiltSettings {
     pub sigma_pitch_abs_deg: f64,
     /// σ of a box corner (px).
     pub sigma_px: f64,
+    /// σ of a box side as a fraction of the box's long side (added to `sigma_px`).
+    pub sigma_rel: f64,
     /// Elongation `1 − h/w` below which roll is not reported.
     pub min_elongation: f64,
 }
@@ -393,6 +439,7 @@ impl Default for TiltSettings {
             sigma_roll_deg: 3.0,
             sigma_pitch_abs_deg: 4.0,
             sigma_px: 0.7,
+            sigma_rel: 0.02,
             min_elongation: 0.05,
         }
     }
@@ -461,29 +508,32 @@ impl EdgeConfig {
             path: path.to_path_buf(),
             source,
         })?;
-        cfg.validate().map_err(|message| ConfigError::Invalid {
-            message,
+        cfg.validate().map_err(|source| ConfigError::Range {
             path: path.to_path_buf(),
+            source,
         })?;
         Ok(cfg)
     }
 
     /// Range checks the type system cannot express.
-    pub fn validate(&self) -> Result<(), String> {
+    pub fn validate(&self) -> Result<(), InvalidEdgeConfig> {
         if !protocol::observation::is_valid_camera_id(&self.camera) {
-            return Err(format!(
-                "camera id `{}` is not a valid key segment",
-                self.camera
-            ));
+            return Err(InvalidEdgeConfig::KeySegment {
+                what: "camera id",
+                value: self.camera.clone(),
+            });
         }
         if !protocol::observation::is_valid_camera_id(&self.site) {
-            return Err(format!("site `{}` is not a valid key segment", self.site));
+            return Err(InvalidEdgeConfig::KeySegment {
+                what: "site",
+                value: self.site.clone(),
+            });
         }
-        let positive = |name: &str, v: f64| {
-            if v.is_finite() && v > 0.0 {
+        let positive = |field: &'static str, value: f64| {
+            if value.is_finite() && value > 0.0 {
                 Ok(())
             } else {
-                Err(format!("{name} must be positive, got {v}"))
+                Err(InvalidEdgeConfig::NotPositive { field, value })
             }
         };
         match &self.model {
@@ -511,7 +561,7 @@ impl EdgeConfig {
                 positive("model.width", f64::from(*width))?;
                 positive("model.height", f64::from(*height))?;
                 if distortion.len() > 5 {
-                    return Err("model.distortion has at most 5 coefficients".into());
+                    return Err(InvalidEdgeConfig::Distortion);
                 }
             }
             CameraModelConfig::Calibration { .. } => {}
@@ -528,9 +578,7 @@ impl EdgeConfig {
         {
             let n = q.iter().map(|x| x * x).sum::<f64>().sqrt();
             if (n - 1.0).abs() > 1e-6 {
-                return Err(format!(
-                    "extrinsics.world_from_cam_wxyz must be a unit quaternion (norm {n})"
-                ));
+                return Err(InvalidEdgeConfig::NotUnit(n));
             }
         }
         if let RangeConfig::Span {
@@ -546,6 +594,13 @@ impl EdgeConfig {
         positive("tilt.k_h", self.tilt.k_h)?;
         positive("tilt.sigma_roll_deg", self.tilt.sigma_roll_deg)?;
         positive("tilt.sigma_pitch_abs_deg", self.tilt.sigma_pitch_abs_deg)?;
+        positive("tilt.sigma_px", self.tilt.sigma_px)?;
+        if !(self.tilt.sigma_rel.is_finite() && self.tilt.sigma_rel >= 0.0) {
+            return Err(InvalidEdgeConfig::Negative {
+                field: "tilt.sigma_rel",
+                value: self.tilt.sigma_rel,
+            });
+        }
         if let DetectorConfig::Motion(m) = &self.detector {
             positive("detector.min_area", m.min_area)?;
             positive("detector.max_area_fraction", m.max_area_fraction)?;
@@ -604,7 +659,11 @@ kind = "motion"
         assert!(toml::from_str::<EdgeConfig>(&nested).is_err());
         let negative: EdgeConfig =
             toml::from_str(&FILE_CONFIG.replace("fov_x_deg = 40.0", "fov_x_deg = -4.0")).unwrap();
-        assert!(negative.validate().unwrap_err().contains("fov_x_deg"));
+        assert!(negative
+            .validate()
+            .unwrap_err()
+            .to_string()
+            .contains("fov_x_deg"));
         let bad_id: EdgeConfig =
             toml::from_str(&FILE_CONFIG.replace("\"cam1\"\n", "\"cam/1\"\n")).unwrap();
         assert!(bad_id.validate().is_err());

@@ -2,10 +2,12 @@
 //! visible drones, centre error (px), image-roll error and pitch-magnitude error — the edge
 //! node's acceptance numbers, computed from its own observations file.
 
+use crate::camera::CameraGeometry;
+use crate::config::CameraModelConfig;
 use anyhow::Context as _;
 use protocol::angle::wrap_half_pi;
 use protocol::files::read_observations;
-use protocol::geometry::{CameraModel, FovModel};
+use protocol::geometry::los_from_bearing;
 use serde::Deserialize;
 use std::fmt::Write as _;
 use std::path::Path;
@@ -33,11 +35,29 @@ pub struct RenderedCamera {
     pub span_m: f64,
 }
 
-/// The rendered camera's model.
+/// The rendered camera's lens.
 #[derive(Debug, Clone, Deserialize)]
-pub struct RenderedModel {
+#[serde(rename_all = "snake_case", deny_unknown_fields)]
+pub enum RenderedModel {
     /// Linear FOV model.
-    pub fov: RenderedFov,
+    Fov(RenderedFov),
+    /// Pinhole with OpenCV's distortion.
+    Pinhole(RenderedPinhole),
+}
+
+/// A rendered pinhole lens (px).
+#[derive(Debug, Clone, Deserialize)]
+pub struct RenderedPinhole {
+    /// Focal length along u.
+    pub fx: f64,
+    /// Focal length along v.
+    pub fy: f64,
+    /// Principal point u.
+    pub cx: f64,
+    /// Principal point v.
+    pub cy: f64,
+    /// `[k1, k2, p1, p2, k3]`.
+    pub distortion: [f64; 5],
 }
 
 /// Field of view (deg).
@@ -57,13 +77,24 @@ impl RenderedCamera {
         serde_json::from_str(&text).with_context(|| format!("parsing {}", path.display()))
     }
 
-    /// The FOV model of the rendered images.
-    pub fn fov_model(&self) -> FovModel {
-        FovModel {
-            width_px: f64::from(self.width),
-            height_px: f64::from(self.height),
-            fov_x_rad: self.model.fov.fov_x_deg.to_radians(),
-            fov_y_rad: self.model.fov.fov_y_deg.to_radians(),
+    /// The edge node's camera model of the rendered images.
+    pub fn model_config(&self) -> CameraModelConfig {
+        match &self.model {
+            RenderedModel::Fov(f) => CameraModelConfig::Fov {
+                fov_x_deg: f.fov_x_deg,
+                fov_y_deg: f.fov_y_deg,
+                width: self.width,
+                height: self.height,
+            },
+            RenderedModel::Pinhole(p) => CameraModelConfig::Pinhole {
+                fx: p.fx,
+                fy: p.fy,
+                cx: p.cx,
+                cy: p.cy,
+                width: self.width,
+                height: self.height,
+                distortion: p.distortion.to_vec(),
+            },
         }
     }
 }
@@ -166,7 +197,8 @@ pub fn evaluate(
     min_span_px: f64,
 ) -> anyhow::Result<DetectionQuality> {
     let cam = RenderedCamera::load(camera_json)?;
-    let model = cam.fov_model();
+    let model = CameraGeometry::from_config(&cam.model_config())
+        .with_context(|| format!("the camera model of {}", camera_json.display()))?;
     let truth = read_frame_truth(frame_truth)?;
     let obs = read_observations(observations)?;
     let by_time: std::collections::HashMap<i64, &protocol::Observation> = obs
@@ -184,7 +216,7 @@ pub fn evaluate(
             .iter()
             .filter_map(|d| {
                 model
-                    .pixel_from_bearing(d.az.value, d.el.value)
+                    .pixel(&los_from_bearing(d.az.value, d.el.value))
                     .map(|(u, v)| (u, v, d))
             })
             .collect();

@@ -53,6 +53,13 @@ enum Command {
         /// Drones spanning fewer pixels are not counted as visible.
         #[arg(long, default_value_t = 16.0)]
         min_span: f64,
+        /// Print one JSON object (detection_rate, center_err_median_px, roll_err_median_deg,
+        /// pitch_abs_err_median_deg, false_alarms, visible, detected, fps) instead of the text.
+        #[arg(long)]
+        json: bool,
+        /// The edge node's measured processing rate (frames/s) to include in the JSON.
+        #[arg(long)]
+        fps: Option<f64>,
     },
     /// Weak-prior auto-labeling (paper section 3): a recorded video with its gimbal and UAV
     /// attitude log becomes a YOLO-OBB dataset (images, labels, data.yaml, labels.csv,
@@ -93,8 +100,26 @@ fn main() -> Result<()> {
             truth,
             observations,
             min_span,
+            json,
+            fps,
         } => {
             let q = edge_node::evaluate::evaluate(&camera_json, &truth, &observations, min_span)?;
+            if json {
+                let finite = |x: f64| x.is_finite().then_some(x);
+                let v = serde_json::json!({
+                    "detection_rate": q.rate(),
+                    "center_err_median_px": finite(q.centre_error_px),
+                    "roll_err_median_deg": finite(q.roll_error_deg),
+                    "pitch_abs_err_median_deg": finite(q.pitch_abs_error_deg),
+                    "false_alarms": q.false_alarms,
+                    "visible": q.visible,
+                    "detected": q.detected,
+                    "min_span_px": min_span,
+                    "fps": fps,
+                });
+                println!("{v}");
+                return Ok(());
+            }
             let name = camera_json
                 .file_name()
                 .map(|n| n.to_string_lossy().replace("-camera.json", ""))

@@ -1,10 +1,12 @@
 //! From an oriented box in frame pixels to a `protocol::Detection`: bearing of the box centre
 //! through the (undistorted) camera model, image roll and pitch magnitude from the box's own
-//! sides, range from the known target span if configured, each with a σ scaled by the
-//! detector's confidence and the box size.
+//! sides measured in the line-of-sight plane of its centre (`los_box`: the frame the filter's
+//! `h(x)` predicts them in, for any lens), range from the known target span if configured, each
+//! with a σ scaled by the detector's confidence and the box size.
 
 use crate::camera::CameraGeometry;
 use crate::config::{MeasurementConfig, RangeConfig, TiltSettings};
+use crate::los_box::plane_box;
 use crate::obb::Obb;
 use crate::obb_tilt::{tilt_from_obb, TiltConfig};
 use protocol::{Detection, Measured};
@@ -32,6 +34,7 @@ impl Measurer {
             sigma_roll: tilt.sigma_roll_deg.to_radians(),
             sigma_pitch_abs: tilt.sigma_pitch_abs_deg.to_radians(),
             sigma_px: tilt.sigma_px,
+            sigma_rel: tilt.sigma_rel,
             min_elongation: tilt.min_elongation,
         });
         Self {
@@ -65,15 +68,15 @@ impl Measurer {
         }
         let sigma_bearing =
             self.measurement.sigma_px * size_scale * conf_scale * self.camera.rad_per_px();
-        let (roll, pitch_abs) = match &self.tilt {
-            Some(cfg) => {
-                let t = tilt_from_obb(w, h, f64::from(b.angle), confidence, cfg);
+        let (roll, pitch_abs) = match (&self.tilt, plane_box(&self.camera, b)) {
+            (Some(cfg), Some(plane)) => {
+                let t = tilt_from_obb(plane.w, plane.h, plane.angle, confidence, cfg);
                 (
                     t.roll.map(|m| Measured::new(m.value, m.sigma)),
                     t.pitch_abs.map(|m| Measured::new(m.value, m.sigma)),
                 )
             }
-            None => (None, None),
+            _ => (None, None),
         };
         let range = match self.range {
             RangeConfig::None => None,
@@ -144,8 +147,35 @@ mod tests {
         let rad_px = 40f64.to_radians() / 640.0;
         assert!((d.az.value - 160.0 * rad_px).abs() < 1e-9);
         assert!((d.el.value + 90.0 * 22.5f64.to_radians() / 360.0).abs() < 1e-9);
-        assert!((d.roll.unwrap().value.to_degrees() - 12.0).abs() < 1e-3);
-        assert!((d.pitch_abs.unwrap().value.to_degrees() - 30.0).abs() < 1e-3);
+        // Measured in the line-of-sight plane: the FOV-linear map stretches the plane's
+        // horizontal by 1/cos el at elevation el, so the box's inscribed ellipse in the plane
+        // is S·E·Sᵀ with S = diag(cos el, 1): its principal axes (nalgebra's eigen-solver)
+        // give the expected roll (12.06° instead of 12°) and aspect (30.4° of pitch).
+        let el = d.el.value;
+        let rot = nalgebra::Rotation2::new(12f64.to_radians());
+        let e = rot.matrix()
+            * nalgebra::Matrix2::from_diagonal(&nalgebra::Vector2::new(225.0, 56.25))
+            * rot.matrix().transpose();
+        let stretch = nalgebra::Matrix2::from_diagonal(&nalgebra::Vector2::new(el.cos(), 1.0));
+        let eig = (stretch * e * stretch).symmetric_eigen();
+        let (i, j) = if eig.eigenvalues[0] > eig.eigenvalues[1] {
+            (0, 1)
+        } else {
+            (1, 0)
+        };
+        let axis = eig.eigenvectors.column(i);
+        let want_roll = protocol::angle::wrap_half_pi(axis[1].atan2(axis[0]));
+        let ratio = (eig.eigenvalues[j] / eig.eigenvalues[i]).sqrt();
+        let want_pitch = (3.0 * ratio - 1.0).asin();
+        let roll = d.roll.unwrap().value;
+        let pitch = d.pitch_abs.unwrap().value;
+        let tol = 0.01f64.to_radians();
+        assert!((roll - want_roll).abs() < tol, "{}", roll.to_degrees());
+        assert!((pitch - want_pitch).abs() < tol, "{}", pitch.to_degrees());
+        assert!(
+            (roll.to_degrees() - 12.0).abs() > 0.03,
+            "the lens is accounted for"
+        );
         assert!(d.pitch.is_none(), "the sign is unknown");
         let r = d.range.unwrap();
         let rad_px_mean = 0.5 * (rad_px + 22.5f64.to_radians() / 360.0);

@@ -25,7 +25,7 @@ use protocol::wire::{decode, encode};
 use protocol::{CameraId, CaptureTime, Observation, Seq};
 use std::path::PathBuf;
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
-use std::sync::{Arc, Mutex};
+use std::sync::{Arc, Mutex, MutexGuard};
 use std::time::{Duration, Instant};
 use zenoh::qos::{CongestionControl, Priority};
 use zenoh::Wait;
@@ -188,6 +188,52 @@ struct Mailbox {
     last_error: Option<String>,
 }
 
+/// Locks the pose source. A lock poisoned by a thread that panicked while holding it (the pose
+/// subscriber's callback) is recovered, never read as "no pose" for ever: the poses are used
+/// as that thread left them, the poison is cleared, and the recovery is logged and counted in
+/// `recovered`.
+fn lock_recovering<'a, T>(m: &'a Mutex<T>, what: &str, recovered: &AtomicU64) -> MutexGuard<'a, T> {
+    match m.lock() {
+        Ok(g) => g,
+        Err(poisoned) => {
+            let n = recovered.fetch_add(1, Ordering::Relaxed) + 1;
+            tracing::error!(
+                count = n,
+                "{what}: a thread panicked while holding it; continuing with its data"
+            );
+            let g = poisoned.into_inner();
+            m.clear_poison();
+            g
+        }
+    }
+}
+
+/// The newest frame of a live source, with the grabber's counters copied into `status`. The
+/// grabber thread panicking (with or without the mailbox locked) is an error, not "no frame"
+/// for ever.
+fn next_frame(
+    mailbox: &Mutex<Mailbox>,
+    grabber_finished: bool,
+    status: &mut EdgeStatus,
+) -> anyhow::Result<Option<(Mat, i64)>> {
+    let mut m = mailbox.lock().map_err(|_| {
+        anyhow::anyhow!("the frame grabber thread panicked while holding the frame mailbox")
+    })?;
+    status.frames_grabbed = m.grabbed;
+    status.frames_dropped = m.dropped;
+    status.read_errors = m.read_errors;
+    status.source_alive = m.alive;
+    if m.last_error.is_some() {
+        status.last_error = m.last_error.clone();
+    }
+    let frame = m.frame.take();
+    anyhow::ensure!(
+        frame.is_some() || !grabber_finished,
+        "the frame grabber thread stopped (it panicked)"
+    );
+    Ok(frame)
+}
+
 fn spawn_grabber(
     mut cap: VideoCapture,
     src: SourceConfig,
@@ -294,9 +340,17 @@ pub fn run(opts: &NodeOptions, stop: Arc<AtomicBool>) -> anyhow::Result<EdgeStat
         None
     };
     let poses_rejected = Arc::new(AtomicU64::new(0));
+    // Times the pose lock was found poisoned and recovered (logged each time).
+    let poses_recovered = Arc::new(AtomicU64::new(0));
+    let mut recoveries_reported = 0u64;
+    let mut encode_failures = 0u64;
     let _pose_sub = match (&session, mobile) {
         (Some(s), true) => {
-            let (p, rejected) = (poses.clone(), poses_rejected.clone());
+            let (p, rejected, recovered) = (
+                poses.clone(),
+                poses_rejected.clone(),
+                poses_recovered.clone(),
+            );
             Some(
                 s.declare_subscriber(pose_key(&cfg.site, &cfg.camera))
                     .callback(move |sample| {
@@ -304,12 +358,11 @@ pub fn run(opts: &NodeOptions, stop: Arc<AtomicBool>) -> anyhow::Result<EdgeStat
                         let accepted = decode::<PoseSample>(&bytes)
                             .ok()
                             .filter(|s| s.validate().is_ok())
-                            .is_some_and(|s| match p.lock() {
-                                Ok(mut g) => match &mut *g {
+                            .is_some_and(|s| {
+                                match &mut *lock_recovering(&p, "the pose source", &recovered) {
                                     PoseSource::Mobile(m) => m.push(&s),
                                     _ => false,
-                                },
-                                Err(_) => false,
+                                }
                             });
                         if !accepted {
                             rejected.fetch_add(1, Ordering::Relaxed);
@@ -381,16 +434,14 @@ pub fn run(opts: &NodeOptions, stop: Arc<AtomicBool>) -> anyhow::Result<EdgeStat
                 }
             }
         } else {
-            let next = mailbox.lock().ok().and_then(|mut m| {
-                status.frames_grabbed = m.grabbed;
-                status.frames_dropped = m.dropped;
-                status.read_errors = m.read_errors;
-                status.source_alive = m.alive;
-                if m.last_error.is_some() {
-                    status.last_error = m.last_error.clone();
-                }
-                m.frame.take()
-            });
+            let finished = grabber
+                .as_ref()
+                .is_some_and(std::thread::JoinHandle::is_finished);
+            let next = next_frame(
+                &mailbox,
+                finished && !stop.load(Ordering::Relaxed),
+                &mut status,
+            )?;
             match next {
                 Some((f, t)) => {
                     frame = f;
@@ -409,17 +460,25 @@ pub fn run(opts: &NodeOptions, stop: Arc<AtomicBool>) -> anyhow::Result<EdgeStat
         };
         // Pose at the capture time. A recorded source runs ahead of real time, so it waits
         // (up to POSE_WAIT) for a mobile camera's pose stream to reach the frame's time.
-        let mut pose = poses.lock().ok().and_then(|p| p.pose_at(t_ns));
+        let pose_lock = || lock_recovering(&poses, "the pose source", &poses_recovered);
+        let mut pose = pose_lock().pose_at(t_ns);
         if pose.is_none() && recorded.is_some() {
             let deadline = Instant::now() + POSE_WAIT;
             while pose.is_none()
                 && Instant::now() < deadline
                 && !stop.load(Ordering::Relaxed)
-                && poses.lock().is_ok_and(|p| p.pending_at(t_ns))
+                && pose_lock().pending_at(t_ns)
             {
                 std::thread::sleep(Duration::from_millis(5));
-                pose = poses.lock().ok().and_then(|p| p.pose_at(t_ns));
+                pose = pose_lock().pose_at(t_ns);
             }
+        }
+        let recovered = poses_recovered.load(Ordering::Relaxed);
+        if recovered > recoveries_reported {
+            recoveries_reported = recovered;
+            status.last_error = Some(format!(
+                "the pose source's lock was poisoned {recovered} times (a thread panicked); recovered"
+            ));
         }
         let Some(pose) = pose else {
             status.frames_without_pose += 1;
@@ -453,14 +512,28 @@ pub fn run(opts: &NodeOptions, stop: Arc<AtomicBool>) -> anyhow::Result<EdgeStat
         if opts.dry_run {
             println!("{}", serde_json::to_string(&obs)?);
         } else if let Some((obs_pub, _)) = publishers.as_ref() {
-            let payload = match &signer {
-                Some(s) => s.sign(encode(&obs)),
-                None => encode(&obs),
-            };
-            obs_pub
-                .put(payload)
-                .wait()
-                .map_err(|e| anyhow::anyhow!("publishing an observation: {e}"))?;
+            match encode(&obs) {
+                Ok(plain) => {
+                    let payload = match &signer {
+                        Some(s) => s.sign(plain),
+                        None => plain,
+                    };
+                    obs_pub
+                        .put(payload)
+                        .wait()
+                        .map_err(|e| anyhow::anyhow!("publishing an observation: {e}"))?;
+                }
+                Err(e) => {
+                    encode_failures += 1;
+                    status.last_error = Some(format!(
+                        "observation {} not published ({encode_failures} so far): {e}",
+                        obs.seq.0
+                    ));
+                    if encode_failures <= 10 || encode_failures.is_power_of_two() {
+                        tracing::error!(count = encode_failures, "observation not published: {e}");
+                    }
+                }
+            }
         }
         if let Some(w) = csv.as_mut() {
             w.write_observation(&ObservationRecord {
@@ -557,9 +630,76 @@ impl StatusPeriod {
             "status"
         );
         if let Some(p) = publisher {
-            if let Err(e) = p.put(encode(&*status)).wait() {
-                tracing::warn!("publishing the status: {e}");
+            match encode(&*status) {
+                Ok(bytes) => {
+                    if let Err(e) = p.put(bytes).wait() {
+                        tracing::warn!("publishing the status: {e}");
+                    }
+                }
+                Err(e) => tracing::error!("status not published: {e}"),
             }
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Poisons `m` by panicking on another thread while holding it.
+    fn poison<T: Send>(m: &Mutex<T>) {
+        std::thread::scope(|s| {
+            let _ = s
+                .spawn(|| {
+                    let _held = m.lock();
+                    panic!("poisoning the lock on purpose");
+                })
+                .join();
+        });
+        assert!(m.is_poisoned());
+    }
+
+    /// Issue 13: a poisoned pose lock read as "no pose" for ever; it is recovered, logged and
+    /// counted, and the lock works again.
+    #[test]
+    fn a_poisoned_pose_lock_is_recovered_and_counted() {
+        let poses = Mutex::new(vec![1, 2, 3]);
+        poison(&poses);
+        let recovered = AtomicU64::new(0);
+        assert_eq!(*lock_recovering(&poses, "test", &recovered), vec![1, 2, 3]);
+        assert_eq!(recovered.load(Ordering::Relaxed), 1);
+        assert!(!poses.is_poisoned(), "the poison is cleared");
+        lock_recovering(&poses, "test", &recovered).push(4);
+        assert_eq!(
+            recovered.load(Ordering::Relaxed),
+            1,
+            "a healthy lock is not counted"
+        );
+        assert_eq!(poses.lock().map(|p| p.len()).ok(), Some(4));
+    }
+
+    /// Issue 13: a grabber that panicked (holding the mailbox, or not) is an error, not "no
+    /// frame" for ever.
+    #[test]
+    fn a_dead_grabber_is_an_error_not_an_empty_mailbox() {
+        let mut status = EdgeStatus::default();
+        let mailbox = Mutex::new(Mailbox {
+            grabbed: 5,
+            ..Default::default()
+        });
+        assert!(next_frame(&mailbox, false, &mut status).unwrap().is_none());
+        assert_eq!(status.frames_grabbed, 5);
+        let err = next_frame(&mailbox, true, &mut status)
+            .unwrap_err()
+            .to_string();
+        assert!(err.contains("grabber thread stopped"), "{err}");
+        poison(&mailbox);
+        let err = next_frame(&mailbox, false, &mut status)
+            .unwrap_err()
+            .to_string();
+        assert!(
+            err.contains("panicked while holding the frame mailbox"),
+            "{err}"
+        );
     }
 }

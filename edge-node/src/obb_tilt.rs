@@ -32,12 +32,16 @@ pub struct TiltConfig {
     pub sigma_pitch_abs: f64,
     /// σ of one corner's localisation, pixels; drives the size-dependent terms.
     pub sigma_px: f64,
+    /// σ of a box side relative to the box's long side (a detector's sides err by a few per
+    /// cent of the object's size, not by a fixed number of pixels): combined with `sigma_px`
+    /// as the corner σ `hypot(σ_px, σ_rel·w)`.
+    pub sigma_rel: f64,
     /// Elongation `1 − h/w` below which roll is undefined (a square has no long axis).
     pub min_elongation: f64,
 }
 
 impl Default for TiltConfig {
-    /// k_w 3, k_h 1, σ_roll 3°, σ_|pitch| 4°, σ_px 0.7 px, min elongation 0.05.
+    /// k_w 3, k_h 1, σ_roll 3°, σ_|pitch| 4°, σ_px 0.7 px, σ_rel 0.02, min elongation 0.05.
     fn default() -> Self {
         Self {
             k_w: 3.0,
@@ -45,6 +49,7 @@ impl Default for TiltConfig {
             sigma_roll: 3f64.to_radians(),
             sigma_pitch_abs: 4f64.to_radians(),
             sigma_px: 0.7,
+            sigma_rel: 0.02,
             min_elongation: 0.05,
         }
     }
@@ -98,23 +103,41 @@ pub fn flatter_than_model(w: f64, h: f64, cfg: &TiltConfig) -> bool {
     raw_sin_pitch(w, h, cfg) < -PITCH_RATIO_TOLERANCE
 }
 
+/// True when a box is squarer than the box model allows even at 90° of pitch
+/// (`(k_w/k_h)·h/w − 1 > 1 + PITCH_RATIO_TOLERANCE`, e.g. a 100×95 px box for the default
+/// model): a top view of another airframe, a bird, or a box that is mostly background.
+pub fn squarer_than_model(w: f64, h: f64, cfg: &TiltConfig) -> bool {
+    let (w, h) = (w.max(h), w.min(h));
+    raw_sin_pitch(w, h, cfg) > 1.0 + PITCH_RATIO_TOLERANCE
+}
+
+/// True when the box's aspect ratio is outside the box model by more than the tolerance on
+/// either side ([`flatter_than_model`] or [`squarer_than_model`]): its pitch magnitude is not
+/// reported, since any value read off it would be the clamp's, not the drone's.
+pub fn out_of_model(w: f64, h: f64, cfg: &TiltConfig) -> bool {
+    flatter_than_model(w, h, cfg) || squarer_than_model(w, h, cfg)
+}
+
 /// w ≥ h expected (canonical); confidence in \[0,1\].
 ///
 /// Reads roll and pitch magnitude off a box of sides `w ≥ h` (any pixels) and angle
 /// `angle` (radians, long side from +x towards +y). A box with `w < h` is canonicalised
 /// first (sides swapped, angle + π/2). Rules:
 ///
+/// * **corner noise** `σ_c = hypot(σ_px, σ_rel·w)`.
 /// * **roll** = `angle` wrapped to [−π/2, π/2). With elongation `e = 1 − h/w`, roll is
 ///   `None` if `e < min_elongation` (a square box has no long axis). Otherwise
-///   `σ = √(σ_roll² + geom²) / √c`, where `geom = σ_px·√2 / (w·e)` is the direction
-///   noise of the long axis from corner noise (worse for small and for squarish boxes)
-///   and `c = clamp(confidence, 0.1, 1)`.
-/// * **pitch magnitude**: `ρ = h/w`, `|sin q| = (k_w/k_h)·ρ − 1` clamped to [0, 1],
-///   `value = asin |sin q|`. `σ_ρ = ρ·√((σ_px/h)² + (σ_px/w)²)`,
-///   `σ_q = (k_w/k_h)·σ_ρ / max(cos q, 0.2)`, `σ = √(σ_|pitch|² + σ_q²) / √c`.
-///   A box flatter than the model allows still reads 0 with the same σ (the clamp); use
-///   [`flatter_than_model`] to detect that case. A box squarer than the model allows
-///   reads π/2. `None` only for non-finite or non-positive sizes.
+///   `σ = √(σ_roll² + geom²) / √c`, where `geom = σ_c·√2 / (w·e)` is the direction
+///   noise of the long axis from corner noise (worse for small and for squarish boxes: a
+///   100×95 px box gets ≈ 35°) and `c = clamp(confidence, 0.1, 1)`.
+/// * **pitch magnitude**: `ρ = h/w`, `s = (k_w/k_h)·ρ − 1`, `value = asin(clamp(s, 0, 1))`.
+///   `σ_ρ = ρ·√((σ_c/h)² + (σ_c/w)²)`, `σ_s = hypot((k_w/k_h)·σ_ρ, s − clamp(s))` (a ratio
+///   past the model's edge is model error too), and `σ_q` is half the width of the interval
+///   `clamp(s) ± σ_s` (clamped to [0, 1]) mapped through `asin` — `σ_s/cos q` inside,
+///   growing like `√σ_s` at 90° where `asin` is steep, instead of a floored slope — at least
+///   `σ_s/2`; `σ = √(σ_|pitch|² + σ_q²) / √c`. A box outside the model by more than
+///   [`PITCH_RATIO_TOLERANCE`] ([`out_of_model`]) gives `None`; within the tolerance it
+///   reads 0 or π/2. `None` also for non-finite or non-positive sizes.
 ///
 /// Feed the OBB's own sides, never axis-aligned extents (see the module docs).
 pub fn tilt_from_obb(w: f64, h: f64, angle: f64, confidence: f64, cfg: &TiltConfig) -> ObbTilt {
@@ -138,9 +161,10 @@ pub fn tilt_from_obb(w: f64, h: f64, angle: f64, confidence: f64, cfg: &TiltConf
     };
     let conf_factor = conf.sqrt();
 
+    let sigma_c = cfg.sigma_px.hypot(cfg.sigma_rel * w);
     let elongation = 1.0 - h / w;
     let roll = if angle.is_finite() && elongation >= cfg.min_elongation {
-        let geom = cfg.sigma_px * std::f64::consts::SQRT_2 / (w * elongation);
+        let geom = sigma_c * std::f64::consts::SQRT_2 / (w * elongation);
         Some(Measured {
             value: wrap_half_turn(angle),
             sigma: cfg.sigma_roll.hypot(geom) / conf_factor,
@@ -150,13 +174,20 @@ pub fn tilt_from_obb(w: f64, h: f64, angle: f64, confidence: f64, cfg: &TiltConf
     };
 
     let rho = h / w;
-    let sin_q = raw_sin_pitch(w, h, cfg).clamp(0.0, 1.0);
-    let q = sin_q.asin();
-    let sigma_rho = rho * (cfg.sigma_px / h).hypot(cfg.sigma_px / w);
-    let sigma_q = cfg.k_w / cfg.k_h * sigma_rho / q.cos().max(0.2);
-    let pitch_abs = Some(Measured {
-        value: q,
-        sigma: cfg.sigma_pitch_abs.hypot(sigma_q) / conf_factor,
+    let raw = raw_sin_pitch(w, h, cfg);
+    let pitch_abs = (!out_of_model(w, h, cfg)).then(|| {
+        let clamped = raw.clamp(0.0, 1.0);
+        let q = clamped.asin();
+        let sigma_rho = rho * (sigma_c / h).hypot(sigma_c / w);
+        // A ratio past the model's edge (within the tolerance) is model error too.
+        let sigma_s = (cfg.k_w / cfg.k_h * sigma_rho).hypot(raw - clamped);
+        let lo = (clamped - sigma_s).clamp(0.0, 1.0).asin();
+        let hi = (clamped + sigma_s).clamp(0.0, 1.0).asin();
+        let sigma_q = (0.5 * (hi - lo)).max(0.5 * sigma_s);
+        Measured {
+            value: q,
+            sigma: cfg.sigma_pitch_abs.hypot(sigma_q) / conf_factor,
+        }
     });
 
     ObbTilt { roll, pitch_abs }

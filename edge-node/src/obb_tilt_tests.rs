@@ -78,8 +78,14 @@ fn roll_sigma_grows_as_box_gets_square_then_roll_is_undefined() {
     let square = tilt_from_obb(100.0, 96.0, 0.2, 1.0, &cfg);
     assert!(square.roll.is_none());
     assert!(
-        square.pitch_abs.is_some(),
-        "pitch is still defined for a square box"
+        square.pitch_abs.is_none(),
+        "a square box is outside the box model: no pitch either"
+    );
+    assert!(
+        tilt_from_obb(100.0, 68.0, 0.2, 1.0, &cfg)
+            .pitch_abs
+            .is_some(),
+        "pitch is still defined for a box without a long axis inside the model"
     );
     assert!(tilt_from_obb(100.0, 100.0, 0.2, 1.0, &cfg).roll.is_none());
 }
@@ -116,9 +122,18 @@ fn sigmas_grow_as_box_gets_smaller() {
     let pitches: Vec<f64> = tilts.iter().map(pitch_sigma).collect();
     assert!(strictly_increasing(&rolls), "{rolls:?}");
     assert!(strictly_increasing(&pitches), "{pitches:?}");
-    // Large boxes approach the base σ (scaled by confidence).
-    let floor = cfg.sigma_roll / 0.9f64.sqrt();
-    assert!(rolls[0] > floor && rolls[0] < floor * 1.01);
+    // Large boxes approach the base σ and the relative side noise (scaled by confidence).
+    let (_, _, w, h, _) = obb_from_tilt(0.0, 0.0, 400.0, 0.5, 0.3, &cfg);
+    let e = 1.0 - h / w;
+    let floor = cfg
+        .sigma_roll
+        .hypot(cfg.sigma_rel * std::f64::consts::SQRT_2 / e)
+        / 0.9f64.sqrt();
+    assert!(
+        rolls[0] > floor && rolls[0] < floor * 1.01,
+        "{} vs {floor}",
+        rolls[0]
+    );
 }
 
 #[test]
@@ -127,46 +142,58 @@ fn pitch_sigma_matches_the_documented_formula() {
     let (w, h, conf) = (90.0, 40.0, 0.64);
     let t = tilt_from_obb(w, h, 0.0, conf, &cfg);
     let rho: f64 = h / w;
-    let q = (3.0 * rho - 1.0).asin();
-    let sigma_rho = rho * ((0.7 / h).powi(2) + (0.7 / w).powi(2)).sqrt();
-    let sigma_q = 3.0 * sigma_rho / q.cos();
+    let s = 3.0 * rho - 1.0;
+    let sigma_c = 0.7f64.hypot(0.02 * w);
+    let sigma_rho = rho * ((sigma_c / h).powi(2) + (sigma_c / w).powi(2)).sqrt();
+    let sigma_s = 3.0 * sigma_rho;
+    let sigma_q = 0.5 * ((s + sigma_s).asin() - (s - sigma_s).asin());
     let want = (4f64.to_radians().powi(2) + sigma_q.powi(2)).sqrt() / 0.8;
     let got = pitch_sigma(&t);
     assert!((got - want).abs() < 1e-12, "{got} vs {want}");
+    // First order, the interval is the slope: σ_s / cos q.
+    assert!((sigma_q / (sigma_s / s.asin().cos()) - 1.0).abs() < 0.02);
     let e = 1.0 - rho;
-    let geom = 0.7 * 2f64.sqrt() / (w * e);
+    let geom = sigma_c * 2f64.sqrt() / (w * e);
     let want_roll = (3f64.to_radians().powi(2) + geom * geom).sqrt() / 0.8;
     assert!((roll_sigma(&t) - want_roll).abs() < 1e-12);
 }
 
 #[test]
-fn ratios_outside_the_model_are_clamped() {
+fn ratios_outside_the_model_give_no_pitch_and_the_edges_are_clamped() {
     let cfg = TiltConfig::default();
-    // h/w = 0.25: (k_w/k_h)ρ − 1 = −0.25, flatter than the model allows → 0, flagged.
+    // h/w = 0.25: (k_w/k_h)ρ − 1 = −0.25, flatter than the model allows: no pitch.
     let flat = tilt_from_obb(100.0, 25.0, 0.0, 1.0, &cfg);
-    let p = flat.pitch_abs.map(|m| (m.value, m.sigma));
-    let sigma_rho = 0.25 * ((0.7_f64 / 25.0).powi(2) + (0.7_f64 / 100.0).powi(2)).sqrt();
-    let want_sigma = 4f64.to_radians().hypot(3.0 * sigma_rho);
-    assert!(
-        matches!(p, Some((v, s)) if v == 0.0 && (s - want_sigma).abs() < 1e-12),
-        "{p:?}"
-    );
-    assert!(flatter_than_model(100.0, 25.0, &cfg));
+    assert!(flat.pitch_abs.is_none() && flat.roll.is_some(), "{flat:?}");
+    assert!(flatter_than_model(100.0, 25.0, &cfg) && out_of_model(100.0, 25.0, &cfg));
     assert!(
         flatter_than_model(25.0, 100.0, &cfg),
         "order of sides does not matter"
     );
-    // h/w = 0.32: −0.04, within tolerance: still 0, not flagged.
+    // h/w = 0.32: −0.04, within tolerance: 0, with the slope-1 σ of asin at 0.
     let slightly = tilt_from_obb(100.0, 32.0, 0.0, 1.0, &cfg);
     assert_eq!(slightly.pitch_abs.map(|m| m.value), Some(0.0));
-    assert!(!flatter_than_model(100.0, 32.0, &cfg));
-    // h/w = 0.8: 1.4 > 1 → π/2, with the cos floor keeping σ finite.
-    let steep = tilt_from_obb(100.0, 80.0, 0.0, 1.0, &cfg);
-    let s = steep.pitch_abs.map(|m| (m.value, m.sigma));
+    assert!(!out_of_model(100.0, 32.0, &cfg));
+    // h/w = 0.8 (and the 100×95 box): squarer than the model allows: no pitch.
+    for h in [80.0, 95.0] {
+        assert!(squarer_than_model(100.0, h, &cfg));
+        assert!(tilt_from_obb(100.0, h, 0.0, 1.0, &cfg).pitch_abs.is_none());
+    }
+    // h/w = 0.7: 1.1, inside the tolerance: π/2, and a σ that reflects how steep asin is
+    // there (far above the 9° the old cos-floored slope gave a 100 px box).
+    let steep = tilt_from_obb(100.0, 70.0, 0.0, 1.0, &cfg);
+    let (v, sg) = steep.pitch_abs.map(|m| (m.value, m.sigma)).unwrap();
+    assert!((v - FRAC_PI_2).abs() < 1e-12);
     assert!(
-        matches!(s, Some((v, sg)) if (v - FRAC_PI_2).abs() < 1e-12 && sg.is_finite()),
-        "{s:?}"
+        sg > 12f64.to_radians() && sg.is_finite(),
+        "{}",
+        sg.to_degrees()
     );
+    // Just inside 90° the σ grows as the box approaches the model's squarest box.
+    let near: Vec<f64> = [50.0, 58.0, 63.0, 65.0]
+        .iter()
+        .map(|&h| pitch_sigma(&tilt_from_obb(100.0, h, 0.0, 1.0, &cfg)))
+        .collect();
+    assert!(strictly_increasing(&near), "{near:?}");
 }
 
 #[test]

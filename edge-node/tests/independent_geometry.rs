@@ -14,11 +14,11 @@
 //! OpenCV's `fitEllipse` fits to its rim pixels.
 //!
 //! Found: the labels are exact everywhere (to 1e-9 rad, through the distorted pinhole to 1e-7
-//! rad). The detector's roll is the raw pixel angle of the box (`measure.rs` passes the box
-//! angle through), which equals the line-of-sight roll on the optical axis (square pixels)
-//! and on the FOV-linear horizon row only: off axis it is the raw pixel angle of the imaged disc,
-//! several degrees away from the line-of-sight roll for a pinhole (DESIGN.md says the edge
-//! measures in the line-of-sight frame; see the last test).
+//! rad). The detector's roll was the raw pixel angle of the box (`measure.rs` passed the box
+//! angle through), equal to the line-of-sight roll on the optical axis (square pixels) and on
+//! the FOV-linear horizon row only, several degrees off elsewhere; it is now measured in the
+//! line-of-sight plane (`los_box`) and equals the line-of-sight roll everywhere in the image
+//! within 0.5° (the last two tests).
 
 use edge_node::camera::CameraGeometry;
 use edge_node::config::{CameraModelConfig, MeasurementConfig, RangeConfig, TiltSettings};
@@ -497,20 +497,17 @@ fn edge_box_roll_is_the_los_roll_on_axis_and_on_the_fov_horizon_row() {
     }
 }
 
-/// Documents a discrepancy with DESIGN.md ("the edge measures the tilt in that same
-/// line-of-sight frame ... A raw pixel angle equals it only for the FOV-linear model"):
-/// `measure.rs` reports the box's raw pixel angle, so off axis the edge roll is the raw pixel
-/// angle of the imaged disc, not the line-of-sight roll, and not even for the FOV-linear map
-/// off its horizon row. Edge roll minus line-of-sight roll: through the distorted pinhole,
-/// +2.97° at az 20°/el 11° and +6.88° at 30°/17° for a disc of roll 0 and pitch 10° (the
-/// edge-on limit is `atan(tan el · sin az)` = 3.80° and 8.69°), −5.27° at −25°/14° for roll
-/// 20°, pitch −15°; with fx ≠ fy (700/702 px) even on the axis, −0.11° at roll −35°; through
-/// the FOV-linear map, −0.90° at az 15°/el 15° for roll 30° and +1.07° at −20°/−14° for
-/// roll −40°. The expected values are this file's own measurement (second moments of the
-/// projected rim). When the edge learns the line-of-sight conversion, the first assertion
-/// below becomes `edge == LOS roll`.
+/// Off axis the raw pixel angle of the imaged disc is several degrees from the line-of-sight
+/// roll (this file's own measurement, second moments of the projected rim): through the
+/// distorted pinhole +2.97° at az 20°/el 11° and +6.88° at 30°/17° for a disc of roll 0 and
+/// pitch 10° (the edge-on limit is `atan(tan el · sin az)` = 3.80° and 8.69°), −5.27° at
+/// −25°/14° for roll 20°, pitch −15°; with fx ≠ fy (700/702 px) even on the axis, −0.11° at roll
+/// −35°; through the FOV-linear map −0.90° at az 15°/el 15° for roll 30° and +1.07° at
+/// −20°/−14° for roll −40°. The edge node measures in the line-of-sight plane (DESIGN.md;
+/// `los_box`), so its roll is the line-of-sight roll there to 0.05° (before that change it was
+/// the raw pixel angle: these are the errors it had).
 #[test]
-fn edge_box_roll_off_axis_is_the_raw_pixel_angle_not_the_los_roll() {
+fn edge_box_roll_off_axis_is_the_los_roll_not_the_raw_pixel_angle() {
     let cases = [
         (Lens::opencv(700.0), 20.0, 11.0, 0.0, 10.0),
         (Lens::opencv(700.0), 30.0, 17.0, 0.0, 10.0),
@@ -519,23 +516,70 @@ fn edge_box_roll_off_axis_is_the_raw_pixel_angle_not_the_los_roll() {
         (Lens::fov(), 15.0, 15.0, 30.0, 10.0),
         (Lens::fov(), -20.0, -14.0, -40.0, 20.0),
     ];
+    let expected_raw = [2.971, 6.882, -5.269, -0.110, -0.905, 1.072];
     let mut table = Vec::new();
-    for (lens, az, el, roll, pitch) in cases {
+    for ((lens, az, el, roll, pitch), want_raw) in cases.into_iter().zip(expected_raw) {
         let (edge, pixel, bearing_err) = edge_measurement(&lens, az, el, roll, pitch);
+        let raw = axis_diff_deg(pixel, deg(roll));
         assert!(
-            axis_diff_deg(edge, pixel).abs() < 0.02,
-            "{lens:?} at {az}/{el}: edge {:.3}° vs pixel angle {:.3}°",
-            edge.to_degrees(),
-            pixel.to_degrees()
+            (raw - want_raw).abs() < 0.02,
+            "{lens:?} at {az}/{el}: raw pixel angle off by {raw:.3}° vs {want_raw}°"
+        );
+        let off = axis_diff_deg(edge, deg(roll));
+        assert!(
+            off.abs() < 0.05,
+            "{lens:?} at {az}/{el}, roll {roll}, pitch {pitch}: edge roll off by {off:.3}°"
         );
         assert!(bearing_err < 2e-4, "{lens:?}: bearing off by {bearing_err}");
-        let off = axis_diff_deg(edge, deg(roll));
-        table.push(((az, el, roll, pitch), off));
+        table.push(((az, el, roll, pitch), raw, off));
     }
-    println!("edge roll minus LOS roll (deg) at (az, el, roll, pitch): {table:.3?}");
-    // Independent expectations of the discrepancy (deg), from this file's projection.
-    let expected = [2.971, 6.882, -5.269, -0.110, -0.905, 1.072];
-    for ((case, off), want) in table.iter().zip(expected) {
-        assert!((off - want).abs() < 0.02, "{case:?}: {off:.3}° vs {want}°");
+    println!("(az, el, roll, pitch), raw pixel − LOS, edge − LOS (deg): {table:.3?}");
+}
+
+/// Issue 12's acceptance: across the whole image of the wide (85° × 54°) distorted pinhole,
+/// corners included, and of the FOV-linear lens, for rolls from −80° to 80° and pitches up to
+/// 40°, the edge's roll equals the line-of-sight roll within 0.5° (the raw pixel angle is off
+/// by up to ~9° at the pinhole's corners).
+#[test]
+fn edge_box_roll_is_the_los_roll_at_the_image_corners() {
+    let mut worst_edge: f64 = 0.0;
+    let mut worst_raw: f64 = 0.0;
+    let mut n = 0;
+    for lens in [Lens::opencv(700.0), Lens::opencv(702.0), Lens::fov()] {
+        let (w, h) = (1280.0, 720.0);
+        for az in [-40.0, -25.0, 0.0, 25.0, 40.0] {
+            for el in [-24.0, -12.0, 0.0, 12.0, 24.0] {
+                let px = lens.project(&ray(deg(az), deg(el)));
+                if !(30.0..w - 30.0).contains(&px.x) || !(30.0..h - 30.0).contains(&px.y) {
+                    continue;
+                }
+                for roll in [-80.0, -45.0, -10.0, 0.0, 30.0, 60.0, 80.0] {
+                    for pitch in [-40.0, -10.0, 5.0, 25.0] {
+                        let (edge, pixel, bearing_err) =
+                            edge_measurement(&lens, az, el, roll, pitch);
+                        let off = axis_diff_deg(edge, deg(roll));
+                        worst_edge = worst_edge.max(off.abs());
+                        worst_raw = worst_raw.max(axis_diff_deg(pixel, deg(roll)).abs());
+                        assert!(
+                            off.abs() < 0.5,
+                            "{lens:?} at {az}/{el} (pixel {px:?}), roll {roll}, pitch {pitch}: \
+                             edge roll off by {off:.3}°"
+                        );
+                        // The fitted ellipse's centre is not the image of the disc's centre
+                        // (perspective and distortion of a 30 px disc): 0.03° at the corners.
+                        assert!(bearing_err < 5e-4, "{lens:?}: bearing off by {bearing_err}");
+                        n += 1;
+                    }
+                }
+            }
+        }
     }
+    println!(
+        "{n} cases: edge − LOS at most {worst_edge:.3}°, raw pixel − LOS up to {worst_raw:.2}°"
+    );
+    assert!(n > 500, "the grid reaches the corners: {n} cases");
+    assert!(
+        worst_raw > 5.0,
+        "the cases are ones where the lens matters: {worst_raw}"
+    );
 }

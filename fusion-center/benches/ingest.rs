@@ -20,7 +20,7 @@ fn samples(n: usize) -> Vec<(String, Vec<u8>, i64)> {
             let obs = fixture::observation(k % 3, (k / 3) as u64, t, &p);
             (
                 format!("tiltfuse/default/obs/cam{}", k % 3),
-                encode(&obs),
+                encode(&obs).expect("encodable"),
                 t,
             )
         })

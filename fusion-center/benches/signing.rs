@@ -11,7 +11,7 @@ mod fixture;
 
 fn bench_signing(c: &mut Criterion) {
     let obs = fixture::observation(0, 1, fixture::T0, &Vector3::new(0.0, 0.0, -30.0));
-    let payload = encode(&obs);
+    let payload = encode(&obs).expect("encodable");
     let signer = CameraSigner::from_seed(&[7; 32]);
     let key = CameraKey::from_hex(&signer.public_hex(), "bench").expect("key");
     let signed = signer.sign(payload.clone());

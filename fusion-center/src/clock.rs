@@ -33,12 +33,19 @@ impl Default for ClockConfig {
 
 impl ClockConfig {
     /// Checks the ranges.
-    pub fn validate(&self) -> Result<(), String> {
+    pub fn validate(&self) -> Result<(), crate::config::InvalidConfig> {
+        use crate::config::InvalidConfig::Range;
         if !(self.step_s.is_finite() && self.step_s >= 0.0) {
-            return Err("clock.step_s must be finite and ≥ 0".into());
+            return Err(Range {
+                field: "clock.step_s",
+                rule: "finite and ≥ 0",
+            });
         }
         if self.reanchor_after_s.is_nan() || self.reanchor_after_s < 0.0 {
-            return Err("clock.reanchor_after_s must be ≥ 0".into());
+            return Err(Range {
+                field: "clock.reanchor_after_s",
+                rule: "≥ 0",
+            });
         }
         Ok(())
     }

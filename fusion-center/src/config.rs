@@ -52,7 +52,7 @@ impl FilterConfig {
     }
 
     /// Checks ranges that would make the filter meaningless; names the offending field.
-    pub fn validate(&self) -> Result<(), String> {
+    pub fn validate(&self) -> Result<(), InvalidConfig> {
         let positive = [
             ("tau_s", self.tau_s >= 0.0 && self.tau_s < 60.0),
             ("process.jerk_psd", self.process.jerk_psd > 0.0),
@@ -138,7 +138,7 @@ impl FilterConfig {
         ];
         for (name, ok) in positive {
             if !ok {
-                return Err(format!("filter config: `{name}` is out of range"));
+                return Err(InvalidConfig::Filter(name));
             }
         }
         Ok(())
@@ -348,10 +348,47 @@ mod tests {
         assert!(err.to_string().contains("tua_s"), "{err}");
     }
 
+    /// Issue 13: `config` validates the signing keys exactly as `run` parses them.
+    #[test]
+    fn signing_keys_are_part_of_validation() {
+        let bad = format!("[signing.public_keys]\ncam1 = \"a{}a\"\n", "é".repeat(31));
+        let cfg: FusionConfig = toml::from_str(&bad).unwrap();
+        let err = cfg.validate().unwrap_err().to_string();
+        assert!(
+            err.contains("signing.public_keys.cam1") && err.contains("not a hex digit"),
+            "{err}"
+        );
+        let refused = crate::service::Fusion::new(&cfg, "n", 1.0)
+            .err()
+            .map(|e| e.to_string());
+        assert_eq!(
+            refused,
+            Some(err),
+            "the fusion center refuses it with the same message"
+        );
+        let signer = protocol::signing::CameraSigner::from_seed(&[3; 32]);
+        let ok = format!(
+            "[signing.public_keys]\ncam1 = \"{}\"\n",
+            signer.public_hex()
+        );
+        toml::from_str::<FusionConfig>(&ok)
+            .unwrap()
+            .validate()
+            .unwrap();
+    }
+
     #[test]
     fn out_of_range_is_named() {
         let cfg: FilterConfig = toml::from_str("[gate]\nhard_probability = 0.5").unwrap();
-        assert!(cfg.validate().unwrap_err().contains("hard_probability"));
+        let err = cfg.validate().unwrap_err();
+        assert!(matches!(
+            err,
+            InvalidConfig::Filter("gate.hard_probability")
+        ));
+        assert_eq!(
+            err.to_string(),
+            "filter config: `gate.hard_probability` is out of range"
+        );
     }
 }
 
@@ -412,6 +449,28 @@ pub struct SigningConfig {
     pub replay_window: u64,
 }
 
+impl SigningConfig {
+    /// The parsed public keys (`signing.public_keys.<camera>` names a bad entry). The fusion
+    /// center uses these; [`FusionConfig::validate`] runs the same parse so that `config`
+    /// refuses what `run` would.
+    pub fn keys(
+        &self,
+    ) -> Result<std::collections::BTreeMap<String, protocol::signing::CameraKey>, InvalidConfig>
+    {
+        self.public_keys
+            .iter()
+            .map(|(camera, hex)| {
+                protocol::signing::CameraKey::from_hex(
+                    hex,
+                    &format!("signing.public_keys.{camera}"),
+                )
+                .map(|key| (camera.clone(), key))
+                .map_err(InvalidConfig::Key)
+            })
+            .collect()
+    }
+}
+
 impl Default for SigningConfig {
     fn default() -> Self {
         Self {
@@ -436,6 +495,25 @@ impl Default for FusionConfig {
     }
 }
 
+/// A configuration value that cannot be used; the message names the field.
+#[derive(Debug, thiserror::Error)]
+pub enum InvalidConfig {
+    /// A `[filter]` field out of its range.
+    #[error("filter config: `{0}` is out of range")]
+    Filter(&'static str),
+    /// Another field out of its range.
+    #[error("`{field}` must be {rule}")]
+    Range {
+        /// The field, e.g. `clock.step_s`.
+        field: &'static str,
+        /// The range it must be in.
+        rule: &'static str,
+    },
+    /// A signing key that cannot be used (the entry and the problem are named).
+    #[error(transparent)]
+    Key(protocol::signing::KeyError),
+}
+
 /// A configuration file that could not be used.
 #[derive(Debug, thiserror::Error)]
 pub enum ConfigError {
@@ -455,18 +533,45 @@ pub enum ConfigError {
         /// Parser message.
         message: String,
     },
-    /// A value is out of range.
-    #[error("{path}: {message}")]
+    /// A value is out of range, or a signing key is unusable.
+    #[error("{path}: {source}")]
     Invalid {
         /// The file.
         path: std::path::PathBuf,
         /// What is wrong.
-        message: String,
+        source: InvalidConfig,
     },
 }
 
 impl FusionConfig {
-    /// Reads and validates a `fusion.toml`.
+    /// Checks everything [`FusionConfig::load`] checks: ranges, the site name and that every
+    /// signing key parses (exactly as the fusion center parses them at start).
+    pub fn validate(&self) -> Result<(), InvalidConfig> {
+        self.filter.validate()?;
+        self.clock.validate()?;
+        if !(self.snapshot.every_s.is_finite() && self.snapshot.every_s > 0.0) {
+            return Err(InvalidConfig::Range {
+                field: "snapshot.every_s",
+                rule: "> 0",
+            });
+        }
+        if !(self.reorder_horizon_s >= 0.0 && self.reorder_horizon_s <= 60.0) {
+            return Err(InvalidConfig::Range {
+                field: "reorder_horizon_s",
+                rule: "in [0, 60]",
+            });
+        }
+        if !protocol::observation::is_valid_camera_id(&self.site) {
+            return Err(InvalidConfig::Range {
+                field: "site",
+                rule: "1..=64 characters of [A-Za-z0-9_-]",
+            });
+        }
+        self.signing.keys()?;
+        Ok(())
+    }
+
+    /// Reads and validates a `fusion.toml` ([`FusionConfig::validate`]).
     pub fn load(path: &std::path::Path) -> Result<Self, ConfigError> {
         let text = std::fs::read_to_string(path).map_err(|source| ConfigError::Io {
             path: path.to_path_buf(),
@@ -476,23 +581,10 @@ impl FusionConfig {
             path: path.to_path_buf(),
             message: e.to_string(),
         })?;
-        let invalid = |message: String| ConfigError::Invalid {
+        cfg.validate().map_err(|source| ConfigError::Invalid {
             path: path.to_path_buf(),
-            message,
-        };
-        cfg.filter.validate().map_err(invalid)?;
-        cfg.clock.validate().map_err(invalid)?;
-        if !(cfg.snapshot.every_s.is_finite() && cfg.snapshot.every_s > 0.0) {
-            return Err(invalid("`snapshot.every_s` must be > 0".into()));
-        }
-        if !(cfg.reorder_horizon_s >= 0.0 && cfg.reorder_horizon_s <= 60.0) {
-            return Err(invalid("`reorder_horizon_s` must be in [0, 60]".into()));
-        }
-        if !protocol::observation::is_valid_camera_id(&cfg.site) {
-            return Err(invalid(
-                "`site` must be 1..=64 characters of [A-Za-z0-9_-]".into(),
-            ));
-        }
+            source,
+        })?;
         Ok(cfg)
     }
 }

@@ -17,6 +17,43 @@ mod state;
 pub use report::{CameraCounters, StepError, StepOutcome, StepReport, TrackerCounters};
 pub use state::{CameraState, TrackerState};
 
+/// A state that cannot be given to a [`Tracker`] ([`Tracker::overwrite_state`],
+/// [`Tracker::from_state`]).
+#[derive(Debug, thiserror::Error)]
+pub enum StateError {
+    /// The state's own filter configuration is invalid.
+    #[error(transparent)]
+    Config(#[from] crate::config::InvalidConfig),
+    /// Vector or matrix dimensions other than the layout's.
+    #[error("state must have dimension {0}")]
+    Dimension(usize),
+    /// NaN or infinity in the state, covariance or random-walk rates.
+    #[error("the state holds non-finite numbers")]
+    NonFinite,
+    /// More cameras than the configuration's `max_cameras`.
+    #[error("{count} cameras, more than max_cameras = {max}")]
+    TooManyCameras {
+        /// Cameras in the state.
+        count: usize,
+        /// The configured limit.
+        max: usize,
+    },
+    /// Maneuver-adaptation scales that are not finite and positive.
+    #[error("the maneuver adaptation holds invalid numbers")]
+    Adaptation,
+    /// A camera id listed twice.
+    #[error("camera `{0}` appears twice")]
+    DuplicateCamera(CameraId),
+    /// Dimensions that do not fit the number of cameras.
+    #[error("state dimensions do not match {cameras} cameras ({states} states)")]
+    Layout {
+        /// Cameras in the state.
+        cameras: usize,
+        /// States their layout has.
+        states: usize,
+    },
+}
+
 #[derive(Debug, Clone)]
 struct CameraSlot {
     id: CameraId,
@@ -48,7 +85,7 @@ pub struct Tracker {
 
 impl Tracker {
     /// A tracker without cameras or track. Fails on an invalid configuration.
-    pub fn new(cfg: FilterConfig) -> Result<Self, String> {
+    pub fn new(cfg: FilterConfig) -> Result<Self, crate::config::InvalidConfig> {
         cfg.validate()?;
         let layout = StateLayout::new(cfg.drag_state, cfg.tilt_bias_states);
         let n = layout.dim();
@@ -139,13 +176,13 @@ impl Tracker {
     }
     /// Replaces the augmented state and covariance (restoring a snapshot, or tests that need a
     /// known state). Dimensions must match the current layout and values be finite.
-    pub fn overwrite_state(&mut self, x: DVector<f64>, p: DMatrix<f64>) -> Result<(), String> {
+    pub fn overwrite_state(&mut self, x: DVector<f64>, p: DMatrix<f64>) -> Result<(), StateError> {
         let n = self.layout.dim();
         if x.len() != n || p.nrows() != n || p.ncols() != n {
-            return Err(format!("state must have dimension {n}"));
+            return Err(StateError::Dimension(n));
         }
         if x.iter().chain(p.iter()).any(|v| !v.is_finite()) {
-            return Err("state must be finite".into());
+            return Err(StateError::NonFinite);
         }
         self.x = x;
         self.p = p;

@@ -23,5 +23,6 @@ pub mod ukf;
 mod update;
 
 pub use config::FilterConfig;
-pub use filter::{CameraCounters, StepError, StepOutcome, StepReport, Tracker};
+pub use config::InvalidConfig;
+pub use filter::{CameraCounters, StateError, StepError, StepOutcome, StepReport, Tracker};
 pub use gate::GateDecision;

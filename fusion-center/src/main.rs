@@ -309,7 +309,7 @@ fn main() -> Result<()> {
                 self_consistency,
             };
             let obs = records.iter().map(|r| &r.observation);
-            let result = replay(obs, &cfg.filter, opts).map_err(anyhow::Error::msg)?;
+            let result = replay(obs, &cfg.filter, opts)?;
             let mut w = CsvWriter::estimates(&out)?;
             for s in &result.steps {
                 w.write_estimate(&s.row)?;
@@ -324,8 +324,7 @@ fn main() -> Result<()> {
             if self_consistency {
                 let mut other_cfg = cfg.filter.clone();
                 other_cfg.use_tilt = !cfg.filter.use_tilt;
-                let other = replay(records.iter().map(|r| &r.observation), &other_cfg, opts)
-                    .map_err(anyhow::Error::msg)?;
+                let other = replay(records.iter().map(|r| &r.observation), &other_cfg, opts)?;
                 let (base, tilt) = if cfg.filter.use_tilt {
                     (&other, &result)
                 } else {
@@ -425,8 +424,7 @@ fn replay_mcap(path: &Path, out: &Path, cfg: Option<FusionConfig>) -> Result<()>
             (FusionConfig::default(), 5.0)
         }
     };
-    let mut fusion = fusion_center::service::Fusion::new(&cfg, "replay", max_future_s)
-        .map_err(anyhow::Error::msg)?;
+    let mut fusion = fusion_center::service::Fusion::new(&cfg, "replay", max_future_s)?;
     let snapshot = rec
         .config
         .as_ref()
@@ -455,13 +453,16 @@ fn replay_mcap(path: &Path, out: &Path, cfg: Option<FusionConfig>) -> Result<()>
     w.finish()?;
     // Under load the service publishes only the newest of several queued updates, so the
     // recorded tracks are the replay's tracks or an ordered subset of them, bit for bit.
-    let recorded: Vec<_> = rec.tracks.iter().map(|(_, t)| t).collect();
-    let mut replayed = tracks.iter().map(protocol::wire::encode);
-    let same = recorded.iter().all(|r| {
-        let want = protocol::wire::encode(*r);
-        replayed.any(|t| t == want)
-    }) && recorded.last().map(|r| protocol::wire::encode(*r))
-        == tracks.last().map(protocol::wire::encode);
+    let encode_all = |v: &mut dyn Iterator<Item = &protocol::TrackEstimate>| {
+        v.map(protocol::wire::encode)
+            .collect::<Result<Vec<_>, _>>()
+            .context("encoding the tracks for the comparison")
+    };
+    let recorded = encode_all(&mut rec.tracks.iter().map(|(_, t)| t))?;
+    let replayed_bytes = encode_all(&mut tracks.iter())?;
+    let mut replayed = replayed_bytes.iter();
+    let same = recorded.iter().all(|want| replayed.any(|t| t == want))
+        && recorded.last() == replayed_bytes.last();
     println!(
         "replayed {} samples ({} duplicates dropped): {} tracks, recorded {}: {}",
         rec.observations.len(),

@@ -8,9 +8,11 @@
 //!   Every published track goes on [`TOPIC_TRACK_RAW`] in its wire encoding. A replay feeds the
 //!   raw samples back in file order (= arrival order) and compares its tracks with the recorded
 //!   ones bit for bit.
-//! * **Viewing.** Decoded observations, tracks, gate decisions, status and harness impairment
-//!   events go on JSON channels with real JSON Schemas, and a `foxglove.SceneUpdate` channel
-//!   draws the target, its prediction and the cameras, so Foxglove opens the file directly.
+//! * **Viewing.** Accepted observations (as the fusion center decoded them, after signature
+//!   verification), refused samples with their reason ([`TOPIC_OBS_REJECTED`]), tracks, gate
+//!   decisions, status and harness impairment events go on JSON channels with real JSON
+//!   Schemas, and a `foxglove.SceneUpdate` channel draws the target, its prediction and the
+//!   cameras, so Foxglove opens the file directly.
 //!
 //! Crash safety: chunks are closed (and the file buffer flushed) at least every
 //! [`ChunkPolicy::max_age`] (1 s by default) or every [`ChunkPolicy::target_bytes`] (256 KiB by
@@ -37,8 +39,11 @@ use std::time::{Duration, Instant};
 
 /// Raw observation payloads, exactly as received (one channel per key expression).
 pub const TOPIC_OBS_RAW: &str = "/tiltfuse/obs_raw";
-/// Decoded observations as JSON, for viewing.
+/// Decoded observations as JSON, for viewing: the accepted ones (signature verified, decoded
+/// and validated once, by the fusion center's intake).
 pub const TOPIC_OBS: &str = "/tiltfuse/obs";
+/// Samples the fusion center refused, with the reason ([`RejectedRecord`], JSON).
+pub const TOPIC_OBS_REJECTED: &str = "/tiltfuse/obs_rejected";
 /// Published tracks as JSON, for viewing.
 pub const TOPIC_TRACK: &str = "/tiltfuse/track";
 /// Published tracks in their wire encoding, for exact replay comparison.
@@ -111,6 +116,16 @@ pub enum RecordError {
         /// The underlying error.
         source: serde_json::Error,
     },
+    /// A track could not be put in its wire encoding.
+    #[error("{}: encoding {topic}: {source}", path.display())]
+    Encode {
+        /// The recording file.
+        path: PathBuf,
+        /// Topic the value was meant for.
+        topic: &'static str,
+        /// The underlying error.
+        source: protocol::wire::EncodeError,
+    },
     /// A recorded message could not be decoded (e.g. a recording from another schema version).
     #[error("{}: message on {topic} at log time {log_time_ns} ns: {reason}", path.display())]
     Decode {
@@ -142,6 +157,19 @@ pub struct GateRecord {
     pub d2: Option<f64>,
 }
 
+/// A refused sample as recorded on [`TOPIC_OBS_REJECTED`].
+#[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
+pub struct RejectedRecord {
+    /// Key expression it arrived on.
+    pub key: String,
+    /// Camera named by the key (`?` for a key of no configured camera).
+    pub camera: String,
+    /// The status counter it went to (`RejectReason::name`), e.g. `unsigned`.
+    pub reason: String,
+    /// What was wrong.
+    pub message: String,
+}
+
 /// When the recorder closes the open chunk. A closed chunk is written out and the file buffer
 /// flushed, so it survives the process being killed; the open chunk does not.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -169,6 +197,7 @@ impl Default for ChunkPolicy {
 #[derive(Debug, Clone, Copy)]
 struct Channels {
     obs: u16,
+    obs_rejected: u16,
     track: u16,
     track_raw: u16,
     status: u16,
@@ -307,7 +336,8 @@ impl Recorder {
     /// channel [`TOPIC_OBS_RAW`] (message encoding [`RAW_ENCODING`], no schema), with the key
     /// expression it came on stored in the channel metadata ([`META_KEY`]; one channel per key)
     /// so that it can be read back. `log_time_ns` is the arrival time (ns since the epoch).
-    /// Also, if `decoded` is `Some`, the observation as JSON on [`TOPIC_OBS`] for viewing.
+    /// Also, if `decoded` is `Some`, the observation as JSON on [`TOPIC_OBS`] for viewing
+    /// (see [`Recorder::accepted`]; the fusion center records its verdict separately).
     pub fn observation(
         &mut self,
         log_time_ns: u64,
@@ -323,10 +353,22 @@ impl Recorder {
             }
         }
         if let Some(obs) = decoded {
-            let data = self.json_bytes(TOPIC_OBS, obs)?;
-            self.write(self.channels.obs, log_time_ns, &data)?;
+            self.accepted(log_time_ns, obs)?;
         }
         Ok(())
+    }
+
+    /// An observation the fusion center accepted (as it decoded it, after its signature was
+    /// verified) as JSON on [`TOPIC_OBS`].
+    pub fn accepted(&mut self, log_time_ns: u64, obs: &Observation) -> Result<(), RecordError> {
+        let data = self.json_bytes(TOPIC_OBS, obs)?;
+        self.write(self.channels.obs, log_time_ns, &data)
+    }
+
+    /// A refused sample and why, as JSON on [`TOPIC_OBS_REJECTED`].
+    pub fn rejected(&mut self, log_time_ns: u64, r: &RejectedRecord) -> Result<(), RecordError> {
+        let data = self.json_bytes_direct(TOPIC_OBS_REJECTED, r)?;
+        self.write(self.channels.obs_rejected, log_time_ns, &data)
     }
 
     /// A published track as JSON on [`TOPIC_TRACK`], and its wire bytes
@@ -336,7 +378,11 @@ impl Recorder {
     pub fn track(&mut self, log_time_ns: u64, track: &TrackEstimate) -> Result<(), RecordError> {
         let data = self.json_bytes_direct(TOPIC_TRACK, track)?;
         self.write(self.channels.track, log_time_ns, &data)?;
-        let raw = encode(track);
+        let raw = encode(track).map_err(|source| RecordError::Encode {
+            path: self.path.clone(),
+            topic: TOPIC_TRACK_RAW,
+            source,
+        })?;
         self.write(self.channels.track_raw, log_time_ns, &raw)
     }
 
@@ -541,6 +587,11 @@ fn add_fixed_channels(writer: &mut Writer<BufWriter<File>>) -> Result<Channels, 
         writer.add_channel(schema_id, topic, "json", &none)
     };
     let obs = json_channel(TOPIC_OBS, "tiltfuse.Observation", observation_schema())?;
+    let obs_rejected = json_channel(
+        TOPIC_OBS_REJECTED,
+        "tiltfuse.RejectedSample",
+        rejected_schema(),
+    )?;
     let track = json_channel(TOPIC_TRACK, "tiltfuse.TrackEstimate", track_schema())?;
     let status = json_channel(TOPIC_STATUS, "tiltfuse.Status", status_schema())?;
     let gate = json_channel(TOPIC_GATE, "tiltfuse.GateRecord", gate_schema())?;
@@ -551,6 +602,7 @@ fn add_fixed_channels(writer: &mut Writer<BufWriter<File>>) -> Result<Channels, 
     let track_raw = writer.add_channel(0, TOPIC_TRACK_RAW, RAW_ENCODING, &raw_meta)?;
     Ok(Channels {
         obs,
+        obs_rejected,
         track,
         track_raw,
         status,

@@ -2,9 +2,9 @@
 //! published track. Items are queued in arrival order (a full queue blocks: the recording must
 //! not lose what was received) and written by the thread.
 
-use crate::record::{GateRecord, RecordError, Recorder};
-use protocol::wire::decode_observation;
-use protocol::TrackEstimate;
+use crate::record::{GateRecord, RecordError, Recorder, RejectedRecord};
+use crate::service::SampleOutcome;
+use protocol::{Observation, TrackEstimate};
 use std::path::Path;
 use std::sync::mpsc::{sync_channel, SyncSender};
 use std::thread::JoinHandle;
@@ -14,8 +14,13 @@ const QUEUE: usize = 100_000;
 
 /// One thing to record.
 pub enum Item {
-    /// A received sample: log time, key expression, raw payload.
+    /// A received sample: log time, key expression, raw payload (recorded as is, before any
+    /// check; not decoded here).
     Observation(u64, String, Vec<u8>),
+    /// The fusion center accepted this observation (signature checked, decoded once).
+    Accepted(u64, Observation),
+    /// The fusion center refused a sample.
+    Rejected(u64, RejectedRecord),
     /// A published track.
     Track(u64, TrackEstimate),
     /// A status (JSON).
@@ -46,10 +51,9 @@ impl RecorderThread {
             .spawn(move || {
                 for item in rx {
                     match item {
-                        Item::Observation(t, key, raw) => {
-                            let decoded = decode_observation(&raw).ok();
-                            rec.observation(t, &key, &raw, decoded.as_ref())?
-                        }
+                        Item::Observation(t, key, raw) => rec.observation(t, &key, &raw, None)?,
+                        Item::Accepted(t, obs) => rec.accepted(t, &obs)?,
+                        Item::Rejected(t, r) => rec.rejected(t, &r)?,
                         Item::Track(t, track) => rec.track(t, &track)?,
                         Item::Status(t, v) => rec.status(t, &v)?,
                         Item::Gate(t, g) => rec.gate(t, &g)?,
@@ -74,6 +78,32 @@ impl RecorderThread {
                 .send(item)
                 .map_err(|_| RecordError::Mcap("the recorder thread stopped".into())),
             None => Ok(()),
+        }
+    }
+
+    /// Queues the fusion center's verdict on a sample whose raw payload was queued as
+    /// [`Item::Observation`]: the observation it accepted (`obs`, the outcome's decoded value)
+    /// on the readable channel, or the refusal with its reason. `camera` is the counter row.
+    pub fn outcome(
+        &self,
+        log_time_ns: u64,
+        key: &str,
+        camera: &str,
+        outcome: &SampleOutcome,
+        obs: Option<&Observation>,
+    ) -> Result<(), RecordError> {
+        match (outcome, obs) {
+            (SampleOutcome::Invalid(r), _) => self.send(Item::Rejected(
+                log_time_ns,
+                RejectedRecord {
+                    key: key.to_string(),
+                    camera: camera.to_string(),
+                    reason: r.reason.name().to_string(),
+                    message: r.message.clone(),
+                },
+            )),
+            (_, Some(o)) => self.send(Item::Accepted(log_time_ns, o.clone())),
+            (_, None) => Ok(()),
         }
     }
 

@@ -94,7 +94,7 @@ pub fn replay<'a>(
     observations: impl IntoIterator<Item = &'a Observation>,
     cfg: &FilterConfig,
     opts: ReplayOptions,
-) -> Result<ReplayOutput, String> {
+) -> Result<ReplayOutput, crate::config::InvalidConfig> {
     let mut tracker = Tracker::new(cfg.clone())?;
     let motion = MotionModel {
         jerk_psd: cfg.process.jerk_psd,

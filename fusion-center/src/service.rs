@@ -69,19 +69,34 @@ fn now_ns() -> i64 {
     protocol::CaptureTime::now().ns()
 }
 
+/// Published values that could not be encoded (counted, logged; none is sent truncated).
+#[derive(Debug, Default)]
+struct EncodeFailures {
+    count: u64,
+}
+
+impl EncodeFailures {
+    fn note(&mut self, what: &str, e: &protocol::wire::EncodeError) {
+        self.count += 1;
+        if self.count <= 10 || self.count.is_power_of_two() {
+            tracing::error!(count = self.count, "{what} not published: {e}");
+        }
+    }
+}
+
 mod fusion;
-pub use fusion::{Fusion, Intake, Prepared, RejectReason, SampleOutcome};
+pub use fusion::{Fusion, Intake, Prepared, RejectReason, Rejection, RestoreError, SampleOutcome};
 
 /// Runs the service until `stop` is set (SIGINT/SIGTERM) or the duration has passed.
 pub fn run(opts: ServiceOptions, stop: Arc<AtomicBool>) -> anyhow::Result<FusionStatus> {
     use anyhow::Context;
     let site = opts.config.site.clone();
-    let mut fusion =
-        Fusion::new(&opts.config, &opts.node, opts.max_future_s).map_err(anyhow::Error::msg)?;
+    let mut fusion = Fusion::new(&opts.config, &opts.node, opts.max_future_s)?;
     let snapshot_path = &opts.config.snapshot.path;
     let restored = restore_snapshot(&mut fusion, snapshot_path);
     let mut snapshots = (!snapshot_path.as_os_str().is_empty())
-        .then(|| SnapshotWriter::start(snapshot_path.clone()));
+        .then(|| SnapshotWriter::start(snapshot_path.clone()))
+        .transpose()?;
     let session = opts.zenoh.open()?;
     // Zenoh's receive threads only stamp the arrival time and queue the sample; an intake
     // thread runs the stateless checks (signature, decoding) in arrival order, in parallel with
@@ -143,7 +158,7 @@ pub fn run(opts: ServiceOptions, stop: Arc<AtomicBool>) -> anyhow::Result<Fusion
     if let Some(r) = recorder.as_ref() {
         let mut config = recorded_config(&opts.node, opts.max_future_s, &opts.config)?;
         if let Some(snap) = &restored {
-            config["restored_snapshot"] = serde_json::Value::String(snap.to_hex());
+            config["restored_snapshot"] = serde_json::Value::String(snap.to_hex()?);
         }
         r.send(Item::Config(now_ns().max(0) as u64, config))?;
     }
@@ -166,6 +181,7 @@ pub fn run(opts: ServiceOptions, stop: Arc<AtomicBool>) -> anyhow::Result<Fusion
     let started = Instant::now();
     let mut last_status = Instant::now();
     let mut rejected_logged = 0u64;
+    let mut encode_failures = EncodeFailures::default();
     let mut last_sample: Option<Instant> = None;
     let mut last_scene = Instant::now();
     let mut last_snapshot = Instant::now();
@@ -196,15 +212,28 @@ pub fn run(opts: ServiceOptions, stop: Arc<AtomicBool>) -> anyhow::Result<Fusion
         }) = sample
         {
             last_sample = Some(Instant::now());
-            if let Some(r) = recorder.as_ref() {
-                r.send(Item::Observation(arrival.max(0) as u64, key, payload))?;
-            }
+            // The raw payload first, before anything can lose it; the verdict after the checks
+            // (the payload is decoded once, by the intake, after its signature is verified).
+            let verdict_of = match recorder.as_ref() {
+                Some(r) => {
+                    r.send(Item::Observation(
+                        arrival.max(0) as u64,
+                        key.clone(),
+                        payload,
+                    ))?;
+                    Some((key, prepared.camera().to_string()))
+                }
+                None => None,
+            };
             // Samples queued behind this one: their updates supersede its track, so publish
             // only the newest (at least every OUTPUT_COALESCE_MAX updates or 10 ms).
             fusion.defer_track = queued()
                 && deferred < OUTPUT_COALESCE_MAX
                 && last_publish.elapsed() < OUTPUT_COALESCE_AGE;
             let (outcome, obs) = fusion.handle_prepared(prepared, arrival);
+            if let (Some(r), Some((key, camera))) = (recorder.as_ref(), verdict_of) {
+                r.outcome(arrival.max(0) as u64, &key, &camera, &outcome, obs.as_ref())?;
+            }
             if fusion.defer_track && outcome == SampleOutcome::Processed(None) {
                 deferred += 1;
                 if let (Some(r), Some(g)) = (recorder.as_ref(), fusion.last_gate.take()) {
@@ -234,10 +263,13 @@ pub fn run(opts: ServiceOptions, stop: Arc<AtomicBool>) -> anyhow::Result<Fusion
             if let Some(track) = to_publish {
                 deferred = 0;
                 last_publish = Instant::now();
-                track_pub
-                    .put(encode(&track))
-                    .wait()
-                    .map_err(|e| anyhow::anyhow!("publishing the track: {e}"))?;
+                match encode(&track) {
+                    Ok(bytes) => track_pub
+                        .put(bytes)
+                        .wait()
+                        .map_err(|e| anyhow::anyhow!("publishing the track: {e}"))?,
+                    Err(e) => encode_failures.note("track", &e),
+                }
                 if let Some(o) = obs.as_ref() {
                     fusion.record_latency(arrival, o.t_capture.ns());
                 }
@@ -297,10 +329,13 @@ pub fn run(opts: ServiceOptions, stop: Arc<AtomicBool>) -> anyhow::Result<Fusion
                 r.send(Item::Flush)?;
             }
             let status = fusion.status();
-            status_pub
-                .put(encode(&status))
-                .wait()
-                .map_err(|e| anyhow::anyhow!("publishing the status: {e}"))?;
+            match encode(&status) {
+                Ok(bytes) => status_pub
+                    .put(bytes)
+                    .wait()
+                    .map_err(|e| anyhow::anyhow!("publishing the status: {e}"))?,
+                Err(e) => encode_failures.note("status", &e),
+            }
             if let Some(r) = recorder.as_ref() {
                 r.send(Item::Status(
                     now_ns().max(0) as u64,
@@ -316,6 +351,12 @@ pub fn run(opts: ServiceOptions, stop: Arc<AtomicBool>) -> anyhow::Result<Fusion
     drop(queue);
     drop(intake_thread);
     let status = fusion.status();
+    if encode_failures.count > 0 {
+        tracing::error!(
+            count = encode_failures.count,
+            "tracks or statuses not published: they could not be encoded"
+        );
+    }
     if let Some(w) = snapshots {
         if w.skipped > 0 {
             tracing::info!(
@@ -323,7 +364,12 @@ pub fn run(opts: ServiceOptions, stop: Arc<AtomicBool>) -> anyhow::Result<Fusion
                 "snapshots skipped while the disk was busy"
             );
         }
-        w.finish(&fusion.snapshot());
+        if w.failed > 0 {
+            tracing::error!(failed = w.failed, "snapshots that could not be written");
+        }
+        if let Err(e) = w.finish(&fusion.snapshot()) {
+            tracing::error!("the final snapshot was not written: {e}");
+        }
     }
     if let Some(mut w) = corrected {
         for t in fusion.history.take_all_estimates() {

@@ -43,15 +43,29 @@ pub enum SnapshotError {
         /// What is wrong.
         reason: String,
     },
+    /// The snapshot could not be encoded (a value postcard cannot represent).
+    #[error("encoding the snapshot: {0}")]
+    Encode(postcard::Error),
+    /// The writer thread stopped (panicked) before the last snapshot was written.
+    #[error("{path}: the snapshot writer thread stopped")]
+    WriterStopped {
+        /// The snapshot file.
+        path: PathBuf,
+    },
+    /// The writer thread could not be started.
+    #[error("starting the snapshot writer thread for {path}: {source}")]
+    Thread {
+        /// The snapshot file.
+        path: PathBuf,
+        /// The cause.
+        source: std::io::Error,
+    },
 }
 
 impl Snapshot {
-    /// The file contents.
-    pub fn encode(&self) -> Vec<u8> {
-        let mut out = MAGIC.to_vec();
-        // Plain data of finite size: encoding cannot fail.
-        out.extend(postcard::to_allocvec(self).unwrap_or_default());
-        out
+    /// The file contents. An encoding failure is an error, never an empty body.
+    pub fn encode(&self) -> Result<Vec<u8>, SnapshotError> {
+        postcard::to_extend(self, MAGIC.to_vec()).map_err(SnapshotError::Encode)
     }
 
     /// Decodes file contents (`path` only names the source in errors).
@@ -87,29 +101,16 @@ impl Snapshot {
 impl Snapshot {
     /// The file contents as hexadecimal text (the snapshot a recording started from is kept in
     /// its configuration record, so a replay starts from the same state).
-    pub fn to_hex(&self) -> String {
-        use std::fmt::Write as _;
-        let bytes = self.encode();
-        let mut out = String::with_capacity(2 * bytes.len());
-        for b in bytes {
-            let _ = write!(out, "{b:02x}");
-        }
-        out
+    pub fn to_hex(&self) -> Result<String, SnapshotError> {
+        Ok(protocol::hex::encode(&self.encode()?))
     }
 
-    /// Decodes [`Snapshot::to_hex`] text.
+    /// Decodes [`Snapshot::to_hex`] text (the strict codec of [`protocol::hex`]).
     pub fn from_hex(text: &str, what: &Path) -> Result<Self, SnapshotError> {
-        let bad = || SnapshotError::Format {
+        let bytes = protocol::hex::decode(text).map_err(|e| SnapshotError::Format {
             path: what.to_path_buf(),
-            reason: "not hexadecimal".into(),
-        };
-        if !text.len().is_multiple_of(2) || !text.is_ascii() {
-            return Err(bad());
-        }
-        let bytes = (0..text.len())
-            .step_by(2)
-            .map(|i| u8::from_str_radix(&text[i..i + 2], 16).map_err(|_| bad()))
-            .collect::<Result<Vec<u8>, _>>()?;
+            reason: format!("not hexadecimal: {e}"),
+        })?;
         Self::decode(&bytes, what)
     }
 }
@@ -135,22 +136,33 @@ pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<(), SnapshotError> {
 /// snapshot offered while the previous one is still being written is skipped (the next one
 /// supersedes it).
 pub struct SnapshotWriter {
+    path: PathBuf,
     tx: Option<std::sync::mpsc::SyncSender<Vec<u8>>>,
     thread: Option<std::thread::JoinHandle<()>>,
     /// Snapshots skipped because the writer was busy.
     pub skipped: u64,
+    /// Snapshots lost because they could not be encoded or the writer thread had stopped
+    /// (each one logged, see [`SnapshotWriter::offer`]).
+    pub failed: u64,
 }
 
 impl SnapshotWriter {
-    /// A writer to `path`.
-    pub fn start(path: PathBuf) -> Self {
+    /// A writer to `path`; a thread that cannot be started is an error here, at start, not a
+    /// writer that silently never writes.
+    pub fn start(path: PathBuf) -> Result<Self, SnapshotError> {
+        Self::start_with(path, std::thread::Builder::new())
+    }
+
+    /// [`SnapshotWriter::start`] with the thread built by `builder` (its name is set here).
+    pub fn start_with(path: PathBuf, builder: std::thread::Builder) -> Result<Self, SnapshotError> {
         let (tx, rx) = std::sync::mpsc::sync_channel::<Vec<u8>>(1);
-        let thread = std::thread::Builder::new()
+        let file = path.clone();
+        let thread = builder
             .name("snapshot".into())
             .spawn(move || {
                 let mut failures = 0u64;
                 for bytes in rx {
-                    if let Err(e) = write_atomic(&path, &bytes) {
+                    if let Err(e) = write_atomic(&file, &bytes) {
                         failures += 1;
                         if failures <= 3 || failures.is_power_of_two() {
                             tracing::error!(count = failures, "writing the snapshot: {e}");
@@ -158,30 +170,62 @@ impl SnapshotWriter {
                     }
                 }
             })
-            .ok();
-        Self {
+            .map_err(|source| SnapshotError::Thread {
+                path: path.clone(),
+                source,
+            })?;
+        Ok(Self {
+            path,
             tx: Some(tx),
-            thread,
+            thread: Some(thread),
             skipped: 0,
-        }
+            failed: 0,
+        })
     }
 
-    /// Offers a snapshot.
+    /// Offers a snapshot: skipped (counted in `skipped`) while the previous one is still being
+    /// written; one that cannot be encoded, or finds the writer thread gone, is logged and
+    /// counted in `failed`.
     pub fn offer(&mut self, snap: &Snapshot) {
-        if let Some(tx) = &self.tx {
-            if tx.try_send(snap.encode()).is_err() {
-                self.skipped += 1;
-            }
+        let Some(tx) = &self.tx else {
+            return;
+        };
+        let failure = match snap.encode() {
+            Ok(bytes) => match tx.try_send(bytes) {
+                Ok(()) => return,
+                Err(std::sync::mpsc::TrySendError::Full(_)) => {
+                    self.skipped += 1;
+                    return;
+                }
+                Err(std::sync::mpsc::TrySendError::Disconnected(_)) => {
+                    "the snapshot writer thread has stopped".to_string()
+                }
+            },
+            Err(e) => e.to_string(),
+        };
+        self.failed += 1;
+        if self.failed <= 3 || self.failed.is_power_of_two() {
+            tracing::error!(count = self.failed, "snapshot not written: {failure}");
         }
     }
 
-    /// Writes `snap` and waits until it is on disk (at shutdown).
-    pub fn finish(mut self, snap: &Snapshot) {
-        if let Some(tx) = self.tx.take() {
-            let _ = tx.send(snap.encode());
-        }
-        if let Some(t) = self.thread.take() {
-            let _ = t.join();
+    /// Writes `snap` and waits until it is on disk (at shutdown). Fails when it cannot be
+    /// encoded or the writer thread stopped (panicked) before writing it.
+    pub fn finish(mut self, snap: &Snapshot) -> Result<(), SnapshotError> {
+        let stopped = || SnapshotError::WriterStopped {
+            path: self.path.clone(),
+        };
+        let sent = snap.encode().and_then(|bytes| match self.tx.take() {
+            Some(tx) => tx.send(bytes).map_err(|_| stopped()),
+            None => Ok(()),
+        });
+        self.tx = None; // ends the thread's loop
+        let joined = self.thread.take().is_none_or(|t| t.join().is_ok());
+        sent?;
+        if joined {
+            Ok(())
+        } else {
+            Err(stopped())
         }
     }
 }
@@ -204,7 +248,7 @@ mod tests {
     #[test]
     fn round_trips_and_refuses_damage() {
         let s = snapshot();
-        let bytes = s.encode();
+        let bytes = s.encode().unwrap();
         let p = Path::new("x");
         assert_eq!(Snapshot::decode(&bytes, p).unwrap(), s);
         for cut in [0, 4, 8, bytes.len() / 2, bytes.len() - 1] {
@@ -216,8 +260,24 @@ mod tests {
         let mut other_version = bytes;
         other_version[7] = 1;
         assert!(Snapshot::decode(&other_version, p).is_err());
-        assert_eq!(Snapshot::from_hex(&s.to_hex(), p).unwrap(), s);
+        assert_eq!(Snapshot::from_hex(&s.to_hex().unwrap(), p).unwrap(), s);
         assert!(Snapshot::from_hex("0g", p).is_err());
+    }
+
+    /// Issue 13: a writer thread that cannot start is an error at start (it was a writer that
+    /// counted every snapshot as "skipped while the disk was busy" and never wrote).
+    #[test]
+    fn a_writer_that_cannot_start_is_an_error() {
+        // No address space holds a 4 EiB stack: the spawn fails.
+        let builder = std::thread::Builder::new().stack_size(1 << 62);
+        let err = SnapshotWriter::start_with(PathBuf::from("/nonexistent/x.snapshot"), builder)
+            .err()
+            .map(|e| e.to_string());
+        assert!(
+            err.as_deref()
+                .is_some_and(|e| e.contains("starting the snapshot writer thread")),
+            "{err:?}"
+        );
     }
 
     #[test]
@@ -227,9 +287,9 @@ mod tests {
         let path = dir.join("fusion.snapshot");
         assert!(Snapshot::load(&path).unwrap().is_none());
         let s = snapshot();
-        let mut w = SnapshotWriter::start(path.clone());
+        let mut w = SnapshotWriter::start(path.clone()).unwrap();
         w.offer(&s);
-        w.finish(&s);
+        w.finish(&s).unwrap();
         assert_eq!(Snapshot::load(&path).unwrap(), Some(s));
         // No temporary file left behind.
         assert_eq!(std::fs::read_dir(&dir).unwrap().count(), 1);

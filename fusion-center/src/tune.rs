@@ -22,7 +22,7 @@ pub const TRIM: f64 = 0.02;
 pub enum TuneError {
     /// The base configuration is invalid.
     #[error("base configuration: {0}")]
-    Config(String),
+    Config(#[from] crate::config::InvalidConfig),
     /// No candidate produced a score (no track, or no detections after τ).
     #[error("no candidate produced a track long enough to score (observations: {0})")]
     NoScore(usize),

@@ -156,3 +156,49 @@ fn config_prints_the_resolved_config_and_rejects_unknown_fields() {
     );
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+/// Issue 13: a signing key that is 64 bytes but not 64 hex digits made `run` panic and
+/// `config` print it as if it were fine; both now refuse it with the same message.
+#[test]
+fn config_and_run_refuse_a_bad_signing_key_alike() {
+    let dir = tmpdir("badkey");
+    let path = dir.join("fusion.toml");
+    let key = format!("a{}a", "é".repeat(31));
+    assert_eq!(key.len(), 64);
+    std::fs::write(&path, format!("[signing.public_keys]\ncam1 = \"{key}\"\n")).unwrap();
+    let config = bin()
+        .arg("config")
+        .arg("--config")
+        .arg(&path)
+        .output()
+        .unwrap();
+    let run = bin()
+        .args([
+            "run",
+            "--duration",
+            "0.1",
+            "--listen",
+            "tcp/127.0.0.1:0",
+            "--config",
+        ])
+        .arg(&path)
+        .output()
+        .unwrap();
+    for (what, out) in [("config", &config), ("run", &run)] {
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert!(!out.status.success(), "{what} accepted the key: {err}");
+        assert!(!err.contains("panicked"), "{what} panicked: {err}");
+        assert!(
+            err.contains("signing.public_keys.cam1") && err.contains("not a hex digit"),
+            "{what}: {err}"
+        );
+    }
+    let last = |o: &std::process::Output| {
+        String::from_utf8_lossy(&o.stderr)
+            .lines()
+            .rfind(|l| l.contains("signing.public_keys"))
+            .map(str::to_string)
+    };
+    assert_eq!(last(&config), last(&run), "the same error from both");
+    let _ = std::fs::remove_dir_all(&dir);
+}

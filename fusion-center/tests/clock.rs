@@ -54,7 +54,11 @@ fn run(cfg: &FusionConfig, samples: &[(i64, Observation, bool)], skip_stepped: b
         if skip_stepped && *stepped {
             continue;
         }
-        let (out, _) = f.handle(&obs_key("default", o.camera.as_str()), &encode(o), *arrival);
+        let (out, _) = f.handle(
+            &obs_key("default", o.camera.as_str()),
+            &encode(o).unwrap(),
+            *arrival,
+        );
         if *stepped && cfg.clock.step_s > 0.0 {
             assert!(
                 matches!(out, SampleOutcome::Invalid(_)),

@@ -105,19 +105,19 @@ fn sample(h: &Hostile, after: &Observation, seq: u64) -> Option<(String, Vec<u8>
     let out = match h {
         Hostile::RandomBytes(b) => (key(after), b.clone()),
         Hostile::Truncated(cut) => {
-            let bytes = encode(&fresh(after));
+            let bytes = encode(&fresh(after)).unwrap();
             (key(after), bytes[..(*cut).min(bytes.len() - 1)].to_vec())
         }
         Hostile::WrongVersion(v) => {
-            let mut bytes = encode(&fresh(after));
+            let mut bytes = encode(&fresh(after)).unwrap();
             bytes[0] = *v;
             (key(after), bytes)
         }
-        Hostile::NonFinite(f, v) => (key(after), encode(&poison(&fresh(after), *f, *v))),
+        Hostile::NonFinite(f, v) => (key(after), encode(&poison(&fresh(after), *f, *v)).unwrap()),
         Hostile::CaptureTime(t) => {
             let mut o = fresh(after);
             o.t_capture = protocol::CaptureTime(*t);
-            (key(after), encode(&o))
+            (key(after), encode(&o).unwrap())
         }
         Hostile::OtherCamera => {
             let o = fresh(after);
@@ -126,7 +126,7 @@ fn sample(h: &Hostile, after: &Observation, seq: u64) -> Option<(String, Vec<u8>
             } else {
                 "cam0"
             };
-            (obs_key("default", other), encode(&o))
+            (obs_key("default", other), encode(&o).unwrap())
         }
         Hostile::UnknownKey(k) => {
             let mut o = fresh(after);
@@ -139,13 +139,13 @@ fn sample(h: &Hostile, after: &Observation, seq: u64) -> Option<(String, Vec<u8>
                 2 => "tiltfuse/other-site/obs/cam0".to_string(),
                 _ => "tiltfuse/default/obs/cam0/extra".to_string(),
             };
-            (key, encode(&o))
+            (key, encode(&o).unwrap())
         }
         Hostile::HugeDetections(n) => {
             let mut o = fresh(after);
             let d = o.detections.first().cloned().unwrap_or_else(bare_detection);
             o.detections = vec![d; *n];
-            (key(after), encode(&o))
+            (key(after), encode(&o).unwrap())
         }
     };
     // A random byte string could, in principle, be a valid observation: that is not hostile.
@@ -163,8 +163,12 @@ fn config() -> FusionConfig {
 
 fn feed(f: &mut Fusion, o: &Observation) -> SampleOutcome {
     let arrival = o.t_capture.ns() + ARRIVAL_DELAY_NS;
-    f.handle(&obs_key("default", o.camera.as_str()), &encode(o), arrival)
-        .0
+    f.handle(
+        &obs_key("default", o.camera.as_str()),
+        &encode(o).unwrap(),
+        arrival,
+    )
+    .0
 }
 
 proptest! {
@@ -277,7 +281,7 @@ fn signed_observations_verify_and_forgeries_and_replays_are_refused() {
     let mut plain = Fusion::new(&config(), "fusion", 2.0).unwrap();
     for o in &valid {
         feed(&mut plain, o);
-        let bytes = signers[o.camera.as_str()].sign(encode(o));
+        let bytes = signers[o.camera.as_str()].sign(encode(o).unwrap());
         let arrival = o.t_capture.ns() + ARRIVAL_DELAY_NS;
         let (out, _) = signed.handle(&obs_key("default", o.camera.as_str()), &bytes, arrival);
         assert!(matches!(out, SampleOutcome::Processed(_)), "{out:?}");
@@ -294,13 +298,13 @@ fn signed_observations_verify_and_forgeries_and_replays_are_refused() {
     let mut fresh = newest.clone();
     fresh.seq = Seq(10_000);
     fresh.t_capture = newest.t_capture.plus_seconds(0.01);
-    let mut tampered = signers["cam0"].sign(encode(&fresh));
+    let mut tampered = signers["cam0"].sign(encode(&fresh).unwrap());
     tampered[5] ^= 0x40;
     let attempts = [
-        encode(&fresh),                        // unsigned
-        signers["cam1"].sign(encode(&fresh)),  // another camera's key
-        tampered,                              // altered after signing
-        signers["cam0"].sign(encode(cam0[0])), // an old capture, re-sent
+        encode(&fresh).unwrap(),                        // unsigned
+        signers["cam1"].sign(encode(&fresh).unwrap()),  // another camera's key
+        tampered,                                       // altered after signing
+        signers["cam0"].sign(encode(cam0[0]).unwrap()), // an old capture, re-sent
     ];
     for bytes in &attempts {
         let (out, _) = signed.handle(&key, bytes, arrival);
@@ -319,6 +323,10 @@ fn signed_observations_verify_and_forgeries_and_replays_are_refused() {
     // The camera restarts: sequence 0 again, but a newer capture time.
     let mut restarted = fresh.clone();
     restarted.seq = Seq(0);
-    let (out, _) = signed.handle(&key, &signers["cam0"].sign(encode(&restarted)), arrival);
+    let (out, _) = signed.handle(
+        &key,
+        &signers["cam0"].sign(encode(&restarted).unwrap()),
+        arrival,
+    );
     assert!(matches!(out, SampleOutcome::Processed(_)), "{out:?}");
 }

@@ -119,7 +119,7 @@ fn replay_mcap(path: &Path, records: &[ObservationRecord]) -> (Vec<TrackEstimate
     let mut rec = Recorder::create(path).unwrap();
     for r in records {
         let key = protocol::keys::obs_key("default", r.observation.camera.as_str());
-        let raw = protocol::wire::encode(&r.observation);
+        let raw = protocol::wire::encode(&r.observation).unwrap();
         rec.observation(r.t_arrival_ns as u64, &key, &raw, None)
             .unwrap();
     }
@@ -146,6 +146,10 @@ fn mcap_replay_counts_and_drops_the_same_repeats() {
     let (b, db) = replay_mcap(&tmp("dup.mcap"), &dup);
     assert!(a.len() > 300, "{} tracks", a.len());
     assert_eq!((da, db), (0, n));
-    let bytes = |t: &[TrackEstimate]| t.iter().map(protocol::wire::encode).collect::<Vec<_>>();
+    let bytes = |t: &[TrackEstimate]| {
+        t.iter()
+            .map(|x| protocol::wire::encode(x).unwrap())
+            .collect::<Vec<_>>()
+    };
     assert!(bytes(&a) == bytes(&b), "tracks differ");
 }

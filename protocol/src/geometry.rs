@@ -191,6 +191,54 @@ impl CameraModel for PinholeModel {
     }
 }
 
+/// Brown–Conrady distortion `[k1, k2, p1, p2, k3]` of a pinhole camera (OpenCV's convention).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Distortion {
+    /// Focal lengths and principal point (px).
+    pub fx: f64,
+    /// Focal length along v (px).
+    pub fy: f64,
+    /// Principal point u (px).
+    pub cx: f64,
+    /// Principal point v (px).
+    pub cy: f64,
+    /// `[k1, k2, p1, p2, k3]`.
+    pub k: [f64; 5],
+}
+
+impl Distortion {
+    /// Distorted pixel of an ideal normalised point `(x, y)` (forward model).
+    pub fn distort_normalised(&self, x: f64, y: f64) -> (f64, f64) {
+        let [k1, k2, p1, p2, k3] = self.k;
+        let r2 = x * x + y * y;
+        let radial = 1.0 + r2 * (k1 + r2 * (k2 + r2 * k3));
+        let xd = x * radial + 2.0 * p1 * x * y + p2 * (r2 + 2.0 * x * x);
+        let yd = y * radial + p1 * (r2 + 2.0 * y * y) + 2.0 * p2 * x * y;
+        (self.cx + self.fx * xd, self.cy + self.fy * yd)
+    }
+
+    /// The ideal (undistorted) pixel of a distorted one, by the fixed-point iteration OpenCV's
+    /// `undistortPoints` uses (converges for the moderate distortion of real lenses).
+    pub fn undistort_pixel(&self, u: f64, v: f64) -> (f64, f64) {
+        let [k1, k2, p1, p2, k3] = self.k;
+        let (xd, yd) = ((u - self.cx) / self.fx, (v - self.cy) / self.fy);
+        let (mut x, mut y) = (xd, yd);
+        for _ in 0..20 {
+            let r2 = x * x + y * y;
+            let radial = 1.0 + r2 * (k1 + r2 * (k2 + r2 * k3));
+            let dx = 2.0 * p1 * x * y + p2 * (r2 + 2.0 * x * x);
+            let dy = p1 * (r2 + 2.0 * y * y) + 2.0 * p2 * x * y;
+            let (nx, ny) = ((xd - dx) / radial, (yd - dy) / radial);
+            let converged = (nx - x).abs() < 1e-12 && (ny - y).abs() < 1e-12;
+            (x, y) = (nx, ny);
+            if converged {
+                break;
+            }
+        }
+        (self.cx + self.fx * x, self.cy + self.fy * y)
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

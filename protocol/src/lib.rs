@@ -5,11 +5,13 @@
 pub mod angle;
 pub mod files;
 pub mod geometry;
+pub mod hex;
 pub mod ids;
 pub mod keys;
 pub mod observation;
 pub mod pose;
 pub mod signing;
+pub mod stats;
 pub mod status;
 pub mod tilt;
 pub mod track;

@@ -95,7 +95,7 @@ mod tests {
     #[test]
     fn wire_round_trip() {
         let s = sample();
-        let bytes = crate::wire::encode(&s);
+        let bytes = crate::wire::encode(&s).unwrap();
         assert_eq!(crate::wire::decode::<PoseSample>(&bytes).unwrap(), s);
     }
 }

@@ -25,7 +25,15 @@ pub enum KeyError {
         /// The cause.
         source: std::io::Error,
     },
-    /// Not 32 bytes of hex, or not a valid Ed25519 public key.
+    /// Not 32 bytes of hex (see [`crate::hex`]).
+    #[error("{what}: {source}")]
+    Hex {
+        /// The file or config entry.
+        what: String,
+        /// What is wrong with the text.
+        source: crate::hex::HexError,
+    },
+    /// 32 bytes, but not a valid Ed25519 public key.
     #[error("{what}: {message}")]
     Bad {
         /// The file or config entry.
@@ -49,28 +57,16 @@ pub enum SignatureError {
     Forged,
 }
 
+/// 32 bytes from hex text (surrounding whitespace, e.g. a key file's newline, is ignored).
 fn parse_hex32(text: &str, what: &str) -> Result<[u8; 32], KeyError> {
-    let bad = |message: String| KeyError::Bad {
+    crate::hex::decode_array::<32>(text.trim()).map_err(|source| KeyError::Hex {
         what: what.to_string(),
-        message,
-    };
-    let t = text.trim();
-    if t.len() != 64 {
-        return Err(bad(format!(
-            "expected 64 hex digits, found {} characters",
-            t.len()
-        )));
-    }
-    let mut out = [0u8; 32];
-    for (i, byte) in out.iter_mut().enumerate() {
-        *byte = u8::from_str_radix(&t[2 * i..2 * i + 2], 16)
-            .map_err(|_| bad(format!("`{}` is not hex", &t[2 * i..2 * i + 2])))?;
-    }
-    Ok(out)
+        source,
+    })
 }
 
 fn hex(bytes: &[u8]) -> String {
-    bytes.iter().map(|b| format!("{b:02x}")).collect()
+    crate::hex::encode(bytes)
 }
 
 fn read(path: &Path) -> Result<String, KeyError> {
@@ -207,7 +203,7 @@ mod tests {
     fn signed_payloads_verify_and_anything_else_is_refused() {
         let signer = CameraSigner::generate().unwrap();
         let key = CameraKey::from_hex(&signer.public_hex(), "test").unwrap();
-        let plain = encode(&obs());
+        let plain = encode(&obs()).unwrap();
         let signed = signer.sign(plain.clone());
         assert_eq!(signed.len(), plain.len() + SIGNATURE_LEN);
         let body = key.verify(&signed).unwrap();
@@ -227,5 +223,26 @@ mod tests {
             .to_string()
             .contains("cfg"));
         assert!(CameraKey::from_hex(&"zz".repeat(32), "cfg").is_err());
+    }
+
+    /// Issue 13: 64 bytes that are not 64 hex digits (multi-byte characters, signs) are
+    /// errors naming the problem, never a panic or a silently accepted key.
+    #[test]
+    fn non_ascii_and_signed_keys_are_errors_not_panics() {
+        let accented = format!("a{}a", "é".repeat(31));
+        assert_eq!(accented.len(), 64);
+        let err = CameraKey::from_hex(&accented, "signing.public_keys.cam1").unwrap_err();
+        let msg = err.to_string();
+        assert!(
+            msg.contains("signing.public_keys.cam1") && msg.contains('é'),
+            "{msg}"
+        );
+        let signer = CameraSigner::from_seed(&[7; 32]);
+        let public = signer.public_hex();
+        // `u8::from_str_radix` takes "+f" as 15: a leading sign must not be accepted.
+        let plus = format!("+{}", &public[1..]);
+        let err = CameraKey::from_hex(&plus, "cfg").unwrap_err().to_string();
+        assert!(err.contains('+'), "{err}");
+        assert!(parse_hex32(&format!("+{}", &signer.seed_hex()[1..]), "seed").is_err());
     }
 }

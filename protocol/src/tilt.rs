@@ -31,10 +31,22 @@ pub struct ImageTilt {
     pub pitch: f64,
 }
 
-/// Paper eq. (img_tilt) for a camera-frame thrust direction `n_cam` of a target at `p_cam`:
-/// `e_r = normalize([−sin az, cos az, 0])`, `e_u = normalize(e_r × l)`,
-/// `roll = wrap(atan2(n·e_r, n·e_u))`, `pitch = −asin(clip(n·l))`.
-pub fn image_tilt(n_cam: &Vector3<f64>, p_cam: &Vector3<f64>) -> ImageTilt {
+/// The line-of-sight frame of a camera-frame point `p_cam` (paper eq. img_tilt): the unit line
+/// of sight `l`, `e_r = normalize([−sin az, cos az, 0])` (image right, in the plane ⟂ `l`) and
+/// `e_u = e_r × l` (image up). The edge node measures roll and pitch in this frame, the filter
+/// predicts them in it: one definition for both.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct LosBasis {
+    /// Unit line of sight.
+    pub l: Vector3<f64>,
+    /// Image-right unit vector ⟂ `l`.
+    pub e_r: Vector3<f64>,
+    /// Image-up unit vector ⟂ `l` and `e_r`.
+    pub e_u: Vector3<f64>,
+}
+
+/// [`LosBasis`] of `p_cam` (any length; the zero vector reads as the optical axis).
+pub fn los_basis(p_cam: &Vector3<f64>) -> LosBasis {
     let range = p_cam.norm();
     let l = if range > 0.0 {
         p_cam / range
@@ -57,6 +69,14 @@ pub fn image_tilt(n_cam: &Vector3<f64>, p_cam: &Vector3<f64>) -> ImageTilt {
         let e_u = e_r.cross(&l);
         (e_r, e_u)
     };
+    LosBasis { l, e_r, e_u }
+}
+
+/// Paper eq. (img_tilt) for a camera-frame thrust direction `n_cam` of a target at `p_cam`:
+/// `e_r = normalize([−sin az, cos az, 0])`, `e_u = normalize(e_r × l)`,
+/// `roll = wrap(atan2(n·e_r, n·e_u))`, `pitch = −asin(clip(n·l))`.
+pub fn image_tilt(n_cam: &Vector3<f64>, p_cam: &Vector3<f64>) -> ImageTilt {
+    let LosBasis { l, e_r, e_u } = los_basis(p_cam);
     ImageTilt {
         roll: wrap_pi(fast_atan2(n_cam.dot(&e_r), n_cam.dot(&e_u))),
         pitch: -(n_cam.dot(&l).clamp(-1.0, 1.0)).asin(),

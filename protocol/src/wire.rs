@@ -31,14 +31,15 @@ pub enum DecodeError {
     Invalid(#[from] ValidationError),
 }
 
+/// Why a value could not be encoded (a value postcard cannot represent, e.g. a sequence of
+/// unknown length, or a `Serialize` impl that fails). Never turned into a shorter payload.
+#[derive(Debug, Error)]
+#[error("encoding the payload: {0}")]
+pub struct EncodeError(#[from] postcard::Error);
+
 /// Encodes any payload with the version byte in front.
-pub fn encode<T: Serialize>(value: &T) -> Vec<u8> {
-    let out = vec![SCHEMA_VERSION];
-    // Serialising into a Vec only fails for types serde cannot represent; ours are plain data.
-    match postcard::to_extend(value, out) {
-        Ok(v) => v,
-        Err(_) => vec![SCHEMA_VERSION],
-    }
+pub fn encode<T: Serialize + ?Sized>(value: &T) -> Result<Vec<u8>, EncodeError> {
+    Ok(postcard::to_extend(value, vec![SCHEMA_VERSION])?)
 }
 
 /// Decodes a payload produced by [`encode`].
@@ -95,7 +96,7 @@ mod tests {
     #[test]
     fn observation_round_trip_and_size() {
         let obs = sample();
-        let bytes = encode(&obs);
+        let bytes = encode(&obs).unwrap();
         assert_eq!(bytes[0], SCHEMA_VERSION);
         assert!(
             bytes.len() < 200,
@@ -107,14 +108,14 @@ mod tests {
 
     #[test]
     fn wrong_version_empty_and_trailing_are_rejected() {
-        let mut bytes = encode(&sample());
+        let mut bytes = encode(&sample()).unwrap();
         bytes[0] = 99;
         assert!(matches!(
             decode_observation(&bytes),
             Err(DecodeError::UnknownVersion(99))
         ));
         assert!(matches!(decode_observation(&[]), Err(DecodeError::Empty)));
-        let mut bytes = encode(&sample());
+        let mut bytes = encode(&sample()).unwrap();
         bytes.push(0);
         assert!(matches!(
             decode_observation(&bytes),
@@ -126,11 +127,28 @@ mod tests {
     fn invalid_values_are_rejected_after_decoding() {
         let mut obs = sample();
         obs.detections[0].el.value = f64::NAN;
-        let bytes = encode(&obs);
+        let bytes = encode(&obs).unwrap();
         assert!(matches!(
             decode_observation(&bytes),
             Err(DecodeError::Invalid(_))
         ));
+    }
+
+    /// A value whose `Serialize` fails: its encoding is an error, not a version byte alone.
+    struct Unencodable;
+
+    impl Serialize for Unencodable {
+        fn serialize<S: serde::Serializer>(&self, s: S) -> Result<S::Ok, S::Error> {
+            use serde::ser::SerializeSeq as _;
+            // postcard needs sequence lengths up front.
+            s.serialize_seq(None)?.end()
+        }
+    }
+
+    #[test]
+    fn an_encoding_failure_is_an_error() {
+        let err = encode(&Unencodable).unwrap_err();
+        assert!(err.to_string().contains("encoding the payload"), "{err}");
     }
 
     proptest! {
@@ -142,7 +160,7 @@ mod tests {
 
         #[test]
         fn truncated_payloads_are_errors(cut in 0usize..60) {
-            let bytes = encode(&sample());
+            let bytes = encode(&sample()).unwrap();
             let cut = cut.min(bytes.len() - 1);
             prop_assert!(decode_observation(&bytes[..cut]).is_err());
         }

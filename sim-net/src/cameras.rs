@@ -5,6 +5,7 @@
 use crate::impair::{DropReason, Fate, ImpairmentConfig, Link};
 use crate::scenario::Scenario;
 use crate::simulate::{derive_seed, simulate};
+use anyhow::Context as _;
 use fusion_center::record::Recorder;
 use protocol::keys::{obs_key, status_key};
 use protocol::transport::ZenohArgs;
@@ -51,13 +52,13 @@ pub struct CameraOptions {
 pub struct LinkReport {
     /// Camera id.
     pub camera: String,
-    /// Observations the camera produced (each sent once).
+    /// Observations the camera sent (each once) before the run ended or was stopped.
     pub sent: u64,
-    /// Copies put on the wire (duplicates included).
+    /// Copies actually put on the wire (duplicates included).
     pub delivered: u64,
-    /// Duplicated observations.
+    /// Observations whose second copy was put on the wire.
     pub duplicated: u64,
-    /// Dropped by the harness, per reason.
+    /// Sent observations the harness dropped, per reason.
     pub dropped: BTreeMap<String, u64>,
 }
 
@@ -146,65 +147,59 @@ pub fn run_cameras(
         );
     }
     wait_for_nodes(&session, &opts.site, &opts.wait_for, &stop)?;
-    // Schedule every delivery in capture-time seconds since the start.
+    // Decide every message's fate (the links' random processes run in capture order), then
+    // carry the plan out in time order; what is counted and logged is what was carried out.
     let t0 = CaptureTime(sc.start_time_ns);
-    let mut events: Vec<(f64, String, Vec<u8>)> = Vec::new();
+    let mut plan = Vec::new();
     for rec in &sim.records {
         let o = &rec.observation;
-        let (Some(link), Some(report)) = (
-            links.get_mut(o.camera.as_str()),
-            reports.get_mut(o.camera.as_str()),
-        ) else {
+        let Some(link) = links.get_mut(o.camera.as_str()) else {
             continue;
         };
         let t_send = o.t_capture.seconds_since(t0);
         if t_send < opts.skip_s {
             continue;
         }
-        report.sent += 1;
         let mut obs = o.clone();
         let skew = link.camera_clock(t_send) - t_send;
         obs.t_capture = obs.t_capture.plus_seconds(skew);
-        match link.transmit(t_send) {
+        let fate = match link.transmit(t_send) {
             Fate::Delivered(delays) => {
-                if delays.len() > 1 {
-                    report.duplicated += 1;
-                }
+                let plain = encode(&obs)
+                    .with_context(|| format!("encoding observation {} of {}", o.seq.0, o.camera))?;
                 let payload = match signers.get(o.camera.as_str()) {
-                    Some(s) => s.sign(encode(&obs)),
-                    None => encode(&obs),
+                    Some(s) => s.sign(plain),
+                    None => plain,
                 };
-                for d in &delays {
-                    report.delivered += 1;
-                    events.push((t_send + d, o.camera.as_str().to_string(), payload.clone()));
-                }
-                if let Some(r) = recorder.as_mut() {
-                    let event = serde_json::json!({"camera": o.camera.as_str(), "seq": o.seq.0, "t_capture_ns": o.t_capture.ns(), "delays_s": delays, "clock_skew_s": skew});
-                    r.impairment(o.t_capture.ns().max(0) as u64, &event)?;
-                }
+                Planned::Delivered { delays, payload }
             }
-            Fate::Dropped(why) => {
-                *report.dropped.entry(reason(why).to_string()).or_default() += 1;
-                if let Some(r) = recorder.as_mut() {
-                    let event = serde_json::json!({"camera": o.camera.as_str(), "seq": o.seq.0, "t_capture_ns": o.t_capture.ns(), "dropped": reason(why)});
-                    r.impairment(o.t_capture.ns().max(0) as u64, &event)?;
-                }
-            }
-        }
+            Fate::Dropped(why) => Planned::Dropped(why),
+        };
+        plan.push(Message {
+            camera: o.camera.as_str().to_string(),
+            seq: o.seq.0,
+            t_capture_ns: o.t_capture.ns(),
+            t_send,
+            skew,
+            fate,
+        });
     }
-    events.sort_by(|a, b| a.0.total_cmp(&b.0));
     let start = Instant::now();
     let speed = opts.speed.max(1e-3);
     let (mut first_put, mut last_put) = (None, None);
-    for (t, camera, payload) in events {
-        if stop.load(Ordering::Relaxed) {
-            break;
-        }
+    let wait = |t: f64| {
         let due = Duration::from_secs_f64(((t - opts.skip_s) / speed).max(0.0));
-        if let Some(wait) = due.checked_sub(start.elapsed()) {
-            std::thread::sleep(wait);
+        // In slices, so that a stop is seen during a long wait too.
+        while let Some(left) = due.checked_sub(start.elapsed()) {
+            if stop.load(Ordering::Relaxed) || left.is_zero() {
+                break;
+            }
+            std::thread::sleep(left.min(Duration::from_millis(50)));
         }
-        if let Some(p) = publishers.get(&camera) {
+        !stop.load(Ordering::Relaxed)
+    };
+    let put = |camera: &str, payload: Vec<u8>| -> anyhow::Result<()> {
+        if let Some(p) = publishers.get(camera) {
             p.put(payload)
                 .wait()
                 .map_err(|e| anyhow::anyhow!("publishing for {camera}: {e}"))?;
@@ -212,7 +207,15 @@ pub fn run_cameras(
             first_put.get_or_insert(now);
             last_put = Some(now);
         }
-    }
+        Ok(())
+    };
+    let log = |t: u64, event: &serde_json::Value| -> anyhow::Result<()> {
+        if let Some(r) = recorder.as_mut() {
+            r.impairment(t, event)?;
+        }
+        Ok(())
+    };
+    execute(plan, &mut reports, wait, put, log)?;
     if let Some(r) = recorder {
         r.finish()?;
     }
@@ -221,6 +224,93 @@ pub fn run_cameras(
         first_put,
         last_put,
     })
+}
+
+/// What the impairment decided for one observation.
+#[derive(Debug, Clone, PartialEq)]
+enum Planned {
+    /// Put on the wire once per delay (s after sending); the payload as sent.
+    Delivered {
+        /// Arrival delays of the copies (a duplicate gives two).
+        delays: Vec<f64>,
+        /// The encoded (and signed) observation, camera clock fault applied.
+        payload: Vec<u8>,
+    },
+    /// Dropped when sent.
+    Dropped(DropReason),
+}
+
+/// One observation of the plan.
+#[derive(Debug, Clone, PartialEq)]
+struct Message {
+    camera: String,
+    seq: u64,
+    t_capture_ns: i64,
+    /// When the camera sends it (scenario s).
+    t_send: f64,
+    /// Camera clock error applied to its capture time (s).
+    skew: f64,
+    fate: Planned,
+}
+
+/// Carries out `plan` in time order: at each message's send time it is counted as sent (and,
+/// if dropped, as dropped, with its impairment event); at each copy's arrival time the copy is
+/// put on the wire (`put`), counted as delivered (the second copy also as a duplicate) and its
+/// event logged (`log`, log time = capture time). `wait(t)` blocks until scenario time `t` and
+/// returns false once the run is stopped: nothing due from then on is counted or logged, so
+/// the reports and the log hold exactly what happened.
+fn execute(
+    plan: Vec<Message>,
+    reports: &mut BTreeMap<String, LinkReport>,
+    mut wait: impl FnMut(f64) -> bool,
+    mut put: impl FnMut(&str, Vec<u8>) -> anyhow::Result<()>,
+    mut log: impl FnMut(u64, &serde_json::Value) -> anyhow::Result<()>,
+) -> anyhow::Result<()> {
+    // (time, message, copy): `None` is the send, `Some(k)` the k-th copy's arrival. Sends come
+    // first at equal times (a stable sort keeps this order), so a copy never precedes its send.
+    let mut steps: Vec<(f64, usize, Option<usize>)> = Vec::new();
+    for (i, m) in plan.iter().enumerate() {
+        steps.push((m.t_send, i, None));
+        if let Planned::Delivered { delays, .. } = &m.fate {
+            steps.extend(
+                delays
+                    .iter()
+                    .enumerate()
+                    .map(|(k, d)| (m.t_send + d, i, Some(k))),
+            );
+        }
+    }
+    steps.sort_by(|a, b| a.0.total_cmp(&b.0));
+    for (t, i, copy) in steps {
+        if !wait(t) {
+            break;
+        }
+        let m = &plan[i];
+        let Some(report) = reports.get_mut(&m.camera) else {
+            continue;
+        };
+        let log_time = m.t_capture_ns.max(0) as u64;
+        match (&m.fate, copy) {
+            (Planned::Dropped(why), None) => {
+                report.sent += 1;
+                *report.dropped.entry(reason(*why).to_string()).or_default() += 1;
+                let event = serde_json::json!({"camera": m.camera, "seq": m.seq, "t_capture_ns": m.t_capture_ns, "dropped": reason(*why)});
+                log(log_time, &event)?;
+            }
+            (Planned::Delivered { .. }, None) => report.sent += 1,
+            (Planned::Delivered { delays, payload }, Some(k)) => {
+                put(&m.camera, payload.clone())?;
+                report.delivered += 1;
+                if k == 1 {
+                    report.duplicated += 1;
+                }
+                let event = serde_json::json!({"camera": m.camera, "seq": m.seq, "t_capture_ns": m.t_capture_ns, "copy": k, "delay_s": delays[k], "clock_skew_s": m.skew});
+                log(log_time, &event)?;
+            }
+            (Planned::Dropped(_), Some(_)) => {}
+        }
+    }
+    Ok(())
 }
 
 /// Waits until every named fusion-center node has published a status (its subscription is
@@ -258,4 +348,147 @@ fn wait_for_nodes(
     // Routes of the subscriptions settle shortly after the first status.
     std::thread::sleep(Duration::from_millis(300));
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn short_scenario() -> Scenario {
+        let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("scenarios/default.toml");
+        let mut sc = Scenario::load(&path).unwrap();
+        sc.duration_s = 3.0;
+        sc.warmup_s = 0.0;
+        sc
+    }
+
+    fn message(t_send: f64, seq: u64, fate: Planned) -> Message {
+        Message {
+            camera: "cam1".into(),
+            seq,
+            t_capture_ns: 1_000 + seq as i64,
+            t_send,
+            skew: 0.0,
+            fate,
+        }
+    }
+
+    /// Runs a three-message plan (a duplicated one, a dropped one, a plain one) stopped once
+    /// scenario time passes `stop_after`; returns the report, the copies put and the log.
+    fn run_until(stop_after: f64) -> (LinkReport, Vec<Vec<u8>>, Vec<serde_json::Value>) {
+        let plan = vec![
+            message(
+                0.0,
+                0,
+                Planned::Delivered {
+                    delays: vec![0.01, 0.05],
+                    payload: vec![0],
+                },
+            ),
+            message(0.1, 1, Planned::Dropped(DropReason::Loss)),
+            message(
+                0.2,
+                2,
+                Planned::Delivered {
+                    delays: vec![0.01],
+                    payload: vec![2],
+                },
+            ),
+        ];
+        let mut reports = BTreeMap::from([(
+            "cam1".to_string(),
+            LinkReport {
+                camera: "cam1".into(),
+                ..Default::default()
+            },
+        )]);
+        let (mut puts, mut events) = (Vec::new(), Vec::new());
+        execute(
+            plan,
+            &mut reports,
+            |t| t <= stop_after,
+            |_, p| {
+                puts.push(p);
+                Ok(())
+            },
+            |_, e| {
+                events.push(e.clone());
+                Ok(())
+            },
+        )
+        .unwrap();
+        (reports.remove("cam1").unwrap(), puts, events)
+    }
+
+    /// Issue 13: the counts and the impairment log are what was carried out before the stop.
+    #[test]
+    fn counts_and_log_are_what_was_published_before_the_stop() {
+        let (r, puts, events) = run_until(0.03);
+        assert_eq!(
+            (r.sent, r.delivered, r.duplicated, r.dropped_total()),
+            (1, 1, 0, 0)
+        );
+        assert_eq!(puts, vec![vec![0]]);
+        assert_eq!(events.len(), 1);
+        assert_eq!(
+            (events[0]["seq"].as_u64(), events[0]["copy"].as_u64()),
+            (Some(0), Some(0))
+        );
+
+        let (r, puts, events) = run_until(0.15);
+        assert_eq!(
+            (r.sent, r.delivered, r.duplicated, r.dropped_total()),
+            (2, 2, 1, 1)
+        );
+        assert_eq!(puts, vec![vec![0], vec![0]]);
+        assert_eq!(events.len(), 3, "two copies and one drop: {events:?}");
+        assert_eq!(events[2]["dropped"], "loss");
+
+        let (r, puts, events) = run_until(f64::INFINITY);
+        assert_eq!(
+            (r.sent, r.delivered, r.duplicated, r.dropped_total()),
+            (3, 3, 1, 1)
+        );
+        assert_eq!(puts.len(), 3);
+        assert_eq!(events.len(), 4);
+        let copies = events.iter().filter(|e| e.get("copy").is_some()).count() as u64;
+        assert_eq!(copies, r.delivered, "one event per copy put on the wire");
+    }
+
+    /// Issue 13: a run stopped before anything was published reports nothing sent and logs
+    /// no impairment (it reported every planned message and logged every planned event).
+    #[test]
+    fn a_run_stopped_before_publishing_reports_and_logs_nothing() {
+        let sc = short_scenario();
+        let dir = std::env::temp_dir().join(format!("tf-cams-stop-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let record = dir.join("harness.mcap");
+        let opts = CameraOptions {
+            site: "default".into(),
+            speed: 1.0,
+            only_camera: None,
+            impairment: ImpairmentConfig::demo_profile(),
+            zenoh: ZenohArgs::loopback(&[], &[]),
+            wait_for: Vec::new(),
+            record: Some(record.clone()),
+            skip_s: 0.0,
+            signing_keys: None,
+            block_when_congested: false,
+        };
+        let run = run_cameras(&sc, &opts, Arc::new(AtomicBool::new(true))).unwrap();
+        assert_eq!(run.links.len(), sc.cameras.len());
+        for l in &run.links {
+            assert_eq!((l.sent, l.delivered, l.duplicated), (0, 0, 0), "{l:?}");
+            assert_eq!(l.dropped_total(), 0, "{l:?}");
+        }
+        assert!(run.first_put.is_none());
+        let rec = fusion_center::record::read_recording(&record).unwrap();
+        assert_eq!(
+            rec.counts.get(fusion_center::record::TOPIC_IMPAIRMENT),
+            None,
+            "{:?}",
+            rec.counts
+        );
+        let _ = std::fs::remove_dir_all(&dir);
+    }
 }

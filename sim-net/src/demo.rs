@@ -160,8 +160,7 @@ pub fn run_demo(opts: &DemoOptions) -> anyhow::Result<DemoReport> {
             received.iter().map(|r| &r.observation),
             &cfg,
             ReplayOptions::default(),
-        )
-        .map_err(anyhow::Error::msg)?;
+        )?;
         let rows: Vec<_> = re.steps.iter().map(|s| s.row).collect();
         let summary = std::fs::read_to_string(opts.out.join(format!("summary-{name}.json")))
             .with_context(|| format!("reading the {name} fusion center's summary"))?;

@@ -40,9 +40,7 @@ fn load_scenario(
     if let Some(s) = seed {
         sc.seed = s;
     }
-    sc.validate()
-        .map_err(anyhow::Error::msg)
-        .context("after command-line overrides")?;
+    sc.validate().context("after command-line overrides")?;
     Ok(sc)
 }
 
@@ -419,7 +417,7 @@ fn main() -> Result<()> {
             if let Some(d) = duration {
                 sc.duration_s = d;
             }
-            sc.validate().map_err(anyhow::Error::msg)?;
+            sc.validate()?;
             anyhow::ensure!(speed > 0.0 && speed.is_finite(), "--speed must be positive");
             eprintln!(
                 "tiltfuse demo: 2 fusion centers + {} virtual cameras over Zenoh on loopback, {:.0} s of scenario at {speed}x (about {:.0} s)",
@@ -453,7 +451,7 @@ fn main() -> Result<()> {
                 None => sim_net::demo::default_scenario()?,
             };
             sc.duration_s = duration;
-            sc.validate().map_err(anyhow::Error::msg)?;
+            sc.validate()?;
             let opts = sim_net::throughput::ThroughputOptions {
                 scenario: sc,
                 speeds,

@@ -115,7 +115,7 @@ pub fn run_proxy(opts: &ProxyOptions, stop: Arc<AtomicBool>) -> anyhow::Result<V
             let skew = link.camera_clock(t) - t;
             if skew != 0.0 {
                 obs.t_capture = obs.t_capture.plus_seconds(skew);
-                payload = encode(&obs);
+                payload = encode(&obs)?;
             }
         }
         match link.transmit(t) {

@@ -2,14 +2,18 @@
 //! the camera-side detector (edge-node) tests.
 //!
 //! The geometry is `simulate()`'s (same trajectory, frame times and poses; the target is
-//! projected through the TRUE pose, nominal plus the scenario's attitude error, with the
-//! paper's linear FOV model at the render size). The picture is a seeded sky with clouds,
-//! bird distractors, the drone silhouette of the labeling model and pixel noise.
+//! projected through the TRUE pose, nominal plus the scenario's attitude error, through the
+//! camera's lens at the render size: the paper's linear FOV model, or a pinhole with OpenCV's
+//! distortion (`lens = { kind = "pinhole", distortion = [...] }` in the scenario camera)). The
+//! picture is a seeded sky with clouds, bird distractors, the drone silhouette of the labeling
+//! model drawn in the line-of-sight plane and imaged through the lens's local map, and pixel
+//! noise.
 //!
 //! Files written to the output folder for camera `ID`:
 //! - `ID.avi`: MJPG video (OpenCV's built-in encoder), one frame per camera frame;
 //! - `ID-truth.csv`: [`FRAME_TRUTH_HEADER`], one row per frame;
-//! - `ID-camera.json`: size, rate, time of frame 0, FOV model, NOMINAL pose, drone span;
+//! - `ID-camera.json`: size, rate, time of frame 0, lens (`model.fov` or `model.pinhole`),
+//!   NOMINAL pose, drone span;
 //! - `ID-pose.csv`: [`POSE_HEADER`], the nominal pose of every frame;
 //! - `truth.csv`: the scenario's target truth as `sim-net run` writes it;
 //! - `ID-imu.csv` and `Msg_ID.csv`: the gimbal and UAV attitude logs of the flight, in the
@@ -17,10 +21,11 @@
 //!
 //! Truth columns: `visible` is 1 when the target is in front (more than 1 m along the optical
 //! axis, as in `simulate()`), its centre is inside the image and it is not occluded; `cx, cy`
-//! is `FovModel::pixel_from_bearing` of its bearing in the true camera frame (pixel `(i, j)`
-//! is centred at `(i, j)`, OpenCV's convention), empty only when the bearing cannot be imaged;
-//! `span_px = span_m · px_per_rad / range`; `roll_rad` is the drawn box angle (the image roll
-//! modulo π, in `[-π/2, π/2)`); `pitch_rad` is the signed image pitch and `pitch_abs_rad` its
+//! is the lens's image of its direction in the true camera frame (pixel `(i, j)` is centred at
+//! `(i, j)`, OpenCV's convention), empty only when it cannot be imaged;
+//! `span_px = span_m · px_per_rad / range` (centre px); `roll_rad` is the box angle in the
+//! line-of-sight plane (the image roll modulo π, in `[-π/2, π/2)`: what the edge node measures,
+//! not the pixel angle off axis); `pitch_rad` is the signed image pitch and `pitch_abs_rad` its
 //! magnitude (what the box shows). The scenario's detector tilt bias is not applied.
 
 mod draw;
@@ -31,7 +36,7 @@ mod scene;
 mod tests;
 
 pub use draw::{draw_drone, Canvas, DroneShape, NoiseRng};
-pub use plan::{plan_camera, px_per_rad, CameraPlan, FrameTruth, Occlusion};
+pub use plan::{plan_camera, px_per_rad, CameraPlan, FrameTruth, Occlusion, RenderLens};
 pub use scene::{Scene, NOISE_SIGMA};
 
 use crate::run::bar;
@@ -156,6 +161,7 @@ pub fn drone_shape(f: &FrameTruth) -> Option<DroneShape> {
         span_px: f.span_px,
         roll: f.box_angle(),
         pitch_abs: f.pitch.abs(),
+        pixel_from_plane: f.pixel_from_plane,
     })
 }
 
@@ -182,8 +188,37 @@ struct FovJson {
 }
 
 #[derive(Serialize)]
-struct ModelJson {
-    fov: FovJson,
+struct PinholeJson {
+    fx: f64,
+    fy: f64,
+    cx: f64,
+    cy: f64,
+    distortion: [f64; 5],
+}
+
+#[derive(Serialize)]
+#[serde(rename_all = "snake_case")]
+enum ModelJson {
+    Fov(FovJson),
+    Pinhole(PinholeJson),
+}
+
+impl ModelJson {
+    fn of(lens: &RenderLens, cam: &crate::scenario::CameraConfig) -> Self {
+        match lens {
+            RenderLens::Fov(_) => ModelJson::Fov(FovJson {
+                fov_x_deg: cam.fov_x_deg,
+                fov_y_deg: cam.fov_y_deg,
+            }),
+            RenderLens::Pinhole { model, distortion } => ModelJson::Pinhole(PinholeJson {
+                fx: model.fx,
+                fy: model.fy,
+                cx: model.cx,
+                cy: model.cy,
+                distortion: distortion.map_or([0.0; 5], |d| d.k),
+            }),
+        }
+    }
 }
 
 /// `<ID>-camera.json`: what an edge node needs to turn pixels into observations.
@@ -310,7 +345,7 @@ pub fn render(sc: &Scenario, opts: &RenderOptions) -> Result<RenderReport, Rende
         opts.span_m,
         &opts.occlusions,
     );
-    let (rx, ry) = plan.model.rad_per_px();
+    let (rx, ry) = plan.lens.rad_per_px();
     if (rx / ry - 1.0).abs() > 0.01 {
         tracing::warn!(
             "camera {}: pixels are not square at {}x{} (fov {}°x{}°); span_px uses their mean scale",
@@ -340,12 +375,7 @@ pub fn render(sc: &Scenario, opts: &RenderOptions) -> Result<RenderReport, Rende
         height: opts.height,
         fps: plan.fps,
         t0_ns: first.t_ns,
-        model: ModelJson {
-            fov: FovJson {
-                fov_x_deg: cam.fov_x_deg,
-                fov_y_deg: cam.fov_y_deg,
-            },
-        },
+        model: ModelJson::of(&plan.lens, cam),
         position: first.nominal.position.into(),
         world_from_cam_wxyz: quaternion_to_wxyz(&first.nominal.world_from_cam),
         span_m: opts.span_m,

@@ -77,12 +77,12 @@ pub enum RunError {
         source: std::io::Error,
     },
     /// The filter configuration is invalid.
-    #[error("filter config of variant `{variant}`: {message}")]
+    #[error("filter config of variant `{variant}`: {source}")]
     Filter {
         /// Variant name.
         variant: String,
         /// What is wrong.
-        message: String,
+        source: fusion_center::InvalidConfig,
     },
     /// Drawing the figures failed.
     #[error(transparent)]
@@ -209,9 +209,9 @@ pub fn run_scenario(
             &cfg,
             ReplayOptions::default(),
         )
-        .map_err(|message| RunError::Filter {
+        .map_err(|source| RunError::Filter {
             variant: v.name.clone(),
-            message,
+            source,
         })?;
         let rows: Vec<_> = out.steps.iter().map(|s| s.row).collect();
         if let Some(dir) = out_dir {

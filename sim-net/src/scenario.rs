@@ -304,6 +304,27 @@ pub struct CameraConfig {
     /// Per-camera override of the detection chains.
     #[serde(default)]
     pub detection: Option<DetectionConfig>,
+    /// The lens `sim-net render` images this camera through. Observations are bearings and do
+    /// not depend on it.
+    #[serde(default)]
+    pub lens: LensConfig,
+}
+
+/// A rendered camera's lens.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, Default)]
+#[serde(tag = "kind", rename_all = "snake_case", deny_unknown_fields)]
+pub enum LensConfig {
+    /// The paper's linear field-of-view map (eq. uv_fov) over `fov_x_deg` × `fov_y_deg`.
+    #[default]
+    Fov,
+    /// A pinhole with square pixels whose focal length gives `fov_x_deg` across the rendered
+    /// width (`fx = fy = (W/2)/tan(fov_x/2)`, principal point at the image centre;
+    /// `fov_y_deg` is then implied), with OpenCV's Brown–Conrady distortion.
+    Pinhole {
+        /// `[k1, k2, p1, p2, k3]` (OpenCV's order); zeros for an ideal lens.
+        #[serde(default)]
+        distortion: [f64; 5],
+    },
 }
 
 fn default_path_speed() -> f64 {
@@ -354,13 +375,24 @@ pub enum ScenarioError {
         message: String,
     },
     /// A value is out of range.
-    #[error("{path}: {message}")]
+    #[error("{path}: {source}")]
     Invalid {
         /// File.
         path: String,
         /// What is wrong.
-        message: String,
+        source: InvalidScenario,
     },
+}
+
+/// A scenario value the simulator cannot work with ([`Scenario::validate`]).
+#[derive(Debug, Error)]
+pub enum InvalidScenario {
+    /// A field out of its range (the field, and for some the rule, is named).
+    #[error("`{0}` is out of range")]
+    OutOfRange(&'static str),
+    /// The scenario's `[filter]` table.
+    #[error(transparent)]
+    Filter(#[from] fusion_center::InvalidConfig),
 }
 
 impl Scenario {
@@ -373,7 +405,7 @@ impl Scenario {
         })?;
         Self::parse(&text).map_err(|e| match e {
             ScenarioError::Parse { message, .. } => ScenarioError::Parse { path: p, message },
-            ScenarioError::Invalid { message, .. } => ScenarioError::Invalid { path: p, message },
+            ScenarioError::Invalid { source, .. } => ScenarioError::Invalid { path: p, source },
             other => other,
         })
     }
@@ -384,20 +416,20 @@ impl Scenario {
             path: String::new(),
             message: e.to_string(),
         })?;
-        s.validate().map_err(|message| ScenarioError::Invalid {
+        s.validate().map_err(|source| ScenarioError::Invalid {
             path: String::new(),
-            message,
+            source,
         })?;
         Ok(s)
     }
 
     /// Checks values the simulator cannot work with.
-    pub fn validate(&self) -> Result<(), String> {
-        let check = |ok: bool, what: &str| {
+    pub fn validate(&self) -> Result<(), InvalidScenario> {
+        let check = |ok: bool, what: &'static str| {
             if ok {
                 Ok(())
             } else {
-                Err(format!("`{what}` is out of range"))
+                Err(InvalidScenario::OutOfRange(what))
             }
         };
         check(
@@ -450,6 +482,13 @@ impl Scenario {
             )?;
             check(c.fov_x_deg > 0.0 && c.fov_x_deg < 170.0, "camera.fov_x_deg")?;
             check(c.fov_y_deg > 0.0 && c.fov_y_deg < 170.0, "camera.fov_y_deg")?;
+            if let LensConfig::Pinhole { distortion } = &c.lens {
+                check(
+                    c.fov_x_deg < 150.0
+                        && distortion.iter().all(|k| k.is_finite() && k.abs() < 10.0),
+                    "camera.lens (pinhole: fov_x_deg < 150, finite |k| < 10)",
+                )?;
+            }
             check(
                 c.width_px >= 16.0 && c.height_px >= 16.0,
                 "camera.width_px/height_px",

@@ -53,12 +53,7 @@ pub fn score(truth: &TruthSeries, rows: &[EstimateRow], from_ns: i64) -> Score {
     }
     let mut sorted: Vec<f64> = errors.iter().map(|e| e.1).collect();
     sorted.sort_by(f64::total_cmp);
-    let p99 = if sorted.is_empty() {
-        f64::NAN
-    } else {
-        let rank = ((0.99 * sorted.len() as f64).ceil() as usize).clamp(1, sorted.len());
-        sorted[rank - 1]
-    };
+    let p99 = protocol::stats::quantile(&sorted, 0.99).unwrap_or(f64::NAN);
     Score {
         samples: errors.len(),
         duration_s: duration,

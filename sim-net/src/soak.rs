@@ -5,7 +5,6 @@
 use crate::cameras::{run_cameras, CameraOptions, LinkReport};
 use crate::demo::free_port;
 use crate::impair::{ImpairmentConfig, LossModel};
-use crate::render::quantile;
 use crate::scenario::{CameraConfig, Pointing, Scenario};
 use anyhow::Context;
 use protocol::keys::track_key;
@@ -146,7 +145,7 @@ pub fn run_soak(opts: &SoakOptions) -> anyhow::Result<SoakReport> {
     std::fs::create_dir_all(&opts.out)
         .with_context(|| format!("creating {}", opts.out.display()))?;
     let sc = soak_scenario(&opts.scenario, opts.cameras, opts.rate_hz, opts.duration_s);
-    sc.validate().map_err(anyhow::Error::msg)?;
+    sc.validate()?;
     let cfg = fusion_center::config::FusionConfig {
         site: SITE.into(),
         filter: fusion_center::FilterConfig {
@@ -203,8 +202,8 @@ pub fn run_soak(opts: &SoakOptions) -> anyhow::Result<SoakReport> {
         status,
         memory,
         track_latency_ms: (
-            quantile(&lat, 0.5),
-            quantile(&lat, 0.99),
+            protocol::stats::quantile(&lat, 0.5).unwrap_or(f64::NAN),
+            protocol::stats::quantile(&lat, 0.99).unwrap_or(f64::NAN),
             lat.last().copied().unwrap_or(f64::NAN),
         ),
         tracks: lat.len() as u64,

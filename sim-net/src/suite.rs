@@ -38,13 +38,19 @@ pub enum SuiteError {
     #[error("{0}: no scenario files (*.toml)")]
     Empty(PathBuf),
     /// A filter configuration was refused.
-    #[error("scenario `{scenario}`: {message}")]
+    #[error("scenario `{scenario}`: {source}")]
     Filter {
         /// Scenario name.
         scenario: String,
         /// What went wrong.
-        message: String,
+        source: fusion_center::InvalidConfig,
     },
+    /// The oracle's grid of process noises has no entry.
+    #[error("scenario `{0}`: the oracle grid is empty")]
+    EmptyOracleGrid(String),
+    /// The worker thread running a scenario panicked.
+    #[error("scenario `{0}`: the worker running it failed")]
+    Worker(String),
     /// Tuning failed.
     #[error("scenario `{scenario}`: tuning: {source}")]
     Tune {
@@ -150,9 +156,9 @@ fn run_filter(
     truth: &crate::truth::TruthSeries,
     from_ns: i64,
 ) -> Result<Score, SuiteError> {
-    let out = replay(obs, cfg, ReplayOptions::default()).map_err(|message| SuiteError::Filter {
+    let out = replay(obs, cfg, ReplayOptions::default()).map_err(|source| SuiteError::Filter {
         scenario: sc.name.clone(),
-        message,
+        source,
     })?;
     let rows: Vec<_> = out.steps.iter().map(|s| s.row).collect();
     Ok(score(truth, &rows, from_ns))
@@ -187,10 +193,7 @@ pub fn run_one(sc: &Scenario, opts: &SuiteOptions) -> Result<SuiteRow, SuiteErro
         }
     }
     let Some((oracle_jerk_psd, oracle)) = oracle else {
-        return Err(SuiteError::Filter {
-            scenario: sc.name.clone(),
-            message: "the oracle grid is empty".into(),
-        });
+        return Err(SuiteError::EmptyOracleGrid(sc.name.clone()));
     };
     let (tuned, tuned_settings) = if opts.tune {
         let report = tune(&obs, &tilt_cfg, &TuneGrid::default(), |_, _| {}).map_err(|source| {
@@ -232,9 +235,9 @@ pub fn run_suite(
         if let Some(d) = opts.duration_s {
             sc.duration_s = d;
         }
-        sc.validate().map_err(|message| ScenarioError::Invalid {
+        sc.validate().map_err(|source| ScenarioError::Invalid {
             path: f.display().to_string(),
-            message,
+            source,
         })?;
         scenarios.push(sc);
     }
@@ -262,10 +265,7 @@ pub fn run_suite(
             .into_inner()
             .ok()
             .flatten()
-            .ok_or_else(|| SuiteError::Filter {
-                scenario: sc.name.clone(),
-                message: "the worker running it failed".into(),
-            })?;
+            .ok_or_else(|| SuiteError::Worker(sc.name.clone()))?;
         rows.push(r?);
     }
     Ok(rows)

@@ -401,13 +401,7 @@ fn render_plan_and_drawn_drone_match_an_independent_computation() {
             // Draw every 25th frame's drone large at the image centre and read its axis back.
             if i % 25 == 0 {
                 let mut canvas = Canvas::new(width as usize, height as usize, [0.0; 3]);
-                let shape = DroneShape {
-                    cx: 320.0,
-                    cy: 180.0,
-                    span_px: 120.0,
-                    roll: fr.box_angle(),
-                    pitch_abs: fr.pitch.abs(),
-                };
+                let shape = DroneShape::flat(320.0, 180.0, 120.0, fr.box_angle(), fr.pitch.abs());
                 draw_drone(&mut canvas, &shape, 255.0);
                 let angle = drawn_axis(&canvas);
                 assert!(

@@ -28,6 +28,19 @@ fn edge_config(dir: &Path, camera: &str, detector: &str) -> PathBuf {
     )
     .unwrap();
     let f = |k: &str| json[k].to_string();
+    let model = &json["model"];
+    let lens = if model.get("pinhole").is_some() {
+        let p = &model["pinhole"];
+        format!(
+            "kind = \"pinhole\"\nfx = {}\nfy = {}\ncx = {}\ncy = {}\ndistortion = {}",
+            p["fx"], p["fy"], p["cx"], p["cy"], p["distortion"]
+        )
+    } else {
+        format!(
+            "kind = \"fov\"\nfov_x_deg = {}\nfov_y_deg = {}",
+            model["fov"]["fov_x_deg"], model["fov"]["fov_y_deg"]
+        )
+    };
     let text = format!(
         r#"camera = "{camera}"
 [source]
@@ -36,9 +49,7 @@ path = "{video}"
 start_ns = {t0}
 fps = {fps}
 [model]
-kind = "fov"
-fov_x_deg = {fx}
-fov_y_deg = {fy}
+{lens}
 width = {w}
 height = {h}
 [extrinsics]
@@ -50,8 +61,6 @@ world_from_cam_wxyz = {q}
         video = dir.join(format!("{camera}.avi")).display(),
         t0 = f("t0_ns"),
         fps = f("fps"),
-        fx = json["model"]["fov"]["fov_x_deg"],
-        fy = json["model"]["fov"]["fov_y_deg"],
         w = f("width"),
         h = f("height"),
         pos = f("position"),
@@ -93,11 +102,18 @@ fn e_cum(truth: &Path, estimates: &Path) -> f64 {
         .expect("an E_cum line")
 }
 
-#[test]
-fn render_edge_node_fusion_chain() {
-    let dir = tmpdir("edge-chain");
+/// Renders the three cameras of `scenario` (20 s), runs the edge node with the committed
+/// YOLO-OBB model on each, checks the detection quality, fuses them with and without tilt and
+/// returns the E_cum of both (baseline, tilt) and the quality report.
+fn render_edge_fusion(
+    name: &str,
+    scenario: &str,
+    min_rate: f64,
+    max_roll_error_deg: f64,
+) -> ([f64; 2], String) {
+    let dir = tmpdir(name);
     let cameras = ["cam1", "cam2", "cam3"];
-    let scenario = repo("sim-net/scenarios/render.toml");
+    let scenario = repo(scenario);
     for c in cameras {
         run(Command::new(binary("sim-net"))
             .args(["render", "--camera", c, "--duration", "20"])
@@ -124,17 +140,17 @@ fn render_edge_node_fusion_chain() {
         )
         .unwrap();
         report += &edge_node::evaluate::format_quality(c, &q, 16.0);
-        assert!(q.rate() >= 0.95, "{report}");
+        assert!(q.rate() >= min_rate, "{report}");
         assert!(q.centre_error_px <= 2.0, "{report}");
-        assert!(q.roll_error_deg <= 5.0, "{report}");
+        assert!(q.roll_error_deg <= max_roll_error_deg, "{report}");
         observations.push(obs);
     }
     println!("{report}");
     let all = dir.join("observations.csv");
     merge(&observations, &all);
-    let mut scores = Vec::new();
-    for (name, extra) in [("baseline", Some("--no-tilt")), ("tilt", None)] {
-        let est = dir.join(format!("estimates-{name}.csv"));
+    let mut scores = [0.0; 2];
+    for (slot, extra) in scores.iter_mut().zip([Some("--no-tilt"), None]) {
+        let est = dir.join(format!("estimates-{}.csv", extra.is_some()));
         let mut cmd = Command::new(binary("fusion-center"));
         cmd.args(["replay", "--observations"])
             .arg(&all)
@@ -144,19 +160,45 @@ fn render_edge_node_fusion_chain() {
             cmd.arg(e);
         }
         run(&mut cmd);
-        scores.push(e_cum(&dir.join("truth.csv"), &est));
+        *slot = e_cum(&dir.join("truth.csv"), &est);
     }
     let reduction = 100.0 * (scores[0] - scores[1]) / scores[0];
     println!(
-        "render -> edge-node -> fusion: E_cum baseline {:.2}, tilt {:.2} m*s ({reduction:+.1} % reduction)",
+        "{name}: render -> edge-node -> fusion: E_cum baseline {:.2}, tilt {:.2} m*s ({reduction:+.1} % reduction)",
         scores[0], scores[1]
     );
     assert!(scores.iter().all(|s| s.is_finite() && *s > 0.0));
+    let _ = std::fs::remove_dir_all(&dir);
+    (scores, report)
+}
+
+#[test]
+fn render_edge_node_fusion_chain() {
+    let (scores, _) = render_edge_fusion("edge-chain", "sim-net/scenarios/render.toml", 0.95, 5.0);
     assert!(
         scores[1] < scores[0],
         "the tilt cue from real detections must help: {scores:?}"
     );
-    let _ = std::fs::remove_dir_all(&dir);
+}
+
+/// Issue 12: through wide (70°) distorted pinhole lenses with the drone imaged ~22° and ~12°
+/// off axis, the edge measures roll in the line-of-sight plane (`los_box`) and the tilt cue
+/// keeps its gain end to end. (The committed detector, trained on FOV-linear renders only, finds
+/// ~87 % of the lens-warped drones there, not 95 %: issue 12's detector item.)
+#[test]
+fn render_edge_node_fusion_chain_through_wide_distorted_pinholes() {
+    let (scores, report) = render_edge_fusion(
+        "edge-chain-pinhole",
+        "sim-net/scenarios/render-pinhole.toml",
+        0.8,
+        5.0,
+    );
+    let reduction = 100.0 * (scores[0] - scores[1]) / scores[0];
+    assert!(reduction >= 40.0, "{report}\n{scores:?}: {reduction:.1} %");
+    // The baseline loses the close, fast target in this geometry (E_cum ~400 m·s, measured
+    // 2026-12-16), so the ratio alone says little: the tilt filter's own error is bounded too
+    // (13.3 m·s measured, about 3× the FOV render's 3.9 at half the range).
+    assert!(scores[1] < 20.0, "{report}\n{scores:?}");
 }
 
 #[test]
@@ -293,7 +335,7 @@ fn a_mobile_camera_takes_its_pose_from_the_pose_topic_and_counts_malformed_sampl
                     world_from_body: q,
                     gimbal_ypr: [0.0, 0.0, 0.0],
                 };
-                let _ = publisher.put(protocol::wire::encode(&s)).wait();
+                let _ = publisher.put(protocol::wire::encode(&s).unwrap()).wait();
             }
             // Garbage and an invalid (non-unit) pose: counted, never used.
             let _ = publisher.put(vec![0xFFu8, 1, 2, 3]).wait();
@@ -303,7 +345,7 @@ fn a_mobile_camera_takes_its_pose_from_the_pose_topic_and_counts_malformed_sampl
                 world_from_body: [3.0, 0.0, 0.0, 0.0],
                 gimbal_ypr: [0.0; 3],
             };
-            let _ = publisher.put(protocol::wire::encode(&bad)).wait();
+            let _ = publisher.put(protocol::wire::encode(&bad).unwrap()).wait();
             std::thread::sleep(std::time::Duration::from_millis(20));
         }
     });

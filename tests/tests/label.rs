@@ -130,6 +130,17 @@ fn score(dir: &Path, dataset: &str) -> Scores {
 fn check_round_trip(ds: &Path) {
     let rows = read_csv(&ds.join("labels.csv"));
     let cfg = TiltConfig::default();
+    // The labels are drawn through the camera's lens; the edge reads them back in the
+    // line-of-sight plane (`los_box`), as it reads a detector's boxes.
+    let camera = edge_node::camera::CameraGeometry::from_config(
+        &edge_node::config::CameraModelConfig::Fov {
+            fov_x_deg: 34.0,
+            fov_y_deg: 19.125,
+            width: 640,
+            height: 360,
+        },
+    )
+    .unwrap();
     let mut checked = 0;
     for row in rows.iter().filter(|r| !r["split"].is_empty()) {
         let image = ds.join(&row["image"]);
@@ -159,7 +170,20 @@ fn check_round_trip(ds: &Path) {
         let h = (pts[2].0 - pts[1].0).hypot(pts[2].1 - pts[1].1);
         let angle = (pts[1].1 - pts[0].1).atan2(pts[1].0 - pts[0].0);
         assert!((cx - num(row, "box_cx")).abs() < 0.01 && (cy - num(row, "box_cy")).abs() < 0.01);
-        let back = tilt_from_obb(w, h, angle, 1.0, &cfg);
+        let plane = edge_node::los_box::plane_box(
+            &camera,
+            &edge_node::obb::Obb {
+                cx: cx as f32,
+                cy: cy as f32,
+                w: w as f32,
+                h: h as f32,
+                angle: angle as f32,
+                score: 1.0,
+                class: 0,
+            },
+        )
+        .unwrap();
+        let back = tilt_from_obb(plane.w, plane.h, plane.angle, 1.0, &cfg);
         let roll = back.roll.expect("an elongated box has a roll").value;
         assert!(
             wrap_half_pi(roll - num(row, "roll_rel_rad")).abs() < 1e-3,

@@ -74,6 +74,7 @@ fn forged_observation(camera: &str, seq: u64) -> Vec<u8> {
         world_from_cam: [1.0, 0.0, 0.0, 0.0],
         detections: vec![],
     })
+    .unwrap()
 }
 
 #[test]

@@ -1,8 +1,12 @@
 //! Weak tilt labels and adaptive oriented boxes (paper section 3, steps 3–4): the UAV's up
 //! normal carried into the camera frame gives the image-domain roll/pitch at the tracked
 //! pixel's line of sight (DESIGN.md's image tilt); the box is `W = k_w·√A`,
-//! `H = k_h·√A·(1 + |sin η̃_pitch|)`, turned by the relative roll, written as a YOLO-OBB label.
+//! `H = k_h·√A·(1 + |sin η̃_pitch|)`, turned by the relative roll in the line-of-sight plane
+//! and taken through the lens into pixels (`los_box::pixel_box`: the box a detector trained on
+//! it reports is the one the edge reads back to the same roll), written as a YOLO-OBB label.
 
+use crate::camera::CameraGeometry;
+use crate::los_box::{pixel_box, PlaneBox};
 use crate::obb::{corners, Obb};
 use nalgebra::{UnitQuaternion, Vector3};
 use protocol::angle::wrap_half_pi;
@@ -30,13 +34,33 @@ pub fn relative(tilt: &ImageTilt, first: &ImageTilt) -> (f64, f64) {
     )
 }
 
-/// The adaptive oriented box of a tracked blob of area `area` at `(u, v)`, with the box
-/// angle equal to the (relative) image roll — in this project's convention (angle from +u
-/// towards +v, clockwise on screen, as the roll). The paper writes the rotation as `−η̃_roll`
-/// in its y-up drawing convention; it is the same rotation.
-pub fn adaptive_obb(u: f64, v: f64, area: f64, roll: f64, pitch: f64, k_w: f64, k_h: f64) -> Obb {
+/// The adaptive oriented box of a tracked blob of area `area` at `(u, v)`: in the
+/// line-of-sight plane of `(u, v)` its angle is the (relative) image roll — in this project's
+/// convention (angle from +u towards +v, clockwise on screen, as the roll; the paper writes the
+/// rotation as `−η̃_roll` in its y-up drawing convention, the same rotation) — and it is taken
+/// through `camera`'s lens into pixels. Where the plane box does not image (a box reaching
+/// behind the camera) the box is the pixel-angle one.
+#[allow(clippy::too_many_arguments)]
+pub fn adaptive_obb(
+    camera: &CameraGeometry,
+    u: f64,
+    v: f64,
+    area: f64,
+    roll: f64,
+    pitch: f64,
+    k_w: f64,
+    k_h: f64,
+) -> Obb {
     let side = area.max(0.0).sqrt();
     let (w, h) = (k_w * side, k_h * side * (1.0 + pitch.sin().abs()));
+    let plane = PlaneBox {
+        w,
+        h,
+        angle: wrap_half_pi(roll),
+    };
+    if let Some(b) = pixel_box(camera, u, v, &plane) {
+        return b;
+    }
     let (cx, cy, w, h, angle) = crate::obb::canonical(
         u as f32,
         v as f32,
@@ -73,8 +97,20 @@ pub fn yolo_obb_line(b: &Obb, width: u32, height: u32) -> String {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::config::CameraModelConfig;
+    use crate::los_box::plane_box;
     use crate::obb_tilt::{tilt_from_obb, TiltConfig};
     use protocol::geometry::world_from_cam_from_ypr;
+
+    fn camera() -> CameraGeometry {
+        CameraGeometry::from_config(&CameraModelConfig::Fov {
+            fov_x_deg: 40.0,
+            fov_y_deg: 22.5,
+            width: 640,
+            height: 360,
+        })
+        .unwrap()
+    }
 
     #[test]
     fn a_uav_rolled_right_seen_from_behind_reads_a_positive_image_roll() {
@@ -97,26 +133,25 @@ mod tests {
         for roll_deg in [-70.0f64, -20.0, 0.0, 12.0, 45.0, 80.0] {
             for pitch_deg in [0.0f64, 10.0, 30.0, 50.0] {
                 let (roll, pitch) = (roll_deg.to_radians(), pitch_deg.to_radians());
-                let b = adaptive_obb(320.0, 180.0, 64.0, roll, pitch, cfg.k_w, cfg.k_h);
-                // The label's corners, read back as a detector would (its own w, h, angle).
-                let back = tilt_from_obb(
-                    f64::from(b.w),
-                    f64::from(b.h),
-                    f64::from(b.angle),
-                    1.0,
-                    &cfg,
-                );
+                let cam = camera();
+                // Off axis (az 12.5°, el −8.4°): the pixel box is turned by the lens, the
+                // edge's line-of-sight reading undoes it.
+                let b = adaptive_obb(&cam, 520.0, 45.0, 64.0, roll, pitch, cfg.k_w, cfg.k_h);
+                // The label read back as the edge node would (its own w, h, angle, measured
+                // in the line-of-sight plane).
+                let p = plane_box(&cam, &b).unwrap();
+                let back = tilt_from_obb(p.w, p.h, p.angle, 1.0, &cfg);
                 let r = back.roll.unwrap().value;
                 assert!(
-                    wrap_half_pi(r - roll).abs() < 1e-5,
+                    wrap_half_pi(r - roll).abs() < 1e-4,
                     "{roll_deg}/{pitch_deg}: {r}"
                 );
                 let q = back.pitch_abs.unwrap().value;
-                assert!((q - pitch).abs() < 1e-4, "{roll_deg}/{pitch_deg}: {q}");
+                assert!((q - pitch).abs() < 1e-3, "{roll_deg}/{pitch_deg}: {q}");
             }
         }
         let line = yolo_obb_line(
-            &adaptive_obb(320.0, 180.0, 64.0, 0.0, 0.0, 3.0, 1.0),
+            &adaptive_obb(&camera(), 320.0, 180.0, 64.0, 0.0, 0.0, 3.0, 1.0),
             640,
             360,
         );

@@ -88,6 +88,19 @@ impl WeakLabeler<'_> {
         }
     }
 
+    /// The camera geometry with a logged field of view, where it replaces the model's.
+    fn zoomed(&self, fov_deg: Option<(f64, f64)>) -> Option<CameraGeometry> {
+        let (m, (fx, fy)) = (self.fov_model?, fov_deg?);
+        Some(CameraGeometry::fov(
+            FovModel {
+                fov_x_rad: fx.to_radians(),
+                fov_y_rad: fy.to_radians(),
+                ..m
+            },
+            self.size,
+        ))
+    }
+
     /// Labels the tracked frames (frame `first_frame + i` is `tracked[i]`); missing frames get
     /// `None`. Relative labels count from the first frame with a position.
     pub fn label(
@@ -118,7 +131,9 @@ impl WeakLabeler<'_> {
                 BoxTilt::Relative => (roll_rel, pitch_rel),
                 BoxTilt::Absolute => (absolute.roll, absolute.pitch),
             };
+            let zoomed = self.zoomed(att.fov_deg);
             let obb = adaptive_obb(
+                zoomed.as_ref().unwrap_or(self.geometry),
                 u,
                 v,
                 area,
@@ -241,8 +256,13 @@ mod tests {
         let c = labels[2].as_ref().unwrap();
         assert!(c.interpolated && c.frame == 2 && c.t_ns == 200_000_000);
         assert!((c.roll_rel.to_degrees() + 20.0).abs() < 1e-9, "{c:?}");
-        // Relative labels turn the box: frame 0's box is axis-aligned, 30×10 px.
-        assert!(a.obb.angle.abs() < 1e-6 && (a.obb.w - 30.0).abs() < 1e-4);
+        // Relative labels turn the box: frame 0's box is axis-aligned, 30×10 px (to 0.01 px:
+        // the FOV-linear map is not the gnomonic plane, 30 px · (1.9°)²/3 ≈ 0.003 px).
+        assert!(
+            a.obb.angle.abs() < 1e-6 && (a.obb.w - 30.0).abs() < 1e-2,
+            "{:?}",
+            a.obb
+        );
         // Independent check of the weak tilt at an off-axis pixel.
         let (az, el) = geometry.bearing(500.0, 60.0);
         let los = los_from_bearing(az, el);

@@ -1,7 +1,7 @@
 //! The tracker's whole estimate as plain data, for the fusion center's periodic snapshot: what
 //! a restarted process needs to carry on tracking instead of initialising again.
 
-use super::{CameraCounters, CameraSlot, Tracker, TrackerCounters};
+use super::{CameraCounters, CameraSlot, StateError, Tracker, TrackerCounters};
 use crate::adapt::ManeuverAdaptation;
 use crate::config::FilterConfig;
 use crate::layout::StateLayout;
@@ -79,28 +79,27 @@ impl Tracker {
 
     /// A tracker continuing from `state`. Fails when the state does not fit its own
     /// configuration (dimensions, too many cameras, duplicate ids) or holds non-finite numbers.
-    pub fn from_state(state: TrackerState) -> Result<Self, String> {
+    pub fn from_state(state: TrackerState) -> Result<Self, StateError> {
         let mut tracker = Tracker::new(state.config)?;
         if state.cameras.len() > tracker.cfg.max_cameras {
-            return Err(format!(
-                "{} cameras, more than max_cameras = {}",
-                state.cameras.len(),
-                tracker.cfg.max_cameras
-            ));
+            return Err(StateError::TooManyCameras {
+                count: state.cameras.len(),
+                max: tracker.cfg.max_cameras,
+            });
         }
         let mut layout = StateLayout::new(tracker.cfg.drag_state, tracker.cfg.tilt_bias_states);
         for (i, c) in state.cameras.iter().enumerate() {
             if state.cameras[..i].iter().any(|o| o.id == c.id) {
-                return Err(format!("camera `{}` appears twice", c.id));
+                return Err(StateError::DuplicateCamera(c.id.clone()));
             }
             layout.push_camera();
         }
         let n = layout.dim();
         if state.x.len() != n || state.p.len() != n * n || state.rw_rate.len() != n {
-            return Err(format!(
-                "state dimensions do not match {} cameras ({n} states)",
-                state.cameras.len()
-            ));
+            return Err(StateError::Layout {
+                cameras: state.cameras.len(),
+                states: n,
+            });
         }
         if state
             .x
@@ -109,7 +108,7 @@ impl Tracker {
             .chain(&state.rw_rate)
             .any(|v| !v.is_finite())
         {
-            return Err("the state holds non-finite numbers".into());
+            return Err(StateError::NonFinite);
         }
         tracker.layout = layout;
         tracker.x = DVector::from_vec(state.x);
@@ -137,7 +136,7 @@ impl Tracker {
             .chain(&a.predicted)
             .any(|v| !v.is_finite() || *v < 0.0)
         {
-            return Err("the maneuver adaptation holds invalid numbers".into());
+            return Err(StateError::Adaptation);
         }
         tracker.adaptation = a;
         Ok(tracker)

@@ -124,6 +124,22 @@ pub(super) fn status_schema() -> Value {
     })
 }
 
+pub(super) fn rejected_schema() -> Value {
+    json!({
+        "$schema": JSON_SCHEMA_DIALECT,
+        "title": "tiltfuse.RejectedSample",
+        "description": "A received sample the fusion center refused, and why",
+        "type": "object",
+        "properties": {
+            "key": string("Key expression it arrived on"),
+            "camera": string("Camera named by the key (`?` for none configured)"),
+            "reason": string("The status counter it went to, e.g. `unsigned`, `forged`"),
+            "message": string("What was wrong"),
+        },
+        "required": ["key", "camera", "reason", "message"],
+    })
+}
+
 pub(super) fn gate_schema() -> Value {
     json!({
         "$schema": JSON_SCHEMA_DIALECT,

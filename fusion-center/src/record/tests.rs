@@ -56,7 +56,7 @@ fn track(i: u64) -> TrackEstimate {
 }
 
 fn tracks_bitwise_equal(a: &TrackEstimate, b: &TrackEstimate) -> bool {
-    encode(a) == encode(b)
+    encode(a).unwrap() == encode(b).unwrap()
 }
 
 #[test]
@@ -69,7 +69,7 @@ fn round_trip_of_every_channel() {
         let camera = if i % 2 == 0 { "cam1" } else { "cam2" };
         let key = format!("tiltfuse/obs/{camera}");
         let obs = observation(camera, i);
-        let raw = encode(&obs);
+        let raw = encode(&obs).unwrap();
         rec.observation(T0 + i * 1000, &key, &raw, Some(&obs))
             .unwrap();
         written_obs.push((T0 + i * 1000, key, raw));
@@ -92,6 +92,13 @@ fn round_trip_of_every_channel() {
     rec.observation(T0 + 99_000, "tiltfuse/obs/cam9", &garbage, None)
         .unwrap();
     written_obs.push((T0 + 99_000, "tiltfuse/obs/cam9".to_string(), garbage));
+    let refused = RejectedRecord {
+        key: "tiltfuse/obs/cam9".into(),
+        camera: "?".into(),
+        reason: "malformed".into(),
+        message: "tiltfuse/obs/cam9: malformed payload".into(),
+    };
+    rec.rejected(T0 + 99_000, &refused).unwrap();
     rec.status(T0 + 100_000, &json!({ "applied": 50, "rejected": 0 }))
         .unwrap();
     rec.status(T0 + 100_001, &json!(42)).unwrap();
@@ -127,7 +134,8 @@ fn round_trip_of_every_channel() {
     assert_eq!(count(TOPIC_STATUS), 2);
     assert_eq!(count(TOPIC_IMPAIRMENT), 1);
     assert_eq!(count(TOPIC_SCENE), 2);
-    assert_eq!(back.counts.len(), 8);
+    assert_eq!(count(TOPIC_OBS_REJECTED), 1);
+    assert_eq!(back.counts.len(), 9);
 
     // The JSON channels carry what their schemas describe.
     let bytes = std::fs::read(&tmp.0).unwrap();
@@ -151,6 +159,10 @@ fn round_trip_of_every_channel() {
             .push(value);
     }
     assert_eq!(schemas[TOPIC_SCENE]["title"], "foxglove.SceneUpdate");
+    assert_eq!(
+        serde_json::from_value::<RejectedRecord>(messages[TOPIC_OBS_REJECTED][0].clone()).unwrap(),
+        refused
+    );
     let scene = &messages[TOPIC_SCENE][0];
     let entities = scene["entities"].as_array().unwrap();
     assert_eq!(entities.len(), 4);
@@ -182,7 +194,7 @@ fn round_trip_of_every_channel() {
     let summary = mcap::Summary::read(&bytes).unwrap().unwrap();
     assert_eq!(
         summary.stats.unwrap().message_count,
-        51 + 50 + 10 + 10 + 10 + 2 + 1 + 2
+        51 + 50 + 10 + 10 + 10 + 2 + 1 + 2 + 1
     );
     assert!(summary
         .chunk_indexes
@@ -198,7 +210,7 @@ fn truncated_file_yields_a_prefix() {
     let mut written = Vec::new();
     for i in 0..2000u64 {
         let obs = observation("cam1", i);
-        let raw = encode(&obs);
+        let raw = encode(&obs).unwrap();
         rec.observation(T0 + i * 10_000_000, "tiltfuse/obs/cam1", &raw, Some(&obs))
             .unwrap();
         written.push((T0 + i * 10_000_000, "tiltfuse/obs/cam1".to_string(), raw));
@@ -239,7 +251,7 @@ fn completed_chunks_reach_the_file_while_recording() {
     let empty = read_recording(&tmp.0).unwrap();
     assert!(empty.truncated);
     assert!(empty.observations.is_empty());
-    let raw = encode(&observation("cam1", 1));
+    let raw = encode(&observation("cam1", 1)).unwrap();
     rec.observation(T0, "tiltfuse/obs/cam1", &raw, None)
         .unwrap();
     rec.track(T0 + 1, &track(1)).unwrap();

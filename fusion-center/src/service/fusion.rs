@@ -4,8 +4,8 @@
 
 use super::now_ns;
 use crate::clock::{ClockConfig, ClockMonitor, ClockVerdict};
-use crate::config::FusionConfig;
-use crate::filter::{StepOutcome, Tracker};
+use crate::config::{FusionConfig, InvalidConfig};
+use crate::filter::{StateError, StepOutcome, Tracker};
 use crate::history::{History, Ingest};
 use crate::snapshot::Snapshot;
 use crate::GateDecision;
@@ -97,13 +97,11 @@ struct Latency {
     age_ms: VecDeque<f64>,
 }
 
+/// Nearest-rank quantile ([`protocol::stats::quantile`]) of unsorted values; 0 when empty.
 fn quantile(v: &VecDeque<f64>, q: f64) -> f64 {
-    if v.is_empty() {
-        return 0.0;
-    }
     let mut s: Vec<f64> = v.iter().copied().collect();
     s.sort_by(f64::total_cmp);
-    s[((q * s.len() as f64).ceil() as usize).clamp(1, s.len()) - 1]
+    protocol::stats::quantile(&s, q).unwrap_or(0.0)
 }
 
 fn push_bounded(v: &mut VecDeque<f64>, x: f64) {
@@ -122,6 +120,13 @@ pub struct Prepared {
     camera: String,
     /// The observation and whether it was signed, or why it was refused (with a message).
     result: Result<(protocol::Observation, bool), (RejectReason, String)>,
+}
+
+impl Prepared {
+    /// The camera's counter row: its id, or `?` for a key of no configured camera.
+    pub fn camera(&self) -> &str {
+        &self.camera
+    }
 }
 
 /// The stateless part of the intake: which cameras are allowed, their keys. Shared with the
@@ -222,11 +227,40 @@ pub struct Fusion {
     pub defer_track: bool,
 }
 
+/// Why a snapshot was not restored ([`Fusion::restore`]).
+#[derive(Debug, thiserror::Error)]
+pub enum RestoreError {
+    /// Written by the fusion center of another site.
+    #[error("written for site `{0}`")]
+    OtherSite(String),
+    /// Written with a `[filter]` configuration other than this one.
+    #[error("written with another [filter] configuration")]
+    OtherConfig,
+    /// The tracker state in it does not fit its own configuration.
+    #[error("its tracker state does not fit: {0}")]
+    State(#[from] StateError),
+}
+
+/// Why one sample was refused: the counter it went to and a message naming the key.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct Rejection {
+    /// The reason (its [`RejectReason::name`] is the status counter).
+    pub reason: RejectReason,
+    /// What was wrong, starting with the key expression.
+    pub message: String,
+}
+
+impl std::fmt::Display for Rejection {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(&self.message)
+    }
+}
+
 /// What one received sample led to.
 #[derive(Debug, Clone, PartialEq)]
 pub enum SampleOutcome {
-    /// Refused before the filter (the reason is in the message).
-    Invalid(String),
+    /// Refused before the filter, with the reason.
+    Invalid(Rejection),
     /// Dropped as a duplicate.
     Duplicate,
     /// Dropped as older than the horizon.
@@ -237,17 +271,11 @@ pub enum SampleOutcome {
 
 impl Fusion {
     /// A fusion center for a configuration.
-    pub fn new(cfg: &FusionConfig, node: &str, max_future_s: f64) -> Result<Self, String> {
+    /// Fails on what [`FusionConfig::validate`] refuses in the filter or the signing keys
+    /// (the keys are parsed by the same [`crate::config::SigningConfig::keys`]).
+    pub fn new(cfg: &FusionConfig, node: &str, max_future_s: f64) -> Result<Self, InvalidConfig> {
         let tracker = Tracker::new(cfg.filter.clone())?;
-        let mut keys = BTreeMap::new();
-        for (camera, hex) in &cfg.signing.public_keys {
-            let key = protocol::signing::CameraKey::from_hex(
-                hex,
-                &format!("signing.public_keys.{camera}"),
-            )
-            .map_err(|e| e.to_string())?;
-            keys.insert(camera.clone(), key);
-        }
+        let keys = cfg.signing.keys()?;
         Ok(Self {
             intake: Arc::new(Intake {
                 site: cfg.site.clone(),
@@ -314,16 +342,19 @@ impl Fusion {
             Ok(ok) => ok,
             Err((reason, message)) => {
                 c.reject(reason);
-                return (SampleOutcome::Invalid(message), None);
+                return (SampleOutcome::Invalid(Rejection { reason, message }), None);
             }
         };
         if obs.t_capture.ns() > arrival_ns.saturating_add(self.max_future_ns) {
             c.reject(RejectReason::FutureTime);
             return (
-                SampleOutcome::Invalid(format!(
-                    "{key}: capture time {} ns is in the future",
-                    obs.t_capture.ns()
-                )),
+                SampleOutcome::Invalid(Rejection {
+                    reason: RejectReason::FutureTime,
+                    message: format!(
+                        "{key}: capture time {} ns is in the future",
+                        obs.t_capture.ns()
+                    ),
+                }),
                 None,
             );
         }
@@ -333,10 +364,13 @@ impl Fusion {
             if seq.saturating_add(self.replay_window) <= high.0 && t <= high.1 {
                 c.reject(RejectReason::Replayed);
                 return (
-                    SampleOutcome::Invalid(format!(
-                        "{key}: replayed observation (seq {seq}, newest {})",
-                        high.0
-                    )),
+                    SampleOutcome::Invalid(Rejection {
+                        reason: RejectReason::Replayed,
+                        message: format!(
+                            "{key}: replayed observation (seq {seq}, newest {})",
+                            high.0
+                        ),
+                    }),
                     None,
                 );
             }
@@ -355,9 +389,12 @@ impl Fusion {
                 }
                 c.reject(RejectReason::ClockStep);
                 return (
-                    SampleOutcome::Invalid(format!(
-                        "{key}: capture time on a clock that stepped by {step_s:.3} s"
-                    )),
+                    SampleOutcome::Invalid(Rejection {
+                        reason: RejectReason::ClockStep,
+                        message: format!(
+                            "{key}: capture time on a clock that stepped by {step_s:.3} s"
+                        ),
+                    }),
                     None,
                 );
             }
@@ -411,12 +448,12 @@ impl Fusion {
     /// Continues from `snap`: its tracker replaces the current one (observations older than its
     /// time count as too late) and its replay guard is kept. Refused, with the reason, when it
     /// was written for another site or another filter configuration.
-    pub fn restore(&mut self, snap: Snapshot) -> Result<(), String> {
+    pub fn restore(&mut self, snap: Snapshot) -> Result<(), RestoreError> {
         if snap.site != self.site {
-            return Err(format!("written for site `{}`", snap.site));
+            return Err(RestoreError::OtherSite(snap.site));
         }
         if &snap.tracker.config != self.history.tracker().config() {
-            return Err("written with another [filter] configuration".into());
+            return Err(RestoreError::OtherConfig);
         }
         let tracker = Tracker::from_state(snap.tracker)?;
         self.history.restart_from(tracker);

@@ -4,6 +4,7 @@
 //! Pixel convention: pixel `(i, j)` (column, row) has its centre at `(u, v) = (i, j)`, as
 //! OpenCV's contour, moment and `min_area_rect` functions report positions.
 
+use nalgebra::{Matrix2, Vector2};
 use opencv::core::{Mat, CV_8UC3};
 use opencv::prelude::*;
 use rand::Rng;
@@ -190,8 +191,9 @@ impl rand::RngCore for NoiseRng {
 }
 
 /// The drone's image: an oriented silhouette of two rotor discs, an arm bar and a body whose
-/// tight oriented box is `long_side() × short_side()` at angle `roll` (the labeling model
-/// `k_w = 3, k_h = 1`).
+/// tight oriented box in the line-of-sight plane is `long_side() × short_side()` at angle
+/// `roll` (the labeling model `k_w = 3, k_h = 1`), imaged through the lens's local map
+/// `pixel_from_plane` (the identity for the FOV-linear lens's axis; [`DroneShape::flat`]).
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct DroneShape {
     /// Centre u (px).
@@ -204,9 +206,23 @@ pub struct DroneShape {
     pub roll: f64,
     /// Image pitch magnitude (rad).
     pub pitch_abs: f64,
+    /// The lens's local map from line-of-sight-plane offsets (centre px) to pixels.
+    pub pixel_from_plane: Matrix2<f64>,
 }
 
 impl DroneShape {
+    /// A shape drawn without lens effects (`pixel_from_plane` the identity).
+    pub fn flat(cx: f64, cy: f64, span_px: f64, roll: f64, pitch_abs: f64) -> Self {
+        Self {
+            cx,
+            cy,
+            span_px,
+            roll,
+            pitch_abs,
+            pixel_from_plane: Matrix2::identity(),
+        }
+    }
+
     /// Long side W = span.
     pub fn long_side(&self) -> f64 {
         self.span_px
@@ -219,9 +235,19 @@ impl DroneShape {
 
     /// Whether image point `(u, v)` lies inside the silhouette.
     pub fn contains(&self, u: f64, v: f64) -> bool {
+        let plane_from_pixel = self
+            .pixel_from_plane
+            .try_inverse()
+            .unwrap_or_else(Matrix2::identity);
+        self.contains_with(&plane_from_pixel, u, v)
+    }
+
+    /// [`DroneShape::contains`] with the map's inverse computed once.
+    fn contains_with(&self, plane_from_pixel: &Matrix2<f64>, u: f64, v: f64) -> bool {
         let (w, h) = (self.long_side(), self.short_side());
         let (s, c) = self.roll.sin_cos();
-        let (du, dv) = (u - self.cx, v - self.cy);
+        let d = plane_from_pixel * Vector2::new(u - self.cx, v - self.cy);
+        let (du, dv) = (d.x, d.y);
         let a = du * c + dv * s;
         let b = -du * s + dv * c;
         let in_ellipse = |a0: f64, ra: f64, rb: f64| {
@@ -235,17 +261,25 @@ impl DroneShape {
             || in_ellipse(0.0, 0.16 * w, 0.40 * h)
     }
 
-    /// Axis-aligned bounds `(u0, v0, u1, v1)` of the oriented box.
+    /// Axis-aligned bounds `(u0, v0, u1, v1)` of the imaged oriented box.
     pub fn bounds(&self) -> (f64, f64, f64, f64) {
         let (hw, hh) = (self.long_side() / 2.0, self.short_side().max(1.0) / 2.0);
         let (s, c) = self.roll.sin_cos();
-        let eu = c.abs() * hw + s.abs() * hh;
-        let ev = s.abs() * hw + c.abs() * hh;
+        let a = self.pixel_from_plane * Vector2::new(c * hw, s * hw);
+        let b = self.pixel_from_plane * Vector2::new(-s * hh, c * hh);
+        let eu = a.x.abs() + b.x.abs();
+        let ev = a.y.abs() + b.y.abs();
         (self.cx - eu, self.cy - ev, self.cx + eu, self.cy + ev)
     }
 }
 
 /// Draws the drone silhouette in grey level `grey` (the same for B, G and R), anti-aliased.
 pub fn draw_drone(canvas: &mut Canvas, shape: &DroneShape, grey: f32) {
-    canvas.fill(shape.bounds(), [grey; 3], 1.0, |u, v| shape.contains(u, v));
+    let plane_from_pixel = shape
+        .pixel_from_plane
+        .try_inverse()
+        .unwrap_or_else(Matrix2::identity);
+    canvas.fill(shape.bounds(), [grey; 3], 1.0, |u, v| {
+        shape.contains_with(&plane_from_pixel, u, v)
+    });
 }

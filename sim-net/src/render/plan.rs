@@ -4,14 +4,16 @@
 //! size is the render's.
 
 use super::imu::{imu_samples, ImuSample};
-use crate::scenario::Scenario;
+use crate::scenario::{LensConfig, Scenario};
 use crate::simulate::{decimate, derive_seed, frame_times, NominalPoses};
 use crate::trajectory;
 use crate::truth::TruthSeries;
-use nalgebra::Vector3;
+use nalgebra::{Matrix2, Vector3};
 use protocol::angle::wrap_half_pi;
-use protocol::geometry::{bearing_range, CameraModel, CameraPose, FovModel};
-use protocol::tilt::{image_tilt, thrust_direction};
+use protocol::geometry::{
+    bearing_range, CameraModel, CameraPose, Distortion, FovModel, PinholeModel,
+};
+use protocol::tilt::{image_tilt, los_basis, thrust_direction};
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 
@@ -75,9 +77,15 @@ pub struct FrameTruth {
     pub range: f64,
     /// Projected centre `(u, v)` (px); `None` when the bearing cannot be imaged.
     pub pixel: Option<(f64, f64)>,
-    /// Apparent span of the target (px).
+    /// Apparent span of the target (px at the image centre's scale: the span in the
+    /// line-of-sight plane).
     pub span_px: f64,
-    /// Image roll of the thrust (rad, `[-π, π)`; the drawn box angle is this modulo π).
+    /// The lens's local map at the target, from line-of-sight-plane offsets (centre px; x along
+    /// `e_r`, y along `−e_u`) to image pixels: the identity on the axis of a square-pixel lens.
+    /// The drone is drawn through it, so its pixel box is what this lens would image.
+    pub pixel_from_plane: Matrix2<f64>,
+    /// Image roll of the thrust (rad, `[-π, π)`; the box angle in the line-of-sight plane is
+    /// this modulo π; in pixels it is turned by `pixel_from_plane`).
     pub roll: f64,
     /// Image pitch of the thrust (rad, signed).
     pub pitch: f64,
@@ -90,7 +98,7 @@ pub struct FrameTruth {
 }
 
 impl FrameTruth {
-    /// The box angle: the image roll modulo π, in `[-π/2, π/2)`.
+    /// The box angle in the line-of-sight plane: the image roll modulo π, in `[-π/2, π/2)`.
     pub fn box_angle(&self) -> f64 {
         wrap_half_pi(self.roll)
     }
@@ -106,8 +114,8 @@ impl FrameTruth {
 pub struct CameraPlan {
     /// Index of the camera in the scenario.
     pub index: usize,
-    /// The render's camera model (the scenario camera's FOV over the render size).
-    pub model: FovModel,
+    /// The render's lens (the scenario camera's over the render size).
+    pub lens: RenderLens,
     /// Frame rate (Hz).
     pub fps: f64,
     /// Per-frame truth, in capture order.
@@ -125,6 +133,113 @@ pub fn px_per_rad(model: &FovModel) -> f64 {
     2.0 / (rx + ry)
 }
 
+/// The lens a camera is rendered through: the FOV-linear map or a distorted pinhole.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum RenderLens {
+    /// The paper's linear field-of-view map.
+    Fov(FovModel),
+    /// A pinhole with optional Brown–Conrady distortion.
+    Pinhole {
+        /// The ideal pinhole.
+        model: PinholeModel,
+        /// Its distortion; `None` for an ideal lens.
+        distortion: Option<Distortion>,
+    },
+}
+
+impl RenderLens {
+    /// The lens of scenario camera `cam` over a `width`×`height` render.
+    pub fn of(cam: &crate::scenario::CameraConfig, width: u32, height: u32) -> Self {
+        let (w, h) = (f64::from(width), f64::from(height));
+        match &cam.lens {
+            LensConfig::Fov => RenderLens::Fov(FovModel {
+                width_px: w,
+                height_px: h,
+                fov_x_rad: cam.fov_x_deg.to_radians(),
+                fov_y_rad: cam.fov_y_deg.to_radians(),
+            }),
+            LensConfig::Pinhole { distortion } => {
+                let f = 0.5 * w / (0.5 * cam.fov_x_deg.to_radians()).tan();
+                let model = PinholeModel {
+                    fx: f,
+                    fy: f,
+                    cx: 0.5 * w,
+                    cy: 0.5 * h,
+                    width_px: w,
+                    height_px: h,
+                };
+                RenderLens::Pinhole {
+                    model,
+                    distortion: distortion.iter().any(|k| *k != 0.0).then_some(Distortion {
+                        fx: f,
+                        fy: f,
+                        cx: 0.5 * w,
+                        cy: 0.5 * h,
+                        k: *distortion,
+                    }),
+                }
+            }
+        }
+    }
+
+    /// Pixels per radian at the image centre.
+    pub fn px_per_rad(&self) -> f64 {
+        match self {
+            RenderLens::Fov(m) => px_per_rad(m),
+            RenderLens::Pinhole { model, .. } => 0.5 * (model.fx + model.fy),
+        }
+    }
+
+    /// Radians per pixel along u and v at the image centre.
+    pub fn rad_per_px(&self) -> (f64, f64) {
+        match self {
+            RenderLens::Fov(m) => m.rad_per_px(),
+            RenderLens::Pinhole { model, .. } => (1.0 / model.fx, 1.0 / model.fy),
+        }
+    }
+
+    /// The (distorted) pixel of a camera-frame direction; `None` behind the camera.
+    pub fn pixel(&self, dir_cam: &Vector3<f64>) -> Option<(f64, f64)> {
+        let b = bearing_range(dir_cam);
+        match self {
+            RenderLens::Fov(m) => m.pixel_from_bearing(b.az, b.el),
+            RenderLens::Pinhole { model, distortion } => {
+                let (u, v) = model.pixel_from_bearing(b.az, b.el)?;
+                Some(match distortion {
+                    Some(d) => d.distort_normalised((u - d.cx) / d.fx, (v - d.cy) / d.fy),
+                    None => (u, v),
+                })
+            }
+        }
+    }
+
+    /// Whether a pixel lies inside the image.
+    pub fn in_image(&self, u: f64, v: f64) -> bool {
+        match self {
+            RenderLens::Fov(m) => m.in_image(u, v),
+            RenderLens::Pinhole { model, .. } => model.in_image(u, v),
+        }
+    }
+
+    /// The local map from line-of-sight-plane offsets at `p_cam` (centre px; x along `e_r`,
+    /// y along `−e_u`) to pixels, by central differences of [`RenderLens::pixel`]; `None` where
+    /// the neighbourhood does not image.
+    pub fn pixel_from_plane(&self, p_cam: &Vector3<f64>) -> Option<Matrix2<f64>> {
+        let basis = los_basis(p_cam);
+        let eps = 1e-4;
+        let scale = eps * self.px_per_rad();
+        let column = |dir: Vector3<f64>| -> Option<(f64, f64)> {
+            let (u1, v1) = self.pixel(&(basis.l + dir * eps))?;
+            let (u0, v0) = self.pixel(&(basis.l - dir * eps))?;
+            Some(((u1 - u0) / (2.0 * scale), (v1 - v0) / (2.0 * scale)))
+        };
+        let (a, b) = column(basis.e_r)?;
+        let (c, d) = column(-basis.e_u)?;
+        let m = Matrix2::new(a, c, b, d);
+        m.iter().all(|x| x.is_finite()).then_some(m)
+    }
+}
+
 /// Computes the per-frame truth of camera `index` of `sc` imaged at `width`×`height` pixels.
 pub fn plan_camera(
     sc: &Scenario,
@@ -135,13 +250,8 @@ pub fn plan_camera(
     occlusions: &[Occlusion],
 ) -> CameraPlan {
     let cam = &sc.cameras[index];
-    let model = FovModel {
-        width_px: f64::from(width),
-        height_px: f64::from(height),
-        fov_x_rad: cam.fov_x_deg.to_radians(),
-        fov_y_rad: cam.fov_y_deg.to_radians(),
-    };
-    let scale = px_per_rad(&model);
+    let lens = RenderLens::of(cam, width, height);
+    let scale = lens.px_per_rad();
     // The trajectory stream and its use are those of `simulate()`.
     let mut rng = ChaCha8Rng::seed_from_u64(derive_seed(sc.seed, 1));
     let fine = trajectory::generate(&sc.trajectory, sc.start_time_ns, sc.duration_s, &mut rng);
@@ -155,16 +265,20 @@ pub fn plan_camera(
         let true_pose = nominal.with_attitude_error(&att_err);
         let p_cam = true_pose.cam_from_world(&kin.p);
         let b = bearing_range(&p_cam);
-        let pixel = model.pixel_from_bearing(b.az, b.el);
+        let in_front = p_cam.x > 1.0;
+        let pixel = in_front.then(|| lens.pixel(&p_cam)).flatten();
+        let pixel_from_plane = in_front
+            .then(|| lens.pixel_from_plane(&p_cam))
+            .flatten()
+            .unwrap_or_else(Matrix2::identity);
         let n_cam = true_pose.dir_cam_from_world(&thrust_direction(
             &kin.a,
             &kin.v,
             sc.tilt_truth.drag_per_s,
         ));
         let tilt = image_tilt(&n_cam, &p_cam);
-        let in_front = p_cam.x > 1.0;
         let occluded = occlusions.iter().any(|o| o.contains(t_rel));
-        let visible = in_front && !occluded && pixel.is_some_and(|(u, v)| model.in_image(u, v));
+        let visible = in_front && !occluded && pixel.is_some_and(|(u, v)| lens.in_image(u, v));
         frames.push(FrameTruth {
             frame: k,
             t_ns,
@@ -177,6 +291,7 @@ pub fn plan_camera(
             range: b.range,
             pixel,
             span_px: span_m * scale / b.range,
+            pixel_from_plane,
             roll: tilt.roll,
             pitch: tilt.pitch,
             in_front,
@@ -186,7 +301,7 @@ pub fn plan_camera(
     }
     CameraPlan {
         index,
-        model,
+        lens,
         fps: cam.frame_rate_hz,
         imu: imu_samples(&frames, &fine, sc.tilt_truth.drag_per_s),
         frames,

@@ -109,13 +109,7 @@ fn drawn_drone_has_the_labeling_box() {
     for &s in &[20.0, 27.3, 41.0, 64.0] {
         for &r in &[0.0, 0.37, -1.1, 0.785, 1.3] {
             for &q in &[0.0, 0.45, -1.2] {
-                let shape = DroneShape {
-                    cx: 100.3,
-                    cy: 99.6,
-                    span_px: s,
-                    roll: r,
-                    pitch_abs: f64::abs(q),
-                };
+                let shape = DroneShape::flat(100.3, 99.6, s, r, f64::abs(q));
                 let e = box_errors(&shape);
                 let ctx = format!("s {s} r {r} q {q}: errors {e:?}");
                 assert!(e[0] <= 0.5, "centre, {ctx}");
@@ -137,13 +131,7 @@ fn drawn_drone_box_over_all_angles() {
         for k in 0..24 {
             let r = -std::f64::consts::FRAC_PI_2 + 0.013 + k as f64 * std::f64::consts::PI / 24.0;
             for &q in &[0.0, 0.7] {
-                let shape = DroneShape {
-                    cx: 99.8,
-                    cy: 100.2,
-                    span_px: s,
-                    roll: r,
-                    pitch_abs: q,
-                };
+                let shape = DroneShape::flat(99.8, 100.2, s, r, q);
                 let e = box_errors(&shape);
                 let angle_tol = if s >= 32.0 { 2.0 } else { 4.5 };
                 let ctx = format!("s {s} r {r} q {q}: errors {e:?}");
@@ -163,13 +151,7 @@ fn drawn_drone_box_over_all_angles() {
 
 #[test]
 fn drone_shape_parts_follow_the_model() {
-    let d = DroneShape {
-        cx: 50.0,
-        cy: 40.0,
-        span_px: 30.0,
-        roll: 0.0,
-        pitch_abs: 0.0,
-    };
+    let d = DroneShape::flat(50.0, 40.0, 30.0, 0.0, 0.0);
     assert_eq!(d.short_side(), 10.0);
     // Rotor tips at ±W/2, rotor edge at ±H/2 across, arm between, gaps above the arm.
     assert!(d.contains(50.0 + 14.9, 40.0) && !d.contains(50.0 + 15.1, 40.0));
@@ -682,4 +664,86 @@ fn render_writes_both_attitude_logs() {
     assert!(err > 0.0 && err < 6.0 * imu::UAV_NOISE_DEG, "{err}°");
     // time_s counts from frame 0, the first sample is 7 ms before it.
     assert!((num(a[1], 0) + 0.007).abs() < 1e-9);
+}
+
+/// The pinhole lens of `render-pinhole.toml`: the truth pixel is OpenCV's documented pinhole +
+/// Brown–Conrady forward model (written out here) of the target's direction in the true camera
+/// frame, and the lens's local map turns a level segment at (az, el) by
+/// `atan(tan el · sin az)` plus the distortion's turn (a few degrees there, not zero).
+#[test]
+fn pinhole_render_projects_through_opencvs_model_and_turns_level_boxes_off_axis() {
+    let sc = scenario("render-pinhole.toml");
+    let plan = plan_camera(&sc, 0, 640, 360, 1.0, &[]);
+    let RenderLens::Pinhole {
+        model,
+        distortion: Some(d),
+    } = plan.lens
+    else {
+        panic!(
+            "render-pinhole.toml renders a distorted pinhole: {:?}",
+            plan.lens
+        );
+    };
+    let f = 320.0 / 35f64.to_radians().tan();
+    assert!((model.fx - f).abs() < 1e-9 && (model.fy - f).abs() < 1e-9);
+    let [k1, k2, p1, p2, k3] = d.k;
+    let mut checked = 0;
+    let mut turns = Vec::new();
+    for fr in plan.frames.iter().filter(|f| f.visible) {
+        let p = fr.p_cam;
+        let (x, y) = (p.y / p.x, p.z / p.x);
+        let r2 = x * x + y * y;
+        let radial = 1.0 + k1 * r2 + k2 * r2 * r2 + k3 * r2 * r2 * r2;
+        let xd = x * radial + 2.0 * p1 * x * y + p2 * (r2 + 2.0 * x * x);
+        let yd = y * radial + p1 * (r2 + 2.0 * y * y) + 2.0 * p2 * x * y;
+        let (u, v) = fr.pixel.unwrap();
+        assert!((u - (f * xd + 320.0)).abs() < 1e-6 && (v - (f * yd + 180.0)).abs() < 1e-6);
+        // Without the distortion the image of the plane's x axis (a level segment) is turned
+        // by the pinhole's atan(tan el · sin az).
+        let ideal = RenderLens::Pinhole {
+            model,
+            distortion: None,
+        };
+        let m = ideal.pixel_from_plane(&p).unwrap();
+        let turn = m[(1, 0)].atan2(m[(0, 0)]);
+        let pinhole_turn = (fr.el.tan() * fr.az.sin()).atan();
+        assert!(
+            (turn - pinhole_turn).abs() < 1e-6,
+            "{turn} vs {pinhole_turn}"
+        );
+        // With it, the largest turn of any segment direction (the map's departure from a
+        // similarity, which is what a raw pixel angle would carry into the roll).
+        let m = fr.pixel_from_plane;
+        let worst = (0..36)
+            .map(|k| {
+                let a = k as f64 * std::f64::consts::PI / 36.0;
+                let img = m * nalgebra::Vector2::new(a.cos(), a.sin());
+                protocol::angle::wrap_half_pi(img.y.atan2(img.x) - a).abs()
+            })
+            .fold(0.0, f64::max);
+        turns.push(worst.to_degrees());
+        checked += 1;
+    }
+    assert!(checked > 100, "{checked} visible frames");
+    turns.sort_by(f64::total_cmp);
+    let median = turns[turns.len() / 2];
+    println!(
+        "largest turn of a segment by the lens: median {median:.2}°, up to {:.2}°",
+        turns[turns.len() - 1]
+    );
+    assert!(
+        median > 2.0,
+        "the drone is imaged off axis: median turn {median:.2}°"
+    );
+    // On the axis of the FOV-linear lens the local map is the identity.
+    let fov = RenderLens::Fov(protocol::geometry::FovModel {
+        width_px: 640.0,
+        height_px: 360.0,
+        fov_x_rad: 34f64.to_radians(),
+        fov_y_rad: 19.125f64.to_radians(),
+    });
+    let m = fov
+        .pixel_from_plane(&nalgebra::Vector3::new(30.0, 0.0, 0.0))
+        .unwrap();
+    assert!((m - nalgebra::Matrix2::identity()).norm() < 1e-6, "{m}");
 }
