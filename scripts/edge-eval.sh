@@ -46,34 +46,13 @@ mkdir -p "$out"
     --duration "$duration" >&2
 json=$out/$camera-camera.json
 cfg=$out/$camera-edge.toml
-python3 - "$json" "$cfg" "$out/$camera.avi" "$detector" "$PWD/models/drone-obb-640.onnx" <<'PY'
-import json, sys
-cam = json.load(open(sys.argv[1]))
-cfg, video, detector, onnx = sys.argv[2:6]
-m = cam["model"]
-if "pinhole" in m:
-    p = m["pinhole"]
-    lens = 'kind = "pinhole"\nfx = %r\nfy = %r\ncx = %r\ncy = %r\ndistortion = %s\n' % (
-        p["fx"], p["fy"], p["cx"], p["cy"], json.dumps(p["distortion"]))
-else:
-    f = m["fov"]
-    lens = 'kind = "fov"\nfov_x_deg = %r\nfov_y_deg = %r\n' % (f["fov_x_deg"], f["fov_y_deg"])
-det = ('[detector]\nkind = "yolo"\nmodel = "%s"\n' % onnx) if detector == "yolo" \
-    else '[detector]\nkind = "motion"\n'
-open(cfg, "w").write(
-    'camera = "%s"\n[source]\nkind = "file"\npath = "%s"\nstart_ns = %d\nfps = %r\n'
-    '[model]\n%swidth = %d\nheight = %d\n[extrinsics]\nkind = "fixed"\nposition = %s\n'
-    'world_from_cam_wxyz = %s\n%s' % (
-        cam["camera"], video, cam["t0_ns"], cam["fps"], lens, cam["width"], cam["height"],
-        json.dumps(cam["position"]), json.dumps(cam["world_from_cam_wxyz"]), det))
-PY
+./target/release/edge-node render-config --camera-json "$json" --detector "$detector" --out "$cfg"
 obs=$out/$camera-obs.csv
 start=$(date +%s.%N)
 ./target/release/edge-node run --dry-run --config "$cfg" --observations-out "$obs" 2> "$out/edge.log"
 end=$(date +%s.%N)
 frames=$(sed -n 's/.*processed \([0-9]*\) frames.*/\1/p' "$out/edge.log" | tail -1)
-fps=$(python3 -c "print(round(${frames:-0} / max($end - $start, 1e-9), 2))")
-./target/release/edge-node evaluate --camera-json "$json" --truth "$out/$camera-truth.csv" \
-    --observations "$obs" >&2
+fps=$(awk -v n="${frames:-0}" -v a="$start" -v b="$end" \
+    'BEGIN { d = b - a; if (d <= 0) d = 1e-9; printf "%.2f", n / d }')
 ./target/release/edge-node evaluate --camera-json "$json" --truth "$out/$camera-truth.csv" \
     --observations "$obs" --json --fps "$fps"

@@ -5,14 +5,12 @@ use crate::config::CameraModelConfig;
 use anyhow::Context as _;
 use nalgebra::Vector3;
 pub use protocol::geometry::Distortion;
-use protocol::geometry::{bearing_range, los_from_bearing, CameraModel, FovModel, PinholeModel};
+use protocol::geometry::{FovModel, Lens, PinholeModel};
 use std::path::Path;
 
-/// A camera's pixel geometry.
+/// A camera's pixel geometry: its lens and the image size it was calibrated for.
 pub struct CameraGeometry {
-    model: Box<dyn CameraModel + Send>,
-    distortion: Option<Distortion>,
-    rad_per_px: f64,
+    lens: Lens,
     size: (u32, u32),
 }
 
@@ -53,11 +51,8 @@ impl CameraGeometry {
 
     /// The geometry of a linear field-of-view model (the paper's eq. uv_fov) of `size` pixels.
     pub fn fov(m: FovModel, size: (u32, u32)) -> Self {
-        let (rx, ry) = m.rad_per_px();
         Self {
-            model: Box::new(m),
-            distortion: None,
-            rad_per_px: 0.5 * (rx + ry),
+            lens: Lens::Fov(m),
             size,
         }
     }
@@ -77,51 +72,30 @@ impl CameraGeometry {
             height_px: f64::from(size.1),
         };
         Self {
-            model: Box::new(m),
-            distortion: d.iter().any(|x| *x != 0.0).then_some(Distortion {
-                fx,
-                fy,
-                cx,
-                cy,
-                k: d,
-            }),
-            rad_per_px: 2.0 / (fx + fy),
+            lens: Lens::pinhole(m, d),
             size,
         }
     }
 
     /// Bearing `(az, el)` of a (distorted) image pixel.
     pub fn bearing(&self, u: f64, v: f64) -> (f64, f64) {
-        let (u, v) = match &self.distortion {
-            Some(d) => d.undistort_pixel(u, v),
-            None => (u, v),
-        };
-        self.model.bearing_from_pixel(u, v)
+        self.lens.bearing(u, v)
     }
 
     /// Unit line of sight (camera FRD) of a (distorted) image pixel: the lens inverse.
     pub fn ray(&self, u: f64, v: f64) -> Vector3<f64> {
-        let (az, el) = self.bearing(u, v);
-        los_from_bearing(az, el)
+        self.lens.ray(u, v)
     }
 
     /// The (distorted) pixel a camera-frame direction images to: the lens forward model;
     /// `None` behind the camera or for a non-finite direction.
     pub fn pixel(&self, dir_cam: &Vector3<f64>) -> Option<(f64, f64)> {
-        if !(dir_cam.iter().all(|x| x.is_finite()) && dir_cam.x > 0.0) {
-            return None;
-        }
-        let b = bearing_range(dir_cam);
-        let (u, v) = self.model.pixel_from_bearing(b.az, b.el)?;
-        Some(match &self.distortion {
-            Some(d) => d.distort_normalised((u - d.cx) / d.fx, (v - d.cy) / d.fy),
-            None => (u, v),
-        })
+        self.lens.pixel(dir_cam)
     }
 
     /// Angle one pixel subtends near the image centre (rad).
     pub fn rad_per_px(&self) -> f64 {
-        self.rad_per_px
+        1.0 / self.lens.px_per_rad()
     }
 
     /// Image size the model was made for (px).

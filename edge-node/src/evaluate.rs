@@ -99,6 +99,26 @@ impl RenderedCamera {
     }
 }
 
+impl RenderedCamera {
+    /// An edge-node configuration (TOML) for this rendered camera: its video file `video`, its
+    /// lens, nominal pose and start time, and the detector section `detector_toml` (a
+    /// `[detector]` table). The tests and `scripts/edge-eval.sh` (through `edge-node
+    /// render-config`) run the edge node on renders with it.
+    pub fn edge_config(&self, video: &Path, detector_toml: &str) -> anyhow::Result<String> {
+        let model = toml::to_string(&self.model_config()).context("serialising the lens")?;
+        let json = |v: &[f64]| serde_json::to_string(v).unwrap_or_default();
+        Ok(format!(
+            "camera = {camera:?}\n[source]\nkind = \"file\"\npath = {video:?}\nstart_ns = {t0}\nfps = {fps}\n[model]\n{model}[extrinsics]\nkind = \"fixed\"\nposition = {pos}\nworld_from_cam_wxyz = {q}\n{detector_toml}",
+            camera = self.camera,
+            video = video.display().to_string(),
+            t0 = self.t0_ns,
+            fps = self.fps,
+            pos = json(&self.position),
+            q = json(&self.world_from_cam_wxyz),
+        ))
+    }
+}
+
 /// One frame of `<ID>-truth.csv`.
 #[derive(Debug, Clone, Copy)]
 struct FrameTruth {

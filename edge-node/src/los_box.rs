@@ -86,12 +86,22 @@ fn half_axes(w: f64, h: f64, angle: f64) -> (Vector2<f64>, Vector2<f64>) {
 /// two axes through the lens inverse, projected onto the plane. `None` for a box whose points
 /// do not image in front of the camera or whose sizes are not finite and positive.
 pub fn plane_box(camera: &CameraGeometry, b: &Obb) -> Option<PlaneBox> {
+    plane_box_along(camera, b, &camera.ray(f64::from(b.cx), f64::from(b.cy)))
+}
+
+/// [`plane_box`] for a caller that already holds the line of sight `centre_ray` of the box
+/// centre (the edge's bearing), so the lens inverse of the centre is not run twice.
+pub fn plane_box_along(
+    camera: &CameraGeometry,
+    b: &Obb,
+    centre_ray: &Vector3<f64>,
+) -> Option<PlaneBox> {
     let (cx, cy) = (f64::from(b.cx), f64::from(b.cy));
     let (w, h, angle) = (f64::from(b.w), f64::from(b.h), f64::from(b.angle));
     if !([cx, cy, w, h, angle].iter().all(|x| x.is_finite()) && w > 0.0 && h > 0.0) {
         return None;
     }
-    let basis = los_basis(&camera.ray(cx, cy));
+    let basis = los_basis(centre_ray);
     let (a, c) = half_axes(w, h, angle);
     let centre = Vector2::new(cx, cy);
     let at = |p: Vector2<f64>| to_plane(&basis, &camera.ray(p.x, p.y));

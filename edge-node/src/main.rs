@@ -54,12 +54,30 @@ enum Command {
         #[arg(long, default_value_t = 16.0)]
         min_span: f64,
         /// Print one JSON object (detection_rate, center_err_median_px, roll_err_median_deg,
-        /// pitch_abs_err_median_deg, false_alarms, visible, detected, fps) instead of the text.
+        /// pitch_abs_err_median_deg, false_alarms, visible, detected, fps) on stdout, the text
+        /// on stderr.
         #[arg(long)]
         json: bool,
         /// The edge node's measured processing rate (frames/s) to include in the JSON.
         #[arg(long)]
         fps: Option<f64>,
+    },
+    /// Write the edge-node configuration for a camera rendered by `sim-net render`: its video
+    /// (`<ID>.avi` beside the JSON), lens, nominal pose and start time, and a detector; checked
+    /// by loading it back.
+    RenderConfig {
+        /// `<ID>-camera.json` of the render.
+        #[arg(long)]
+        camera_json: PathBuf,
+        /// `yolo` (the ONNX model of `--model`) or `motion`.
+        #[arg(long, default_value = "yolo")]
+        detector: String,
+        /// The YOLO-OBB ONNX model.
+        #[arg(long, default_value = "models/drone-obb-640.onnx")]
+        model: PathBuf,
+        /// Where to write the TOML.
+        #[arg(long)]
+        out: PathBuf,
     },
     /// Weak-prior auto-labeling (paper section 3): a recorded video with its gimbal and UAV
     /// attitude log becomes a YOLO-OBB dataset (images, labels, data.yaml, labels.csv,
@@ -104,7 +122,14 @@ fn main() -> Result<()> {
             fps,
         } => {
             let q = edge_node::evaluate::evaluate(&camera_json, &truth, &observations, min_span)?;
+            let name = camera_json
+                .file_name()
+                .map(|n| n.to_string_lossy().replace("-camera.json", ""))
+                .unwrap_or_default();
+            let text = edge_node::evaluate::format_quality(&name, &q, min_span);
             if json {
+                // The paragraph for people on stderr, the JSON object alone on stdout.
+                eprint!("{text}");
                 let finite = |x: f64| x.is_finite().then_some(x);
                 let v = serde_json::json!({
                     "detection_rate": q.rate(),
@@ -118,16 +143,9 @@ fn main() -> Result<()> {
                     "fps": fps,
                 });
                 println!("{v}");
-                return Ok(());
+            } else {
+                print!("{text}");
             }
-            let name = camera_json
-                .file_name()
-                .map(|n| n.to_string_lossy().replace("-camera.json", ""))
-                .unwrap_or_default();
-            print!(
-                "{}",
-                edge_node::evaluate::format_quality(&name, &q, min_span)
-            );
         }
         Command::Label {
             config,
@@ -158,6 +176,32 @@ fn main() -> Result<()> {
             )
             .with_context(|| format!("labeling with {}", config.display()))?;
             print!("{}", report.format());
+        }
+        Command::RenderConfig {
+            camera_json,
+            detector,
+            model,
+            out,
+        } => {
+            let cam = edge_node::evaluate::RenderedCamera::load(&camera_json)?;
+            let detector = match detector.as_str() {
+                "yolo" => {
+                    let model = std::path::absolute(&model)
+                        .with_context(|| format!("resolving {}", model.display()))?;
+                    format!(
+                        "[detector]\nkind = \"yolo\"\nmodel = {:?}\n",
+                        model.display().to_string()
+                    )
+                }
+                "motion" => "[detector]\nkind = \"motion\"\n".to_string(),
+                other => anyhow::bail!("--detector must be yolo or motion, not `{other}`"),
+            };
+            let video = camera_json.with_file_name(format!("{}.avi", cam.camera));
+            let video = std::path::absolute(&video)
+                .with_context(|| format!("resolving {}", video.display()))?;
+            std::fs::write(&out, cam.edge_config(&video, &detector)?)
+                .with_context(|| format!("writing {}", out.display()))?;
+            EdgeConfig::load(&out).with_context(|| format!("checking {}", out.display()))?;
         }
         Command::Config { config } => {
             let cfg = EdgeConfig::load(&config)?;

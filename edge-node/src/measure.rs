@@ -6,9 +6,10 @@
 
 use crate::camera::CameraGeometry;
 use crate::config::{MeasurementConfig, RangeConfig, TiltSettings};
-use crate::los_box::plane_box;
+use crate::los_box::plane_box_along;
 use crate::obb::Obb;
 use crate::obb_tilt::{tilt_from_obb, TiltConfig};
+use protocol::geometry::los_from_bearing;
 use protocol::{Detection, Measured};
 
 /// Turns boxes into detections for one camera.
@@ -68,15 +69,21 @@ impl Measurer {
         }
         let sigma_bearing =
             self.measurement.sigma_px * size_scale * conf_scale * self.camera.rad_per_px();
-        let (roll, pitch_abs) = match (&self.tilt, plane_box(&self.camera, b)) {
-            (Some(cfg), Some(plane)) => {
+        let tilt = self.tilt.as_ref().and_then(|cfg| {
+            Some((
+                cfg,
+                plane_box_along(&self.camera, b, &los_from_bearing(az, el))?,
+            ))
+        });
+        let (roll, pitch_abs) = match tilt {
+            Some((cfg, plane)) => {
                 let t = tilt_from_obb(plane.w, plane.h, plane.angle, confidence, cfg);
                 (
                     t.roll.map(|m| Measured::new(m.value, m.sigma)),
                     t.pitch_abs.map(|m| Measured::new(m.value, m.sigma)),
                 )
             }
-            _ => (None, None),
+            None => (None, None),
         };
         let range = match self.range {
             RangeConfig::None => None,

@@ -74,6 +74,10 @@ fn roll_sigma_grows_as_box_gets_square_then_roll_is_undefined() {
         .collect();
     assert!(strictly_increasing(&sigmas), "{sigmas:?}");
     assert!(sigmas[0] > cfg.sigma_roll, "base is a floor");
+    // README: a 100×95 px box gets ≈ 35° (σ_c = hypot(0.7, 2) px over w·e = 5 px), where a
+    // fixed 0.7 px corner noise gave ≈ 11°.
+    let near_square = roll_sigma(&tilt_from_obb(100.0, 95.0, 0.2, 1.0, &cfg)).to_degrees();
+    assert!((33.0..36.0).contains(&near_square), "{near_square}");
     // e = 1 − 96/100 = 0.04 < 0.05: no long axis to speak of.
     let square = tilt_from_obb(100.0, 96.0, 0.2, 1.0, &cfg);
     assert!(square.roll.is_none());

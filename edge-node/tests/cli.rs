@@ -74,3 +74,64 @@ fn a_broken_configuration_names_the_file_and_the_key() {
     assert!(String::from_utf8_lossy(&missing.stderr).contains("none.toml"));
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+/// `render-config` turns a render's `<ID>-camera.json` (here a distorted pinhole) into a
+/// configuration that loads, with the lens, pose and video of the render: what
+/// `scripts/edge-eval.sh` runs the edge node with.
+#[test]
+fn render_config_writes_a_loadable_configuration_with_the_renders_lens() {
+    let dir = std::env::temp_dir().join(format!("edge-render-config-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let json = dir.join("cam7-camera.json");
+    std::fs::write(
+        &json,
+        r#"{"camera": "cam7", "width": 640, "height": 360, "fps": 30.0, "t0_ns": 1700000000000000000,
+  "model": {"pinhole": {"fx": 457.0, "fy": 457.0, "cx": 320.0, "cy": 180.0,
+                        "distortion": [-0.12, 0.03, 0.0005, -0.0003, 0.0]}},
+  "position": [-22.0, 0.0, -1.5], "world_from_cam_wxyz": [1.0, 0.0, 0.0, 0.0], "span_m": 1.0}"#,
+    )
+    .unwrap();
+    let cfg = dir.join("cam7.toml");
+    let out = edge_node()
+        .args(["render-config", "--detector", "motion", "--camera-json"])
+        .arg(&json)
+        .arg("--out")
+        .arg(&cfg)
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let out = edge_node()
+        .args(["config", "--config"])
+        .arg(&cfg)
+        .output()
+        .unwrap();
+    let text = String::from_utf8_lossy(&out.stdout);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    for want in [
+        "kind = \"pinhole\"",
+        "fx = 457.0",
+        "-0.12",
+        "cam7.avi",
+        "kind = \"motion\"",
+    ] {
+        assert!(text.contains(want), "{want} missing:\n{text}");
+    }
+    let bad = edge_node()
+        .args(["render-config", "--detector", "sonar", "--camera-json"])
+        .arg(&json)
+        .arg("--out")
+        .arg(&cfg)
+        .output()
+        .unwrap();
+    assert!(!bad.status.success());
+    assert!(String::from_utf8_lossy(&bad.stderr).contains("yolo or motion"));
+    let _ = std::fs::remove_dir_all(&dir);
+}

@@ -4,7 +4,7 @@
 //! this file from first principles. It shares no code with `protocol::tilt` or with
 //! `protocol::geometry`'s transforms, bearings and lens models (nor with the edge node's own
 //! `camera::Distortion`): attitudes are built from the world directions of the camera axes and
-//! from this file's elementary rotations, targets are projected to pixels through this file's
+//! from the shared reference's elementary rotations (`protocol/tests/reference`), targets are projected to pixels through this file's
 //! FOV-linear map and through OpenCV's documented pinhole + Brown–Conrady forward model
 //! (`projectPoints`' formula, written out here: `calib3d` is not among the workspace's OpenCV
 //! modules), and the image roll/pitch are taken in the plane ⟂ line of sight against the
@@ -29,12 +29,15 @@ use edge_node::label::track::TrackedFrame;
 use edge_node::label::weak::WeakLabeler;
 use edge_node::measure::Measurer;
 use edge_node::obb::{canonical, Obb};
-use nalgebra::{Matrix2, Matrix3, Rotation3, UnitQuaternion, Vector2, Vector3};
+use nalgebra::{Matrix2, Matrix3, Rotation3, UnitQuaternion, Vector2};
 use opencv::core::{Point2f, Vector};
-use std::f64::consts::{FRAC_PI_2, PI};
+use std::f64::consts::PI;
+
+#[path = "../../protocol/tests/reference/mod.rs"]
+mod reference;
+use reference::{az_el, los_basis, los_tilt, ray, rot_x, rot_y, rot_z, wrap_half, V3};
 
 type V2 = Vector2<f64>;
-type V3 = Vector3<f64>;
 
 // ---------------------------------------------------------------------------------------------
 // The independent implementation.
@@ -44,92 +47,25 @@ fn deg(x: f64) -> f64 {
     x.to_radians()
 }
 
-#[rustfmt::skip]
-fn rot_x(a: f64) -> Matrix3<f64> {
-    let (s, c) = a.sin_cos();
-    Matrix3::new(1.0, 0.0, 0.0,
-                 0.0, c,   -s,
-                 0.0, s,   c)
-}
-
-#[rustfmt::skip]
-fn rot_y(a: f64) -> Matrix3<f64> {
-    let (s, c) = a.sin_cos();
-    Matrix3::new(c,   0.0, s,
-                 0.0, 1.0, 0.0,
-                 -s,  0.0, c)
-}
-
-#[rustfmt::skip]
-fn rot_z(a: f64) -> Matrix3<f64> {
-    let (s, c) = a.sin_cos();
-    Matrix3::new(c,   -s,  0.0,
-                 s,   c,   0.0,
-                 0.0, 0.0, 1.0)
-}
-
 /// `world_from_uav` of a UAV (body FRD) with heading `yaw`, nose-up `pitch` and right-wing-down
 /// `roll` (deg): `Rz(yaw)·Ry(pitch)·Rx(roll)`.
 fn world_from_uav(roll: f64, pitch: f64, yaw: f64) -> Matrix3<f64> {
     rot_z(deg(yaw)) * rot_y(deg(pitch)) * rot_x(deg(roll))
 }
 
-/// `world_from_cam` of a camera whose optical axis has heading `yaw` and elevation
-/// `pitch_up`, rolled by `roll` about it (deg): the columns are the world directions of the
-/// camera's forward, right and down axes.
+/// `reference::world_from_cam` in degrees.
 fn world_from_cam(yaw: f64, pitch_up: f64, roll: f64) -> Matrix3<f64> {
-    let (yaw, pitch_up, roll) = (deg(yaw), deg(pitch_up), deg(roll));
-    let forward = V3::new(
-        pitch_up.cos() * yaw.cos(),
-        pitch_up.cos() * yaw.sin(),
-        -pitch_up.sin(),
-    );
-    let right0 = V3::new(-yaw.sin(), yaw.cos(), 0.0);
-    let down0 = forward.cross(&right0);
-    let right = right0 * roll.cos() + down0 * roll.sin();
-    let down = down0 * roll.cos() - right0 * roll.sin();
-    Matrix3::from_columns(&[forward, right, down])
+    reference::world_from_cam(deg(yaw), deg(pitch_up), deg(roll))
 }
 
 fn quat(m: &Matrix3<f64>) -> UnitQuaternion<f64> {
     UnitQuaternion::from_rotation_matrix(&Rotation3::from_matrix_unchecked(*m))
 }
 
-fn az_el(p: &V3) -> (f64, f64) {
-    (p.y.atan2(p.x), p.z.atan2(p.x.hypot(p.y)))
-}
-
-fn ray(az: f64, el: f64) -> V3 {
-    V3::new(el.cos() * az.cos(), el.cos() * az.sin(), el.sin())
-}
-
-/// The camera's up projected onto the plane ⟂ `l`, and `right = l × up`.
-fn los_basis(l: &V3) -> (V3, V3) {
-    let cam_up = V3::new(0.0, 0.0, -1.0);
-    let up = (cam_up - l * cam_up.dot(l)).normalize();
-    (l.cross(&up), up)
-}
-
-/// Image roll and pitch of the camera-frame thrust `n` of a target at `p`.
-fn los_tilt(n: &V3, p: &V3) -> (f64, f64) {
-    let l = p.normalize();
-    let (right, up) = los_basis(&l);
-    (n.dot(&right).atan2(n.dot(&up)), -n.dot(&l).asin())
-}
-
 /// A camera-frame thrust of line-of-sight roll `roll` and pitch `pitch` along `l`.
 fn thrust_with_los_tilt(l: &V3, roll: f64, pitch: f64) -> V3 {
     let (right, up) = los_basis(l);
     (right * roll.sin() + up * roll.cos()) * pitch.cos() - l * pitch.sin()
-}
-
-fn wrap_half(a: f64) -> f64 {
-    let w = (a + FRAC_PI_2).rem_euclid(PI) - FRAC_PI_2;
-    if w >= FRAC_PI_2 {
-        w - PI
-    } else {
-        w
-    }
 }
 
 fn axis_diff_deg(a: f64, b: f64) -> f64 {

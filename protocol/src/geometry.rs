@@ -239,6 +239,101 @@ impl Distortion {
     }
 }
 
+/// A camera's lens: pixels to camera-frame directions and back, distortion included. The edge
+/// node turns detections into bearings with it and `sim-net render` images the drone through it.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Lens {
+    /// The paper's linear field-of-view map.
+    Fov(FovModel),
+    /// A pinhole with optional Brown–Conrady distortion.
+    Pinhole {
+        /// The ideal pinhole.
+        model: PinholeModel,
+        /// Its distortion; `None` for an ideal lens.
+        distortion: Option<Distortion>,
+    },
+}
+
+impl Lens {
+    /// A pinhole lens with distortion `k` (`[k1, k2, p1, p2, k3]`; all zeros: none).
+    pub fn pinhole(model: PinholeModel, k: [f64; 5]) -> Self {
+        let distortion = k.iter().any(|x| *x != 0.0).then_some(Distortion {
+            fx: model.fx,
+            fy: model.fy,
+            cx: model.cx,
+            cy: model.cy,
+            k,
+        });
+        Lens::Pinhole { model, distortion }
+    }
+
+    /// Bearing `(az, el)` of a (distorted) image pixel: the lens inverse.
+    pub fn bearing(&self, u: f64, v: f64) -> (f64, f64) {
+        match self {
+            Lens::Fov(m) => m.bearing_from_pixel(u, v),
+            Lens::Pinhole { model, distortion } => {
+                let (u, v) = match distortion {
+                    Some(d) => d.undistort_pixel(u, v),
+                    None => (u, v),
+                };
+                model.bearing_from_pixel(u, v)
+            }
+        }
+    }
+
+    /// Unit line of sight (camera FRD) of a (distorted) image pixel.
+    pub fn ray(&self, u: f64, v: f64) -> Vector3<f64> {
+        let (az, el) = self.bearing(u, v);
+        los_from_bearing(az, el)
+    }
+
+    /// The (distorted) pixel a camera-frame direction images to: the lens forward model;
+    /// `None` behind the camera or for a non-finite direction.
+    pub fn pixel(&self, dir_cam: &Vector3<f64>) -> Option<(f64, f64)> {
+        if !(dir_cam.iter().all(|x| x.is_finite()) && dir_cam.x > 0.0) {
+            return None;
+        }
+        let b = bearing_range(dir_cam);
+        match self {
+            Lens::Fov(m) => m.pixel_from_bearing(b.az, b.el),
+            Lens::Pinhole { model, distortion } => {
+                let (u, v) = model.pixel_from_bearing(b.az, b.el)?;
+                Some(match distortion {
+                    Some(d) => d.distort_normalised((u - d.cx) / d.fx, (v - d.cy) / d.fy),
+                    None => (u, v),
+                })
+            }
+        }
+    }
+
+    /// Pixels per radian at the image centre, the mean of the two axes.
+    pub fn px_per_rad(&self) -> f64 {
+        match self {
+            Lens::Fov(m) => {
+                let (rx, ry) = m.rad_per_px();
+                2.0 / (rx + ry)
+            }
+            Lens::Pinhole { model, .. } => 0.5 * (model.fx + model.fy),
+        }
+    }
+
+    /// Radians per pixel along u and v at the image centre.
+    pub fn rad_per_px(&self) -> (f64, f64) {
+        match self {
+            Lens::Fov(m) => m.rad_per_px(),
+            Lens::Pinhole { model, .. } => (1.0 / model.fx, 1.0 / model.fy),
+        }
+    }
+
+    /// Whether a pixel lies inside the image.
+    pub fn in_image(&self, u: f64, v: f64) -> bool {
+        match self {
+            Lens::Fov(m) => m.in_image(u, v),
+            Lens::Pinhole { model, .. } => model.in_image(u, v),
+        }
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

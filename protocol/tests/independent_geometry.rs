@@ -39,11 +39,13 @@
 //! deliberately wrong conventions (roll sign flipped, e_r/e_u swapped, pitch sign flipped,
 //! camera axes instead of the line-of-sight basis) and asserts that each is caught.
 
-use nalgebra::{Matrix2, Matrix3, Vector2, Vector3};
+use nalgebra::{Matrix2, Matrix3, Vector2};
 use std::f64::consts::{FRAC_PI_2, PI};
 
 type V2 = Vector2<f64>;
-type V3 = Vector3<f64>;
+#[path = "reference/mod.rs"]
+mod reference;
+use reference::{az_el, ray, world_from_cam, V3};
 
 /// Standard gravity (m/s²), down in NED; written here rather than taken from `protocol`.
 const G: f64 = 9.80665;
@@ -91,26 +93,6 @@ fn axis_diff_deg(a: f64, b: f64) -> f64 {
     d
 }
 
-/// `world_from_cam` of a camera whose optical axis has yaw `yaw` (from north towards east) and
-/// elevation `pitch_up` (up positive), turned by `roll` about the optical axis (the image's
-/// right side going down for a positive roll). Built from what the camera axes point at: the
-/// columns are the world (NED) directions of the camera's forward (optical axis), right and
-/// down axes (FRD).
-fn world_from_cam(yaw: f64, pitch_up: f64, roll: f64) -> Matrix3<f64> {
-    let forward = V3::new(
-        pitch_up.cos() * yaw.cos(),
-        pitch_up.cos() * yaw.sin(),
-        -pitch_up.sin(),
-    );
-    // Before the roll, image right is horizontal, 90° clockwise (seen from above) from the
-    // optical axis' heading; image down completes the right-handed FRD triad.
-    let right0 = V3::new(-yaw.sin(), yaw.cos(), 0.0);
-    let down0 = forward.cross(&right0);
-    let right = right0 * roll.cos() + down0 * roll.sin();
-    let down = down0 * roll.cos() - right0 * roll.sin();
-    Matrix3::from_columns(&[forward, right, down])
-}
-
 /// A camera: centre and attitude.
 #[derive(Clone, Copy)]
 struct Camera {
@@ -134,17 +116,6 @@ impl Camera {
     fn point_world(&self, p_cam: &V3) -> V3 {
         self.centre + self.world_from_cam * p_cam
     }
-}
-
-/// Azimuth (right positive) and elevation (below the optical axis positive) of a camera-frame
-/// direction.
-fn az_el(p: &V3) -> (f64, f64) {
-    (p.y.atan2(p.x), p.z.atan2(p.x.hypot(p.y)))
-}
-
-/// Unit camera-frame direction of an azimuth and elevation.
-fn ray(az: f64, el: f64) -> V3 {
-    V3::new(el.cos() * az.cos(), el.cos() * az.sin(), el.sin())
 }
 
 /// The two lens models.
@@ -571,25 +542,32 @@ fn compare(what: &str, got: &PixelTilt, want: &PixelTilt, pitch: f64) -> Result<
     Ok(())
 }
 
+/// The raw pixel tilt of every scene at bearing `(az, el)` (deg) through `lens` equals the
+/// tilt function's (where the lens is conformal).
+fn pixel_tilt_is_exact_at(tilt: TiltFn, lens: &Lens, az: f64, el: f64) -> Result<(), String> {
+    for (name, p_cam, n_cam) in scenes(az, el) {
+        let (roll, pitch) = tilt(&n_cam, &p_cam);
+        let air = Airframe {
+            centre: p_cam,
+            n: n_cam,
+            radius: 0.3,
+        };
+        let got = pixel_tilt(lens, &air);
+        compare(
+            &format!("{lens:?}, {name}"),
+            &got,
+            &exact(roll, pitch),
+            pitch,
+        )?;
+    }
+    Ok(())
+}
+
 /// On the optical axis both lenses are conformal: pixel roll, disc roll and disc |pitch| equal
 /// the tilt function's.
 fn on_axis(tilt: TiltFn) -> Result<(), String> {
     for lens in lenses() {
-        for (name, p_cam, n_cam) in scenes(0.0, 0.0) {
-            let (roll, pitch) = tilt(&n_cam, &p_cam);
-            let air = Airframe {
-                centre: p_cam,
-                n: n_cam,
-                radius: 0.3,
-            };
-            let got = pixel_tilt(&lens, &air);
-            compare(
-                &format!("{lens:?}, {name}"),
-                &got,
-                &exact(roll, pitch),
-                pitch,
-            )?;
-        }
+        pixel_tilt_is_exact_at(tilt, &lens, 0.0, 0.0)?;
     }
     Ok(())
 }
@@ -599,21 +577,7 @@ fn on_axis(tilt: TiltFn) -> Result<(), String> {
 fn fov_horizon_row(tilt: TiltFn) -> Result<(), String> {
     for lens in [Lens::fov(60.0), Lens::fov(120.0)] {
         for az in [-50.0, -25.0, -8.0, 12.0, 29.0, 55.0] {
-            for (name, p_cam, n_cam) in scenes(az, 0.0) {
-                let (roll, pitch) = tilt(&n_cam, &p_cam);
-                let air = Airframe {
-                    centre: p_cam,
-                    n: n_cam,
-                    radius: 0.3,
-                };
-                let got = pixel_tilt(&lens, &air);
-                compare(
-                    &format!("{lens:?}, {name}"),
-                    &got,
-                    &exact(roll, pitch),
-                    pitch,
-                )?;
-            }
+            pixel_tilt_is_exact_at(tilt, &lens, az, 0.0)?;
         }
     }
     Ok(())

@@ -23,7 +23,7 @@
 //! axis, as in `simulate()`), its centre is inside the image and it is not occluded; `cx, cy`
 //! is the lens's image of its direction in the true camera frame (pixel `(i, j)` is centred at
 //! `(i, j)`, OpenCV's convention), empty only when it cannot be imaged;
-//! `span_px = span_m · px_per_rad / range` (centre px); `roll_rad` is the box angle in the
+//! `span_px = span_m · px_per_rad / range` (centre px, `Lens::px_per_rad`); `roll_rad` is the box angle in the
 //! line-of-sight plane (the image roll modulo π, in `[-π/2, π/2)`: what the edge node measures,
 //! not the pixel angle off axis); `pitch_rad` is the signed image pitch and `pitch_abs_rad` its
 //! magnitude (what the box shows). The scenario's detector tilt bias is not applied.
@@ -36,7 +36,7 @@ mod scene;
 mod tests;
 
 pub use draw::{draw_drone, Canvas, DroneShape, NoiseRng};
-pub use plan::{plan_camera, px_per_rad, CameraPlan, FrameTruth, Occlusion, RenderLens};
+pub use plan::{pixel_from_plane, plan_camera, render_lens, CameraPlan, FrameTruth, Occlusion};
 pub use scene::{Scene, NOISE_SIGMA};
 
 use crate::run::bar;
@@ -204,19 +204,21 @@ enum ModelJson {
 }
 
 impl ModelJson {
-    fn of(lens: &RenderLens, cam: &crate::scenario::CameraConfig) -> Self {
+    fn of(lens: &protocol::geometry::Lens, cam: &crate::scenario::CameraConfig) -> Self {
         match lens {
-            RenderLens::Fov(_) => ModelJson::Fov(FovJson {
+            protocol::geometry::Lens::Fov(_) => ModelJson::Fov(FovJson {
                 fov_x_deg: cam.fov_x_deg,
                 fov_y_deg: cam.fov_y_deg,
             }),
-            RenderLens::Pinhole { model, distortion } => ModelJson::Pinhole(PinholeJson {
-                fx: model.fx,
-                fy: model.fy,
-                cx: model.cx,
-                cy: model.cy,
-                distortion: distortion.map_or([0.0; 5], |d| d.k),
-            }),
+            protocol::geometry::Lens::Pinhole { model, distortion } => {
+                ModelJson::Pinhole(PinholeJson {
+                    fx: model.fx,
+                    fy: model.fy,
+                    cx: model.cx,
+                    cy: model.cy,
+                    distortion: distortion.map_or([0.0; 5], |d| d.k),
+                })
+            }
         }
     }
 }

@@ -6,7 +6,7 @@
 //! no code with `protocol::tilt` or `protocol::geometry`: camera attitudes come from the
 //! observation's quaternion through this file's own quaternion-to-matrix formula (and, for
 //! fixed cameras, from the world directions of the camera axes), the camera's attitude error
-//! is applied with this file's own elementary rotations, the thrust is
+//! is applied with the shared reference's elementary rotations (`protocol/tests/reference`), the thrust is
 //! `normalize(a + k_d·v − g·down)` from the truth file's acceleration and velocity, and the
 //! image roll/pitch are taken in the plane ⟂ line of sight against the camera's up (−z)
 //! projected onto that plane and `right = l × up` (DESIGN.md's definition, built
@@ -16,13 +16,14 @@
 //! Measurement noise is set to 1e-9 of every unit, detections to always-on with no false
 //! ones, so each observation must equal the independent value to 1e-8 rad.
 
-use nalgebra::{Matrix3, Vector3};
+use nalgebra::Matrix3;
 use sim_net::render::{draw_drone, plan_camera, Canvas, DroneShape};
 use sim_net::scenario::Scenario;
 use sim_net::simulate::simulate;
-use std::f64::consts::{FRAC_PI_2, PI};
 
-type V3 = Vector3<f64>;
+#[path = "../../protocol/tests/reference/mod.rs"]
+mod reference;
+use reference::{az_el, los_tilt, rot_x, rot_y, rot_z, world_from_cam, wrap_half, V3};
 
 const G: f64 = 9.80665;
 const DRAG: f64 = 0.25;
@@ -123,30 +124,6 @@ fn matrix_of_wxyz(q: [f64; 4]) -> Matrix3<f64> {
     m
 }
 
-#[rustfmt::skip]
-fn rot_x(a: f64) -> Matrix3<f64> {
-    let (s, c) = a.sin_cos();
-    Matrix3::new(1.0, 0.0, 0.0,
-                 0.0, c,   -s,
-                 0.0, s,   c)
-}
-
-#[rustfmt::skip]
-fn rot_y(a: f64) -> Matrix3<f64> {
-    let (s, c) = a.sin_cos();
-    Matrix3::new(c,   0.0, s,
-                 0.0, 1.0, 0.0,
-                 -s,  0.0, c)
-}
-
-#[rustfmt::skip]
-fn rot_z(a: f64) -> Matrix3<f64> {
-    let (s, c) = a.sin_cos();
-    Matrix3::new(c,   -s,  0.0,
-                 s,   c,   0.0,
-                 0.0, 0.0, 1.0)
-}
-
 /// A camera attitude error (roll about the optical axis, pitch about image right, yaw about
 /// image down; rad), applied in the camera frame: `world_from_cam_true = world_from_cam ·
 /// Rz(yaw)·Ry(pitch)·Rx(roll)` (geometry.rs documents this composition).
@@ -155,49 +132,8 @@ fn attitude_error(err_deg: [f64; 3]) -> Matrix3<f64> {
     rot_z(y) * rot_y(p) * rot_x(r)
 }
 
-/// `world_from_cam` of a camera whose optical axis has heading `yaw` and elevation
-/// `pitch_up`, rolled by `roll` about it (image right going down for positive roll): the
-/// columns are the world directions of the camera's forward, right and down axes.
-fn world_from_cam(yaw: f64, pitch_up: f64, roll: f64) -> Matrix3<f64> {
-    let forward = V3::new(
-        pitch_up.cos() * yaw.cos(),
-        pitch_up.cos() * yaw.sin(),
-        -pitch_up.sin(),
-    );
-    let right0 = V3::new(-yaw.sin(), yaw.cos(), 0.0);
-    let down0 = forward.cross(&right0);
-    let right = right0 * roll.cos() + down0 * roll.sin();
-    let down = down0 * roll.cos() - right0 * roll.sin();
-    Matrix3::from_columns(&[forward, right, down])
-}
-
-/// Azimuth and elevation of a camera-frame point.
-fn az_el(p: &V3) -> (f64, f64) {
-    (p.y.atan2(p.x), p.z.atan2(p.x.hypot(p.y)))
-}
-
-/// Image roll and pitch of the camera-frame thrust `n` of a target at `p`, in the plane ⟂ the
-/// line of sight against the camera's up projected onto it.
-fn los_tilt(n: &V3, p: &V3) -> (f64, f64) {
-    let l = p.normalize();
-    let cam_up = V3::new(0.0, 0.0, -1.0);
-    let up = (cam_up - l * cam_up.dot(&l)).normalize();
-    let right = l.cross(&up);
-    (n.dot(&right).atan2(n.dot(&up)), -n.dot(&l).asin())
-}
-
 fn thrust(a: [f64; 3], v: [f64; 3]) -> V3 {
     (V3::from(a) + V3::from(v) * DRAG - V3::new(0.0, 0.0, G)).normalize()
-}
-
-/// Wraps an angle to [−π/2, π/2) (an oriented box's roll is π-periodic).
-fn wrap_half(a: f64) -> f64 {
-    let w = (a + FRAC_PI_2).rem_euclid(PI) - FRAC_PI_2;
-    if w >= FRAC_PI_2 {
-        w - PI
-    } else {
-        w
-    }
 }
 
 /// π-periodic difference in [−π/2, π/2).

@@ -23,49 +23,11 @@ fn run(cmd: &mut Command) -> Output {
 
 /// An edge config for a rendered camera, from its `<ID>-camera.json`.
 fn edge_config(dir: &Path, camera: &str, detector: &str) -> PathBuf {
-    let json: serde_json::Value = serde_json::from_str(
-        &std::fs::read_to_string(dir.join(format!("{camera}-camera.json"))).unwrap(),
-    )
-    .unwrap();
-    let f = |k: &str| json[k].to_string();
-    let model = &json["model"];
-    let lens = if model.get("pinhole").is_some() {
-        let p = &model["pinhole"];
-        format!(
-            "kind = \"pinhole\"\nfx = {}\nfy = {}\ncx = {}\ncy = {}\ndistortion = {}",
-            p["fx"], p["fy"], p["cx"], p["cy"], p["distortion"]
-        )
-    } else {
-        format!(
-            "kind = \"fov\"\nfov_x_deg = {}\nfov_y_deg = {}",
-            model["fov"]["fov_x_deg"], model["fov"]["fov_y_deg"]
-        )
-    };
-    let text = format!(
-        r#"camera = "{camera}"
-[source]
-kind = "file"
-path = "{video}"
-start_ns = {t0}
-fps = {fps}
-[model]
-{lens}
-width = {w}
-height = {h}
-[extrinsics]
-kind = "fixed"
-position = {pos}
-world_from_cam_wxyz = {q}
-{detector}
-"#,
-        video = dir.join(format!("{camera}.avi")).display(),
-        t0 = f("t0_ns"),
-        fps = f("fps"),
-        w = f("width"),
-        h = f("height"),
-        pos = f("position"),
-        q = f("world_from_cam_wxyz"),
-    );
+    let cam = edge_node::evaluate::RenderedCamera::load(&dir.join(format!("{camera}-camera.json")))
+        .unwrap();
+    let text = cam
+        .edge_config(&dir.join(format!("{camera}.avi")), detector)
+        .unwrap();
     let path = dir.join(format!("{camera}-{}.toml", detector.len()));
     std::fs::write(&path, text).unwrap();
     path
@@ -175,30 +137,33 @@ fn render_edge_fusion(
 #[test]
 fn render_edge_node_fusion_chain() {
     let (scores, _) = render_edge_fusion("edge-chain", "sim-net/scenarios/render.toml", 0.95, 5.0);
+    // README: 7.03 → 3.92 m·s, −44.3 % (the band allows ONNX Runtime's CPU kernels to differ
+    // a little between machines).
+    let reduction = 100.0 * (scores[0] - scores[1]) / scores[0];
     assert!(
-        scores[1] < scores[0],
-        "the tilt cue from real detections must help: {scores:?}"
+        (41.5..=47.0).contains(&reduction),
+        "the tilt cue from real detections: {scores:?}, {reduction:.1} %"
     );
 }
 
 /// Issue 12: through wide (70°) distorted pinhole lenses with the drone imaged ~22° and ~12°
 /// off axis, the edge measures roll in the line-of-sight plane (`los_box`) and the tilt cue
 /// keeps its gain end to end. (The committed detector, trained on FOV-linear renders only, finds
-/// ~87 % of the lens-warped drones there, not 95 %: issue 12's detector item.)
+/// 87–96 % of the lens-warped drones there, not 95 % on every camera: issue 12's detector item.)
 #[test]
 fn render_edge_node_fusion_chain_through_wide_distorted_pinholes() {
     let (scores, report) = render_edge_fusion(
         "edge-chain-pinhole",
         "sim-net/scenarios/render-pinhole.toml",
-        0.8,
+        0.85,
         5.0,
     );
     let reduction = 100.0 * (scores[0] - scores[1]) / scores[0];
     assert!(reduction >= 40.0, "{report}\n{scores:?}: {reduction:.1} %");
     // The baseline loses the close, fast target in this geometry (E_cum ~400 m·s, measured
     // 2026-12-16), so the ratio alone says little: the tilt filter's own error is bounded too
-    // (13.3 m·s measured, about 3× the FOV render's 3.9 at half the range).
-    assert!(scores[1] < 20.0, "{report}\n{scores:?}");
+    // (13.3 m·s measured, README; about 3× the FOV render's 3.9 at half the range).
+    assert!((12.0..=14.6).contains(&scores[1]), "{report}\n{scores:?}");
 }
 
 #[test]

@@ -10,9 +10,7 @@ use crate::trajectory;
 use crate::truth::TruthSeries;
 use nalgebra::{Matrix2, Vector3};
 use protocol::angle::wrap_half_pi;
-use protocol::geometry::{
-    bearing_range, CameraModel, CameraPose, Distortion, FovModel, PinholeModel,
-};
+use protocol::geometry::{bearing_range, CameraPose, FovModel, Lens, PinholeModel};
 use protocol::tilt::{image_tilt, los_basis, thrust_direction};
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
@@ -115,7 +113,7 @@ pub struct CameraPlan {
     /// Index of the camera in the scenario.
     pub index: usize,
     /// The render's lens (the scenario camera's over the render size).
-    pub lens: RenderLens,
+    pub lens: Lens,
     /// Frame rate (Hz).
     pub fps: f64,
     /// Per-frame truth, in capture order.
@@ -126,118 +124,49 @@ pub struct CameraPlan {
     pub imu: Vec<ImuSample>,
 }
 
-/// Pixels per radian of a linear FOV model: the mean of its two axes (equal for square
-/// pixels, which `render` warns about otherwise).
-pub fn px_per_rad(model: &FovModel) -> f64 {
-    let (rx, ry) = model.rad_per_px();
-    2.0 / (rx + ry)
-}
-
-/// The lens a camera is rendered through: the FOV-linear map or a distorted pinhole.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub enum RenderLens {
-    /// The paper's linear field-of-view map.
-    Fov(FovModel),
-    /// A pinhole with optional Brown–Conrady distortion.
-    Pinhole {
-        /// The ideal pinhole.
-        model: PinholeModel,
-        /// Its distortion; `None` for an ideal lens.
-        distortion: Option<Distortion>,
-    },
-}
-
-impl RenderLens {
-    /// The lens of scenario camera `cam` over a `width`×`height` render.
-    pub fn of(cam: &crate::scenario::CameraConfig, width: u32, height: u32) -> Self {
-        let (w, h) = (f64::from(width), f64::from(height));
-        match &cam.lens {
-            LensConfig::Fov => RenderLens::Fov(FovModel {
+/// The lens scenario camera `cam` is rendered through at `width`×`height`: its FOV-linear map,
+/// or a pinhole with square pixels whose focal length gives `fov_x_deg` across the width
+/// (principal point at the image centre) and the camera's distortion.
+pub fn render_lens(cam: &crate::scenario::CameraConfig, width: u32, height: u32) -> Lens {
+    let (w, h) = (f64::from(width), f64::from(height));
+    match &cam.lens {
+        LensConfig::Fov => Lens::Fov(FovModel {
+            width_px: w,
+            height_px: h,
+            fov_x_rad: cam.fov_x_deg.to_radians(),
+            fov_y_rad: cam.fov_y_deg.to_radians(),
+        }),
+        LensConfig::Pinhole { distortion } => {
+            let f = 0.5 * w / (0.5 * cam.fov_x_deg.to_radians()).tan();
+            let model = PinholeModel {
+                fx: f,
+                fy: f,
+                cx: 0.5 * w,
+                cy: 0.5 * h,
                 width_px: w,
                 height_px: h,
-                fov_x_rad: cam.fov_x_deg.to_radians(),
-                fov_y_rad: cam.fov_y_deg.to_radians(),
-            }),
-            LensConfig::Pinhole { distortion } => {
-                let f = 0.5 * w / (0.5 * cam.fov_x_deg.to_radians()).tan();
-                let model = PinholeModel {
-                    fx: f,
-                    fy: f,
-                    cx: 0.5 * w,
-                    cy: 0.5 * h,
-                    width_px: w,
-                    height_px: h,
-                };
-                RenderLens::Pinhole {
-                    model,
-                    distortion: distortion.iter().any(|k| *k != 0.0).then_some(Distortion {
-                        fx: f,
-                        fy: f,
-                        cx: 0.5 * w,
-                        cy: 0.5 * h,
-                        k: *distortion,
-                    }),
-                }
-            }
+            };
+            Lens::pinhole(model, *distortion)
         }
     }
+}
 
-    /// Pixels per radian at the image centre.
-    pub fn px_per_rad(&self) -> f64 {
-        match self {
-            RenderLens::Fov(m) => px_per_rad(m),
-            RenderLens::Pinhole { model, .. } => 0.5 * (model.fx + model.fy),
-        }
-    }
-
-    /// Radians per pixel along u and v at the image centre.
-    pub fn rad_per_px(&self) -> (f64, f64) {
-        match self {
-            RenderLens::Fov(m) => m.rad_per_px(),
-            RenderLens::Pinhole { model, .. } => (1.0 / model.fx, 1.0 / model.fy),
-        }
-    }
-
-    /// The (distorted) pixel of a camera-frame direction; `None` behind the camera.
-    pub fn pixel(&self, dir_cam: &Vector3<f64>) -> Option<(f64, f64)> {
-        let b = bearing_range(dir_cam);
-        match self {
-            RenderLens::Fov(m) => m.pixel_from_bearing(b.az, b.el),
-            RenderLens::Pinhole { model, distortion } => {
-                let (u, v) = model.pixel_from_bearing(b.az, b.el)?;
-                Some(match distortion {
-                    Some(d) => d.distort_normalised((u - d.cx) / d.fx, (v - d.cy) / d.fy),
-                    None => (u, v),
-                })
-            }
-        }
-    }
-
-    /// Whether a pixel lies inside the image.
-    pub fn in_image(&self, u: f64, v: f64) -> bool {
-        match self {
-            RenderLens::Fov(m) => m.in_image(u, v),
-            RenderLens::Pinhole { model, .. } => model.in_image(u, v),
-        }
-    }
-
-    /// The local map from line-of-sight-plane offsets at `p_cam` (centre px; x along `e_r`,
-    /// y along `−e_u`) to pixels, by central differences of [`RenderLens::pixel`]; `None` where
-    /// the neighbourhood does not image.
-    pub fn pixel_from_plane(&self, p_cam: &Vector3<f64>) -> Option<Matrix2<f64>> {
-        let basis = los_basis(p_cam);
-        let eps = 1e-4;
-        let scale = eps * self.px_per_rad();
-        let column = |dir: Vector3<f64>| -> Option<(f64, f64)> {
-            let (u1, v1) = self.pixel(&(basis.l + dir * eps))?;
-            let (u0, v0) = self.pixel(&(basis.l - dir * eps))?;
-            Some(((u1 - u0) / (2.0 * scale), (v1 - v0) / (2.0 * scale)))
-        };
-        let (a, b) = column(basis.e_r)?;
-        let (c, d) = column(-basis.e_u)?;
-        let m = Matrix2::new(a, c, b, d);
-        m.iter().all(|x| x.is_finite()).then_some(m)
-    }
+/// The lens's local map from line-of-sight-plane offsets at `p_cam` (centre px; x along `e_r`,
+/// y along `−e_u`) to pixels, by central differences of [`Lens::pixel`]; `None` where the
+/// neighbourhood does not image.
+pub fn pixel_from_plane(lens: &Lens, p_cam: &Vector3<f64>) -> Option<Matrix2<f64>> {
+    let basis = los_basis(p_cam);
+    let eps = 1e-4;
+    let scale = eps * lens.px_per_rad();
+    let column = |dir: Vector3<f64>| -> Option<(f64, f64)> {
+        let (u1, v1) = lens.pixel(&(basis.l + dir * eps))?;
+        let (u0, v0) = lens.pixel(&(basis.l - dir * eps))?;
+        Some(((u1 - u0) / (2.0 * scale), (v1 - v0) / (2.0 * scale)))
+    };
+    let (a, b) = column(basis.e_r)?;
+    let (c, d) = column(-basis.e_u)?;
+    let m = Matrix2::new(a, c, b, d);
+    m.iter().all(|x| x.is_finite()).then_some(m)
 }
 
 /// Computes the per-frame truth of camera `index` of `sc` imaged at `width`×`height` pixels.
@@ -250,7 +179,7 @@ pub fn plan_camera(
     occlusions: &[Occlusion],
 ) -> CameraPlan {
     let cam = &sc.cameras[index];
-    let lens = RenderLens::of(cam, width, height);
+    let lens = render_lens(cam, width, height);
     let scale = lens.px_per_rad();
     // The trajectory stream and its use are those of `simulate()`.
     let mut rng = ChaCha8Rng::seed_from_u64(derive_seed(sc.seed, 1));
@@ -268,7 +197,7 @@ pub fn plan_camera(
         let in_front = p_cam.x > 1.0;
         let pixel = in_front.then(|| lens.pixel(&p_cam)).flatten();
         let pixel_from_plane = in_front
-            .then(|| lens.pixel_from_plane(&p_cam))
+            .then(|| pixel_from_plane(&lens, &p_cam))
             .flatten()
             .unwrap_or_else(Matrix2::identity);
         let n_cam = true_pose.dir_cam_from_world(&thrust_direction(

@@ -674,7 +674,7 @@ fn render_writes_both_attitude_logs() {
 fn pinhole_render_projects_through_opencvs_model_and_turns_level_boxes_off_axis() {
     let sc = scenario("render-pinhole.toml");
     let plan = plan_camera(&sc, 0, 640, 360, 1.0, &[]);
-    let RenderLens::Pinhole {
+    let protocol::geometry::Lens::Pinhole {
         model,
         distortion: Some(d),
     } = plan.lens
@@ -700,11 +700,11 @@ fn pinhole_render_projects_through_opencvs_model_and_turns_level_boxes_off_axis(
         assert!((u - (f * xd + 320.0)).abs() < 1e-6 && (v - (f * yd + 180.0)).abs() < 1e-6);
         // Without the distortion the image of the plane's x axis (a level segment) is turned
         // by the pinhole's atan(tan el · sin az).
-        let ideal = RenderLens::Pinhole {
+        let ideal = protocol::geometry::Lens::Pinhole {
             model,
             distortion: None,
         };
-        let m = ideal.pixel_from_plane(&p).unwrap();
+        let m = pixel_from_plane(&ideal, &p).unwrap();
         let turn = m[(1, 0)].atan2(m[(0, 0)]);
         let pinhole_turn = (fr.el.tan() * fr.az.sin()).atan();
         assert!(
@@ -736,14 +736,12 @@ fn pinhole_render_projects_through_opencvs_model_and_turns_level_boxes_off_axis(
         "the drone is imaged off axis: median turn {median:.2}°"
     );
     // On the axis of the FOV-linear lens the local map is the identity.
-    let fov = RenderLens::Fov(protocol::geometry::FovModel {
+    let fov = protocol::geometry::Lens::Fov(protocol::geometry::FovModel {
         width_px: 640.0,
         height_px: 360.0,
         fov_x_rad: 34f64.to_radians(),
         fov_y_rad: 19.125f64.to_radians(),
     });
-    let m = fov
-        .pixel_from_plane(&nalgebra::Vector3::new(30.0, 0.0, 0.0))
-        .unwrap();
+    let m = pixel_from_plane(&fov, &nalgebra::Vector3::new(30.0, 0.0, 0.0)).unwrap();
     assert!((m - nalgebra::Matrix2::identity()).norm() < 1e-6, "{m}");
 }
