@@ -49,7 +49,8 @@ cfg=$out/$camera-edge.toml
 ./target/release/edge-node render-config --camera-json "$json" --detector "$detector" --out "$cfg"
 obs=$out/$camera-obs.csv
 start=$(date +%s.%N)
-./target/release/edge-node run --dry-run --config "$cfg" --observations-out "$obs" 2> "$out/edge.log"
+./target/release/edge-node run --dry-run --config "$cfg" --observations-out "$obs" \
+    > "$out/dry-run.jsonl" 2> "$out/edge.log"
 end=$(date +%s.%N)
 frames=$(sed -n 's/.*processed \([0-9]*\) frames.*/\1/p' "$out/edge.log" | tail -1)
 fps=$(awk -v n="${frames:-0}" -v a="$start" -v b="$end" \
