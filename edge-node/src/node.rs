@@ -302,6 +302,24 @@ pub fn draw_obb(frame: &mut Mat, b: &Obb, colour: Scalar, thickness: i32) -> ope
     Ok(())
 }
 
+/// An error unless `frame` has the size (`width`, `height`) the camera model was made for.
+fn check_frame_size(frame: &Mat, model: (u32, u32), camera: &str) -> anyhow::Result<()> {
+    let got = (frame.cols(), frame.rows());
+    let matches = u32::try_from(got.0).is_ok_and(|w| w == model.0)
+        && u32::try_from(got.1).is_ok_and(|h| h == model.1);
+    anyhow::ensure!(
+        matches,
+        "camera {camera}: the source delivers {}x{} frames but the camera model (`[model]` \
+         width/height or the calibration file) is for {}x{}: the bearings would be wrong; \
+         set the source's resolution or calibrate at this one",
+        got.0,
+        got.1,
+        model.0,
+        model.1
+    );
+    Ok(())
+}
+
 fn draw(frame: &mut Mat, boxes: &[Obb]) -> anyhow::Result<()> {
     for b in boxes {
         draw_obb(frame, b, Scalar::new(0.0, 0.0, 255.0, 0.0), 1)?;
@@ -458,6 +476,10 @@ pub fn run(opts: &NodeOptions, stop: Arc<AtomicBool>) -> anyhow::Result<EdgeStat
                 }
             }
         };
+        // A frame of another size than the camera model was made for (a V4L2 mode fallback,
+        // a stream re-encoded at another resolution) would turn every box into wrong bearings:
+        // stop with a clear error instead.
+        check_frame_size(&frame, measurer.camera.size(), &cfg.camera)?;
         // Pose at the capture time. A recorded source runs ahead of real time, so it waits
         // (up to POSE_WAIT) for a mobile camera's pose stream to reach the frame's time.
         let pose_lock = || lock_recovering(&poses, "the pose source", &poses_recovered);

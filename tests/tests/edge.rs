@@ -220,8 +220,19 @@ fn bad_input_gives_clear_errors() {
     )
     .unwrap();
     fails(&typo, "fovx_deg");
-    // The annotated video is written and readable.
+    // A camera model made for another image size than the video's is refused, naming both.
     std::fs::write(&video, &good).unwrap();
+    let resized = dir.join("resized.toml");
+    std::fs::write(
+        &resized,
+        std::fs::read_to_string(&cfg)
+            .unwrap()
+            .replace("width = 640", "width = 1280")
+            .replace("height = 360", "height = 720"),
+    )
+    .unwrap();
+    fails(&resized, "delivers 640x360 frames but the camera model");
+    // The annotated video is written and readable.
     let annotated = dir.join("annotated.mp4");
     run(Command::new(binary("edge-node"))
         .args(["run", "--dry-run", "--config"])
