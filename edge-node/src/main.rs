@@ -12,6 +12,9 @@ use std::sync::Arc;
 #[derive(Parser)]
 #[command(name = "edge-node", version, about = "tiltfuse camera-side node")]
 struct Cli {
+    /// Log lines as text (coloured only on a terminal) or as JSON objects.
+    #[arg(long, global = true, value_enum, default_value_t)]
+    log_format: protocol::transport::LogFormat,
     #[command(subcommand)]
     command: Command,
 }
@@ -111,8 +114,9 @@ enum Command {
 }
 
 fn main() -> Result<()> {
-    protocol::transport::init_logging();
-    match Cli::parse().command {
+    let cli = Cli::parse();
+    protocol::transport::init_logging(cli.log_format);
+    match cli.command {
         Command::Evaluate {
             camera_json,
             truth,

@@ -395,12 +395,18 @@ pub fn run(opts: &NodeOptions, stop: Arc<AtomicBool>) -> anyhow::Result<EdgeStat
     let publishers = match &session {
         Some(s) if !opts.dry_run => Some((
             s.declare_publisher(obs_key(&cfg.site, &cfg.camera))
+                .encoding(if signer.is_some() {
+                    protocol::wire::Payload::SignedObservation.encoding()
+                } else {
+                    protocol::wire::Payload::Observation.encoding()
+                })
                 .congestion_control(CongestionControl::Drop)
                 .priority(Priority::RealTime)
                 .express(true)
                 .wait()
                 .map_err(|e| anyhow::anyhow!("declaring the observation publisher: {e}"))?,
             s.declare_publisher(status_key(&cfg.site, &edge_node_name(&cfg.camera)))
+                .encoding(protocol::wire::Payload::EdgeStatus.encoding())
                 .congestion_control(CongestionControl::Drop)
                 .priority(Priority::DataLow)
                 .wait()

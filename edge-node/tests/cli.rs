@@ -135,3 +135,42 @@ fn render_config_writes_a_loadable_configuration_with_the_renders_lens() {
     assert!(String::from_utf8_lossy(&bad.stderr).contains("yolo or motion"));
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+/// The systemd unit in `deploy/` starts the node with flags this binary has: every `--flag`
+/// of its `ExecStart` is in the help of the global options or of `run`, and the same global
+/// flags in front of `config` on the example configuration succeed.
+#[test]
+fn the_systemd_unit_uses_flags_the_node_has() {
+    let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("..");
+    let unit =
+        std::fs::read_to_string(root.join("deploy/systemd/tiltfuse-edge-node@.service")).unwrap();
+    let exec = unit
+        .lines()
+        .find_map(|l| l.strip_prefix("ExecStart="))
+        .unwrap();
+    let args: Vec<&str> = exec.split_whitespace().skip(1).collect();
+    let run_at = args.iter().position(|a| *a == "run").unwrap();
+    let help = |sub: &[&str]| {
+        let out = edge_node().args(sub).arg("--help").output().unwrap();
+        String::from_utf8_lossy(&out.stdout).into_owned()
+    };
+    let (global_help, run_help) = (help(&[]), help(&["run"]));
+    for (k, a) in args.iter().enumerate() {
+        if a.starts_with("--") {
+            let text = if k < run_at { &global_help } else { &run_help };
+            assert!(text.contains(a), "{a} is not an option of edge-node");
+        }
+    }
+    let example = root.join("deploy/edge/cam1.toml");
+    let out = edge_node()
+        .args(&args[..run_at])
+        .args(["config", "--config"])
+        .arg(&example)
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+}

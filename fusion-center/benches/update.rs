@@ -1,5 +1,6 @@
 //! One camera-block update (predict + gate + UKF update, 5-dim observation) of a 3-camera
-//! filter with drag and tilt-bias states (25 states), and the same for the plain 18-state filter.
+//! filter with drag and tilt-bias states (25 states), the same for the plain 18-state filter,
+//! through a 3-model IMM bank, and in a 100-camera filter.
 
 use criterion::{criterion_group, criterion_main, BatchSize, Criterion};
 use fusion_center::FilterConfig;
@@ -35,6 +36,32 @@ fn bench_update(c: &mut Criterion) {
             )
         });
     }
+}
+
+/// The same 25-state update through the IMM bank that `sim-net suite` compares the default
+/// adaptation with (three models, mixing and the likelihood weights included).
+fn bench_update_imm(c: &mut Criterion) {
+    use fusion_center::imm::{ImmConfig, ImmTracker};
+    let mut bank =
+        ImmTracker::new(&FilterConfig::default(), &ImmConfig::default()).expect("valid config");
+    let mut t = fixture::T0;
+    for k in 0..90u64 {
+        let p = Vector3::new(0.1 * k as f64, 0.0, -30.0);
+        bank.process(&observation((k % 3) as usize, k, t, &p))
+            .expect("valid observation");
+        t += 11_111_111;
+    }
+    let obs = observation(0, 1000, t, &Vector3::new(9.0, 0.0, -30.0));
+    c.bench_function("update_3cam_25_states_imm3", |b| {
+        b.iter_batched(
+            || bank.clone(),
+            |mut tr| {
+                black_box(tr.process(black_box(&obs)).ok());
+                tr
+            },
+            BatchSize::SmallInput,
+        )
+    });
 }
 
 /// The same update in a filter of 100 cameras (510 states, as in `sim-net soak`): the dense
@@ -88,6 +115,7 @@ fn bench_observation_model(c: &mut Criterion) {
 criterion_group!(
     benches,
     bench_update,
+    bench_update_imm,
     bench_update_100_cameras,
     bench_observation_model
 );

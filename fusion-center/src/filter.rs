@@ -8,7 +8,7 @@ use crate::init::{InitialFix, Initialiser};
 use crate::layout::{StateLayout, ACC, POS, TARGET_DIM, VEL};
 use crate::motion::{propagate, transition};
 use crate::observe::{components, pitch_magnitude_mode, ComponentMeasurement};
-use crate::update::{block_stats, gate_d2, kalman_update, BlockContext, Masked};
+use crate::update::{block_stats, gate_d2, kalman_update, log_likelihood, BlockContext, Masked};
 use nalgebra::{DMatrix, DVector, Matrix3, Vector3};
 use protocol::{CameraId, CaptureTime, Observation, TrackEstimate};
 
@@ -308,6 +308,7 @@ impl Tracker {
             outcome,
             innovation: Vec::new(),
             components: Vec::new(),
+            log_likelihood: None,
         };
         if self.target_valid {
             let lost = self
@@ -411,6 +412,7 @@ impl Tracker {
                     outcome: StepOutcome::NumericFailure,
                     innovation: Vec::new(),
                     components: Vec::new(),
+                    log_likelihood: None,
                 }
             }
         }
@@ -432,6 +434,7 @@ impl Tracker {
             outcome: StepOutcome::NumericFailure,
             innovation: Vec::new(),
             components: Vec::new(),
+            log_likelihood: None,
         };
         let ctx = BlockContext {
             pose: &pose,
@@ -513,6 +516,7 @@ impl Tracker {
                 }
             });
         let (comps, masked) = &candidates[best];
+        report.log_likelihood = log_likelihood(&stats, masked);
         let decision = self.thresholds.decide(d2, masked.geometric_dof());
         if decision == GateDecision::Reject {
             if let (Some(last), false) = (self.last_accepted, pitch_abs) {

@@ -7,6 +7,7 @@ pub mod config;
 pub mod filter;
 pub mod gate;
 pub mod history;
+pub mod imm;
 mod init;
 pub mod layout;
 pub mod motion;

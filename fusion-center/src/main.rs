@@ -17,6 +17,9 @@ const DEFAULT_LISTEN: &str = "tcp/127.0.0.1:7447";
 #[derive(Parser)]
 #[command(name = "fusion-center", version, about = "tiltfuse fusion center")]
 struct Cli {
+    /// Log lines as text (coloured only on a terminal) or as JSON objects.
+    #[arg(long, global = true, value_enum, default_value_t)]
+    log_format: protocol::transport::LogFormat,
     #[command(subcommand)]
     command: Command,
 }
@@ -32,8 +35,12 @@ enum Command {
         /// A fusion-center MCAP recording: re-run its received samples in arrival order, with
         /// the configuration recorded in it, and check that the recorded tracks are reproduced
         /// exactly (--config, --no-tilt or --horizon replace the recorded configuration).
-        #[arg(long)]
-        mcap: Option<PathBuf>,
+        /// The files of a rotated recording (`--mcap a.mcap b.mcap` or `--mcap a --mcap b`, in
+        /// any order) replay as one: they are put in the order of the part numbers recorded in
+        /// them, and a set that mixes recordings, repeats a part or lacks one in between is
+        /// refused. A set that starts after the first part replays without the comparison.
+        #[arg(long, num_args = 1.., value_name = "FILE")]
+        mcap: Vec<PathBuf>,
         /// Estimates CSV to write.
         #[arg(long)]
         out: PathBuf,
@@ -85,6 +92,13 @@ enum Command {
         /// Record everything received and published to this MCAP file.
         #[arg(long)]
         record: Option<PathBuf>,
+        /// Start a new recording file once the open one is this old (`30s`, `10m`, `1h`) or
+        /// this large (`500MB`, `256MiB`, `1GiB`): `--record fusion.mcap` then writes
+        /// `fusion-0000.mcap`, `fusion-0001.mcap`, …, each a complete MCAP that replays on its
+        /// own; `replay --mcap fusion-*.mcap` replays them as one. Keeps the recorder's memory
+        /// bounded on long runs.
+        #[arg(long, requires = "record", value_name = "TIME|SIZE")]
+        record_rotate: Option<fusion_center::record::RotateAt>,
         /// Write every published track to this estimates CSV.
         #[arg(long)]
         estimates_out: Option<PathBuf>,
@@ -106,6 +120,11 @@ enum Command {
         /// Stop once no sample arrived for this many seconds (after the first one).
         #[arg(long)]
         exit_when_idle: Option<f64>,
+        /// Also publish the track and the status as JSON (`application/json`, one object per
+        /// message, following `protocol/schemas/`) on `tiltfuse/<site>/track/json` and
+        /// `tiltfuse/<site>/status/<node>/json`, for clients that are not Rust.
+        #[arg(long)]
+        json: bool,
     },
     /// Print the resolved configuration (defaults filled in) as TOML.
     Config {
@@ -196,8 +215,8 @@ fn print_counters(label: &str, out: &ReplayOutput) {
 }
 
 fn main() -> Result<()> {
-    protocol::transport::init_logging();
     let cli = Cli::parse();
+    protocol::transport::init_logging(cli.log_format);
     match cli.command {
         Command::Keygen {
             out,
@@ -230,6 +249,7 @@ fn main() -> Result<()> {
             track_key,
             no_tilt,
             record,
+            record_rotate,
             estimates_out,
             corrected_out,
             observations_out,
@@ -237,6 +257,7 @@ fn main() -> Result<()> {
             max_future_s,
             duration,
             exit_when_idle,
+            json,
         } => {
             let mut cfg = load_config(config.as_deref())?;
             if no_tilt {
@@ -256,6 +277,7 @@ fn main() -> Result<()> {
                     node,
                     track_key,
                     record,
+                    record_rotate,
                     estimates_out,
                     corrected_out,
                     observations_out,
@@ -263,6 +285,7 @@ fn main() -> Result<()> {
                     max_future_s,
                     duration_s: duration,
                     exit_when_idle_s: exit_when_idle,
+                    json,
                 },
                 stop,
             )?;
@@ -285,7 +308,7 @@ fn main() -> Result<()> {
             // Without --config/--no-tilt/--horizon a recording replays with the configuration
             // it carries.
             let given = config.is_some() || no_tilt || horizon.is_some();
-            let cfg = if given || mcap.is_none() {
+            let cfg = if given || mcap.is_empty() {
                 let mut c = load_config(config.as_deref())?;
                 if let Some(h) = horizon {
                     anyhow::ensure!((0.0..60.0).contains(&h), "--horizon must be in [0, 60) s");
@@ -298,8 +321,8 @@ fn main() -> Result<()> {
             } else {
                 None
             };
-            if let Some(path) = mcap {
-                return replay_mcap(&path, &out, cfg);
+            if !mcap.is_empty() {
+                return replay_mcap(&mcap, &out, cfg);
             }
             let cfg = cfg.context("a configuration")?;
             let observations = observations.context("--observations or --mcap is required")?;
@@ -338,9 +361,6 @@ fn main() -> Result<()> {
     Ok(())
 }
 
-/// Re-runs a recording's samples through the service logic and compares the tracks.
-/// Without `cfg`, the configuration recorded in the file is used (`--config` is then not
-/// needed); a recording made before configurations were recorded falls back to the defaults.
 /// `fusion-center tune`: the grid search of `fusion_center::tune` with a progress bar, the
 /// evaluated candidates printed, and the resolved configuration written.
 fn tune_command(observations: &Path, out: &Path, config: Option<&Path>, force: bool) -> Result<()> {
@@ -396,12 +416,40 @@ fn tune_command(observations: &Path, out: &Path, config: Option<&Path>, force: b
     Ok(())
 }
 
-fn replay_mcap(path: &Path, out: &Path, cfg: Option<FusionConfig>) -> Result<()> {
-    let rec = fusion_center::record::read_recording(path)?;
+/// How the replayed files are named in messages: the file, or the first and last of a set.
+fn describe_files(paths: &[PathBuf]) -> String {
+    match paths {
+        [one] => one.display().to_string(),
+        [first, .., last] => format!(
+            "{} … {} ({} files)",
+            first.display(),
+            last.display(),
+            paths.len()
+        ),
+        [] => "no file".to_string(),
+    }
+}
+
+/// Re-runs a recording's samples (one file, or the files of a rotated recording as one)
+/// through the service logic and compares the tracks.
+/// Without `cfg`, the configuration recorded in the file is used (`--config` is then not
+/// needed); a recording made before configurations were recorded falls back to the defaults.
+fn replay_mcap(paths: &[PathBuf], out: &Path, cfg: Option<FusionConfig>) -> Result<()> {
+    let rec = fusion_center::record::read_recording_set(paths)?;
+    let label = describe_files(paths);
+    let path = label.as_str();
     if rec.truncated {
+        eprintln!("note: {path} ends early (process killed?); replaying what is complete");
+    }
+    // A set that starts after part 0 starts mid-recording: the fusion center's state there was
+    // not recorded, so the tracks cannot be compared, and the recorded start snapshot (of part
+    // 0) does not apply.
+    let mid_recording = rec.part.as_ref().filter(|p| p.index > 0).map(|p| p.index);
+    if let Some(index) = mid_recording {
         eprintln!(
-            "note: {} ends early (process killed?); replaying what is complete",
-            path.display()
+            "note: {path} starts at part {index} of a rotated recording; replaying from a \
+             fresh fusion center without comparing the tracks (give the files from part 0 \
+             on for the exact check)"
         );
     }
     let recorded = rec
@@ -409,18 +457,15 @@ fn replay_mcap(path: &Path, out: &Path, cfg: Option<FusionConfig>) -> Result<()>
         .as_ref()
         .map(fusion_center::service::config_from_recording)
         .transpose()
-        .with_context(|| format!("reading the configuration recorded in {}", path.display()))?;
+        .with_context(|| format!("reading the configuration recorded in {path}"))?;
     let (cfg, max_future_s) = match (cfg, recorded) {
         (Some(c), recorded) => (c, recorded.map_or(5.0, |r| r.1)),
         (None, Some(r)) => {
-            eprintln!("using the configuration recorded in {}", path.display());
+            eprintln!("using the configuration recorded in {path}");
             r
         }
         (None, None) => {
-            eprintln!(
-                "note: {} carries no configuration; using the defaults",
-                path.display()
-            );
+            eprintln!("note: {path} carries no configuration; using the defaults");
             (FusionConfig::default(), 5.0)
         }
     };
@@ -428,6 +473,7 @@ fn replay_mcap(path: &Path, out: &Path, cfg: Option<FusionConfig>) -> Result<()>
     let snapshot = rec
         .config
         .as_ref()
+        .filter(|_| mid_recording.is_none())
         .map(fusion_center::service::snapshot_from_recording)
         .transpose()?
         .flatten();
@@ -469,14 +515,14 @@ fn replay_mcap(path: &Path, out: &Path, cfg: Option<FusionConfig>) -> Result<()>
         duplicates,
         tracks.len(),
         recorded.len(),
-        if same {
-            "reproduced exactly"
-        } else {
-            "DIFFERENT"
+        match (mid_recording, same) {
+            (Some(_), _) => "not compared (starts mid-recording)",
+            (None, true) => "reproduced exactly",
+            (None, false) => "DIFFERENT",
         }
     );
     anyhow::ensure!(
-        same || rec.truncated,
+        same || rec.truncated || mid_recording.is_some(),
         "the replay does not reproduce the recorded tracks"
     );
     Ok(())

@@ -22,6 +22,10 @@
 //!
 //! Times: `log_time` (and `publish_time`, which is set equal to it) is the arrival time in
 //! nanoseconds since the Unix epoch, as passed by the caller.
+//!
+//! Rotation: a long recording can be split into a numbered series of files, each complete and
+//! readable on its own, so that the MCAP writer's in-memory indexes (kept for each file's
+//! summary) stay bounded; see [`rotate`] ([`RotatingRecorder`], [`read_recording_set`]).
 
 use mcap::records::MessageHeader;
 use mcap::sans_io::LinearReaderOptions;
@@ -33,9 +37,16 @@ use serde_json::{json, Value};
 use std::borrow::Cow;
 use std::collections::{BTreeMap, HashMap};
 use std::fs::File;
-use std::io::{BufReader, BufWriter, Read};
+use std::io::{BufReader, BufWriter, Read, Seek, SeekFrom, Write};
 use std::path::{Path, PathBuf};
+use std::sync::atomic::{AtomicU64, Ordering};
+use std::sync::Arc;
 use std::time::{Duration, Instant};
+
+pub mod rotate;
+pub use rotate::{
+    part_path, read_recording_set, ParseRotateError, PartInfo, RotateAt, RotatingRecorder,
+};
 
 /// Raw observation payloads, exactly as received (one channel per key expression).
 pub const TOPIC_OBS_RAW: &str = "/tiltfuse/obs_raw";
@@ -59,6 +70,9 @@ pub const TOPIC_SCENE: &str = "/tiltfuse/scene";
 /// The recording process's resolved configuration (JSON, written first), so a replay needs
 /// no separate config file.
 pub const TOPIC_CONFIG: &str = "/tiltfuse/config";
+/// Which file of a rotated recording this is ([`PartInfo`], JSON): the first message of every
+/// file a [`RotatingRecorder`] writes with rotation on; absent from unrotated recordings.
+pub const TOPIC_PART: &str = "/tiltfuse/part";
 
 /// Message encoding of the raw channels: `protocol::wire` payloads (version byte + postcard).
 pub const RAW_ENCODING: &str = "tiltfuse-postcard";
@@ -125,6 +139,15 @@ pub enum RecordError {
         topic: &'static str,
         /// The underlying error.
         source: protocol::wire::EncodeError,
+    },
+    /// The files given as one rotated recording do not form one (another recording's file, a
+    /// missing or repeated part, a part that ends early before the last one).
+    #[error("{}: {reason}", path.display())]
+    Parts {
+        /// The file the problem was found in.
+        path: PathBuf,
+        /// What is wrong.
+        reason: String,
     },
     /// A recorded message could not be decoded (e.g. a recording from another schema version).
     #[error("{}: message on {topic} at log time {log_time_ns} ns: {reason}", path.display())]
@@ -193,6 +216,43 @@ impl Default for ChunkPolicy {
     }
 }
 
+/// What one finished recording file holds, from the MCAP writer's own summary.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub struct FileSummary {
+    /// Messages in the file.
+    pub messages: u64,
+    /// Chunks in the file: the number of chunk indexes the writer kept in memory until the
+    /// file was finished (with one message index per channel in each).
+    pub chunks: u32,
+    /// Size of the finished file (bytes).
+    pub bytes: u64,
+}
+
+/// The file under the MCAP writer: a buffered file that counts the bytes handed to it, so the
+/// recorder knows the file's size without asking the OS.
+struct CountingFile {
+    inner: BufWriter<File>,
+    written: Arc<AtomicU64>,
+}
+
+impl Write for CountingFile {
+    fn write(&mut self, buf: &[u8]) -> std::io::Result<usize> {
+        let n = self.inner.write(buf)?;
+        self.written.fetch_add(n as u64, Ordering::Relaxed);
+        Ok(n)
+    }
+
+    fn flush(&mut self) -> std::io::Result<()> {
+        self.inner.flush()
+    }
+}
+
+impl Seek for CountingFile {
+    fn seek(&mut self, pos: SeekFrom) -> std::io::Result<u64> {
+        self.inner.seek(pos)
+    }
+}
+
 /// Channel ids of the fixed channels.
 #[derive(Debug, Clone, Copy)]
 struct Channels {
@@ -215,7 +275,15 @@ struct Channels {
 /// finishes the file on a best-effort basis and ignores errors.
 pub struct Recorder {
     path: PathBuf,
-    writer: Writer<BufWriter<File>>,
+    writer: Writer<CountingFile>,
+    /// Bytes handed to the file so far (closed chunks and the records before them).
+    written: Arc<AtomicU64>,
+    /// Chunks closed so far (each one a chunk index the writer keeps until the file ends).
+    chunks: u32,
+    /// Messages written so far.
+    messages: u64,
+    /// The [`TOPIC_PART`] channel, once added.
+    part_channel: Option<u16>,
     channels: Channels,
     /// Raw-observation channel per key expression.
     raw_channels: HashMap<String, u16>,
@@ -308,15 +376,22 @@ impl Recorder {
                 "tiltfuse-fusion-center/",
                 env!("CARGO_PKG_VERSION")
             ));
-        let mut writer = options
-            .create(BufWriter::new(file))
-            .map_err(|e| mcap_error(path, e))?;
+        let written = Arc::new(AtomicU64::new(0));
+        let file = CountingFile {
+            inner: BufWriter::new(file),
+            written: written.clone(),
+        };
+        let mut writer = options.create(file).map_err(|e| mcap_error(path, e))?;
         let channels = add_fixed_channels(&mut writer).map_err(|e| mcap_error(path, e))?;
         // Close the chunk holding the schema and channel records and push it to the file.
         writer.flush().map_err(|e| mcap_error(path, e))?;
         Ok(Self {
             path: path.to_path_buf(),
             writer,
+            written,
+            chunks: 1,
+            messages: 0,
+            part_channel: None,
             channels,
             raw_channels: HashMap::new(),
             overflow_channel: None,
@@ -330,6 +405,47 @@ impl Recorder {
     /// The file being written.
     pub fn path(&self) -> &Path {
         &self.path
+    }
+
+    /// Bytes written to the file so far: everything up to the last closed chunk (the open
+    /// chunk is in memory until it closes).
+    pub fn bytes_written(&self) -> u64 {
+        self.written.load(Ordering::Relaxed)
+    }
+
+    /// Chunks closed so far in this file, the one holding the schemas and channels included:
+    /// the number of chunk indexes the MCAP writer holds in memory for the file's summary
+    /// until [`Recorder::finish`].
+    pub fn chunks(&self) -> u32 {
+        self.chunks
+    }
+
+    /// Messages written to this file so far.
+    pub fn messages(&self) -> u64 {
+        self.messages
+    }
+
+    /// Which part of a rotated recording this file is, on [`TOPIC_PART`] (its channel is
+    /// added on first use). Written by [`RotatingRecorder`] as the file's first message.
+    pub fn part(&mut self, log_time_ns: u64, info: &PartInfo) -> Result<(), RecordError> {
+        let id = match self.part_channel {
+            Some(id) => id,
+            None => {
+                let schema = rotate::part_schema().to_string();
+                let schema_id = self
+                    .writer
+                    .add_schema("tiltfuse.Part", "jsonschema", schema.as_bytes())
+                    .map_err(|e| mcap_error(&self.path, e))?;
+                let id = self
+                    .writer
+                    .add_channel(schema_id, TOPIC_PART, "json", &BTreeMap::new())
+                    .map_err(|e| mcap_error(&self.path, e))?;
+                self.part_channel = Some(id);
+                id
+            }
+        };
+        let data = self.json_bytes_direct(TOPIC_PART, info)?;
+        self.write(id, log_time_ns, &data)
     }
 
     /// The raw payload exactly as received (recorded before any decoding or filtering), on
@@ -438,22 +554,34 @@ impl Recorder {
     /// the [`ChunkPolicy`]; call it from a periodic tick too if messages can stop arriving for
     /// long (the policy is only checked when a message is written).
     pub fn flush_chunk(&mut self) -> Result<(), RecordError> {
+        if self.open_chunk_since.is_some() {
+            self.chunks = self.chunks.saturating_add(1);
+        }
         self.open_chunk_bytes = 0;
         self.open_chunk_since = None;
         self.writer.flush().map_err(|e| mcap_error(&self.path, e))
     }
 
-    /// Finishes the file (last chunk, summary, footer), flushes it and syncs it to disk.
+    /// Finishes the file (last chunk, summary, footer), flushes it and syncs it to disk, and
+    /// says what it holds. The writer, and with it every index it kept, is dropped here.
     /// Dropping without finish must not panic (it does not; see [`Recorder`]).
-    pub fn finish(mut self) -> Result<(), RecordError> {
-        self.writer
+    pub fn finish(mut self) -> Result<FileSummary, RecordError> {
+        let summary = self
+            .writer
             .finish()
             .map_err(|e| mcap_error(&self.path, e))?;
-        let buffered = self.writer.into_inner();
-        let file = buffered
+        let counting = self.writer.into_inner();
+        let file = counting
+            .inner
             .into_inner()
             .map_err(|e| io_error(&self.path, e.into_error()))?;
-        file.sync_all().map_err(|e| io_error(&self.path, e))
+        file.sync_all().map_err(|e| io_error(&self.path, e))?;
+        let stats = summary.stats.unwrap_or_default();
+        Ok(FileSummary {
+            messages: stats.message_count,
+            chunks: stats.chunk_count,
+            bytes: self.written.load(Ordering::Relaxed),
+        })
     }
 
     /// Writes one message and applies the chunk policy.
@@ -470,6 +598,7 @@ impl Recorder {
         self.writer
             .write_to_known_channel(&header, data)
             .map_err(|e| mcap_error(&self.path, e))?;
+        self.messages += 1;
         self.open_chunk_bytes = self
             .open_chunk_bytes
             .saturating_add(data.len() as u64 + MESSAGE_RECORD_OVERHEAD);
@@ -579,7 +708,7 @@ fn split_keyed_envelope(data: &[u8]) -> Option<(String, Vec<u8>)> {
 }
 
 /// Adds every schema and fixed channel; the per-key raw-observation channels come later.
-fn add_fixed_channels(writer: &mut Writer<BufWriter<File>>) -> Result<Channels, McapError> {
+fn add_fixed_channels(writer: &mut Writer<CountingFile>) -> Result<Channels, McapError> {
     let none = BTreeMap::new();
     let mut json_channel = |topic: &str, schema_name: &str, schema: Value| {
         let data = schema.to_string();
@@ -638,6 +767,9 @@ pub struct Recording {
     /// Why reading stopped before the end of a well-formed file (the MCAP reader's error),
     /// when `truncated` is set.
     pub stop_reason: Option<String>,
+    /// For a file of a rotated recording, which part it is (its [`TOPIC_PART`] message); for
+    /// a set read by [`read_recording_set`], the first part's. `None` for an unrotated file.
+    pub part: Option<PartInfo>,
 }
 
 /// Whether a reader error means "the file stops here" (truncated or damaged tail) rather than
@@ -720,6 +852,11 @@ pub fn read_recording(path: &Path) -> Result<Recording, RecordError> {
             TOPIC_TRACK_RAW => {
                 let track = decode_track(&message.data).map_err(|e| decode_error(e.to_string()))?;
                 recording.tracks.push((message.log_time, track));
+            }
+            TOPIC_PART if recording.part.is_none() => {
+                let info: PartInfo = serde_json::from_slice(&message.data)
+                    .map_err(|e| decode_error(e.to_string()))?;
+                recording.part = Some(info);
             }
             _ => {}
         }

@@ -1,8 +1,11 @@
 //! The MCAP recorder on its own thread: JSON encoding and chunk compression never delay a
 //! published track. Items are queued in arrival order (a full queue blocks: the recording must
-//! not lose what was received) and written by the thread.
+//! not lose what was received) and written by the thread. With a [`RotateAt`] the thread writes
+//! a numbered series of files (see [`crate::record::rotate`]).
 
-use crate::record::{GateRecord, RecordError, Recorder, RejectedRecord};
+use crate::record::{
+    ChunkPolicy, GateRecord, RecordError, RejectedRecord, RotateAt, RotatingRecorder,
+};
 use crate::service::SampleOutcome;
 use protocol::{Observation, TrackEstimate};
 use std::path::Path;
@@ -44,7 +47,18 @@ pub struct RecorderThread {
 impl RecorderThread {
     /// Creates the file (errors here are immediate) and starts the thread.
     pub fn start(path: &Path) -> Result<Self, RecordError> {
-        let mut rec = Recorder::create(path)?;
+        Self::start_with(path, ChunkPolicy::default(), None)
+    }
+
+    /// Like [`RecorderThread::start`] with an explicit chunk policy and, with `rotate`, a
+    /// rotated recording: `path` names the series (`fusion.mcap` → `fusion-0000.mcap`, …; see
+    /// [`crate::record::part_path`]) and the first file is created now.
+    pub fn start_with(
+        path: &Path,
+        policy: ChunkPolicy,
+        rotate: Option<RotateAt>,
+    ) -> Result<Self, RecordError> {
+        let mut rec = RotatingRecorder::create(path, policy, rotate)?;
         let (tx, rx) = sync_channel::<Item>(QUEUE);
         let handle = std::thread::Builder::new()
             .name("mcap-recorder".into())
@@ -62,7 +76,7 @@ impl RecorderThread {
                         Item::Flush => rec.flush_chunk()?,
                     }
                 }
-                rec.finish()
+                rec.finish().map(drop)
             })
             .map_err(|e| RecordError::Mcap(format!("starting the recorder thread: {e}")))?;
         Ok(Self {

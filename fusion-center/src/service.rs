@@ -31,6 +31,9 @@ pub struct ServiceOptions {
     pub track_key: Option<String>,
     /// MCAP recording.
     pub record: Option<PathBuf>,
+    /// Rotate the recording at this boundary: `record` then names a numbered series of files
+    /// (see [`crate::record::rotate`]).
+    pub record_rotate: Option<crate::record::RotateAt>,
     /// Estimates CSV of every published track.
     pub estimates_out: Option<PathBuf>,
     /// Estimates CSV of the corrected track: the estimate after each observation once no late
@@ -46,6 +49,9 @@ pub struct ServiceOptions {
     pub duration_s: Option<f64>,
     /// Stop once nothing arrived for this long, after the first sample (s).
     pub exit_when_idle_s: Option<f64>,
+    /// Also publish the track and the status as JSON on `<track key>/json` and
+    /// `<status key>/json` (encoding `application/json`).
+    pub json: bool,
 }
 
 /// Samples queued between the receive threads and the service loop.
@@ -137,6 +143,7 @@ pub fn run(opts: ServiceOptions, stop: Arc<AtomicBool>) -> anyhow::Result<Fusion
     let queued = || !queue.is_empty() || !pending.is_empty();
     let track_pub = session
         .declare_publisher(opts.track_key.clone().unwrap_or_else(|| track_key(&site)))
+        .encoding(protocol::wire::Payload::Track.encoding())
         .congestion_control(CongestionControl::Drop)
         .priority(Priority::InteractiveHigh)
         .express(true)
@@ -144,14 +151,41 @@ pub fn run(opts: ServiceOptions, stop: Arc<AtomicBool>) -> anyhow::Result<Fusion
         .map_err(|e| anyhow::anyhow!("declaring the track publisher: {e}"))?;
     let status_pub = session
         .declare_publisher(status_key(&site, &opts.node))
+        .encoding(protocol::wire::Payload::FusionStatus.encoding())
         .congestion_control(CongestionControl::Drop)
         .priority(Priority::DataLow)
         .wait()
         .map_err(|e| anyhow::anyhow!("declaring the status publisher: {e}"))?;
+    // The same values as JSON for clients that are not Rust (`--json`).
+    let json_pubs = if opts.json {
+        let declare = |key: String, priority| {
+            session
+                .declare_publisher(key.clone())
+                .encoding(zenoh::bytes::Encoding::APPLICATION_JSON)
+                .congestion_control(CongestionControl::Drop)
+                .priority(priority)
+                .wait()
+                .map_err(|e| anyhow::anyhow!("declaring the JSON publisher {key}: {e}"))
+        };
+        let track = opts.track_key.clone().unwrap_or_else(|| track_key(&site));
+        Some((
+            declare(format!("{track}/json"), Priority::InteractiveHigh)?,
+            declare(
+                format!("{}/json", status_key(&site, &opts.node)),
+                Priority::DataLow,
+            )?,
+        ))
+    } else {
+        None
+    };
     let recorder = match &opts.record {
         Some(p) => Some(
-            crate::recorder_thread::RecorderThread::start(p)
-                .with_context(|| format!("recording to {}", p.display()))?,
+            crate::recorder_thread::RecorderThread::start_with(
+                p,
+                crate::record::ChunkPolicy::default(),
+                opts.record_rotate,
+            )
+            .with_context(|| format!("recording to {}", p.display()))?,
         ),
         None => None,
     };
@@ -270,6 +304,12 @@ pub fn run(opts: ServiceOptions, stop: Arc<AtomicBool>) -> anyhow::Result<Fusion
                         .map_err(|e| anyhow::anyhow!("publishing the track: {e}"))?,
                     Err(e) => encode_failures.note("track", &e),
                 }
+                if let Some((json_track, _)) = json_pubs.as_ref() {
+                    json_track
+                        .put(serde_json::to_vec(&track)?)
+                        .wait()
+                        .map_err(|e| anyhow::anyhow!("publishing the JSON track: {e}"))?;
+                }
                 if let Some(o) = obs.as_ref() {
                     fusion.record_latency(arrival, o.t_capture.ns());
                 }
@@ -335,6 +375,12 @@ pub fn run(opts: ServiceOptions, stop: Arc<AtomicBool>) -> anyhow::Result<Fusion
                     .wait()
                     .map_err(|e| anyhow::anyhow!("publishing the status: {e}"))?,
                 Err(e) => encode_failures.note("status", &e),
+            }
+            if let Some((_, json_status)) = json_pubs.as_ref() {
+                json_status
+                    .put(serde_json::to_vec(&status)?)
+                    .wait()
+                    .map_err(|e| anyhow::anyhow!("publishing the JSON status: {e}"))?;
             }
             if let Some(r) = recorder.as_ref() {
                 r.send(Item::Status(

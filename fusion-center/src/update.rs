@@ -259,6 +259,32 @@ pub(crate) fn gate_d2<const NS: usize>(
     }
 }
 
+/// `ln N(ν; 0, S + R)` over the present components of `m` (absent slots are masked to a
+/// unit block, which adds nothing to either the quadratic form or the determinant). `None`
+/// when the innovation covariance is not positive definite.
+pub(crate) fn log_likelihood<const NS: usize>(stats: &BlockStats<NS>, m: &Masked) -> Option<f64> {
+    let nu = m.innovation(&stats.zbar);
+    let mut s = stats.s;
+    let mut dof = 0usize;
+    for k in 0..5 {
+        if m.present[k] {
+            s[(k, k)] += m.sigma[k] * m.sigma[k];
+            dof += 1;
+        } else {
+            for i in 0..5 {
+                s[(k, i)] = 0.0;
+                s[(i, k)] = 0.0;
+            }
+            s[(k, k)] = 1.0;
+        }
+    }
+    let ch = Cholesky::new(s)?;
+    let log_det: f64 = (0..5).map(|k| 2.0 * ch.l_dirty()[(k, k)].ln()).sum();
+    let ll =
+        -0.5 * (nu.dot(&ch.solve(&nu)) + log_det + dof as f64 * (2.0 * std::f64::consts::PI).ln());
+    ll.is_finite().then_some(ll)
+}
+
 /// What one applied update did.
 pub(crate) struct Applied {
     /// The innovation.

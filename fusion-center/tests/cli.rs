@@ -202,3 +202,30 @@ fn config_and_run_refuse_a_bad_signing_key_alike() {
     assert_eq!(last(&config), last(&run), "the same error from both");
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+#[test]
+fn record_rotate_refuses_unknown_forms_and_needs_record() {
+    let out = bin()
+        .args([
+            "run",
+            "--record",
+            "/nonexistent/x.mcap",
+            "--record-rotate",
+            "10x",
+        ])
+        .output()
+        .unwrap();
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(2), "{stderr}");
+    assert!(
+        stderr.contains("not a rotation boundary") && stderr.contains("`10m`"),
+        "{stderr}"
+    );
+    let out = bin()
+        .args(["run", "--record-rotate", "10m"])
+        .output()
+        .unwrap();
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(2), "{stderr}");
+    assert!(stderr.contains("--record"), "{stderr}");
+}

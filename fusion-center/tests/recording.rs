@@ -134,3 +134,132 @@ fn read_json(path: &std::path::Path) -> std::collections::BTreeMap<String, Vec<s
     }
     out
 }
+
+/// Issue 13, defect 4: a recording rotated at a small size is a series of complete files;
+/// every sample is in exactly one of them, in order; each replays on its own; and `replay
+/// --mcap` over the set, given in any order, reproduces the recorded tracks exactly.
+#[test]
+fn a_rotated_recording_replays_as_one_and_each_file_alone() {
+    use fusion_center::record::{part_path, ChunkPolicy, RotateAt, TOPIC_PART};
+    use fusion_center::service::{recorded_config, SampleOutcome};
+    let valid = observations(150, 7);
+    let cfg = FusionConfig::default();
+    let mut fusion = Fusion::new(&cfg, "fusion", 5.0).unwrap();
+    let dir = std::env::temp_dir().join(format!("tf-rec-rotate-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    std::fs::create_dir_all(&dir).unwrap();
+    let base = dir.join("fusion.mcap");
+    let policy = ChunkPolicy {
+        target_bytes: 8 * 1024,
+        max_age: std::time::Duration::from_secs(3600),
+    };
+    let recorder =
+        RecorderThread::start_with(&base, policy, Some(RotateAt::Size(64 * 1024))).unwrap();
+    let t0 = valid[0].t_capture.ns() as u64;
+    let config = recorded_config("fusion", 5.0, &cfg).unwrap();
+    recorder.send(Item::Config(t0, config)).unwrap();
+    let mut sent = Vec::new();
+    let mut published = 0;
+    for (i, o) in valid.iter().enumerate() {
+        let arrival = o.t_capture.ns() + 40_000_000;
+        let (t, key, payload) = (
+            arrival as u64,
+            obs_key("default", o.camera.as_str()),
+            encode(o).unwrap(),
+        );
+        sent.push(payload.clone());
+        recorder
+            .send(Item::Observation(t, key.clone(), payload.clone()))
+            .unwrap();
+        let prepared = fusion.intake().prepare(&key, &payload);
+        let camera = prepared.camera().to_string();
+        let (outcome, obs) = fusion.handle_prepared(prepared, arrival);
+        recorder
+            .outcome(t, &key, &camera, &outcome, obs.as_ref())
+            .unwrap();
+        if let SampleOutcome::Processed(Some(track)) = outcome {
+            recorder.send(Item::Track(t, track)).unwrap();
+            published += 1;
+        }
+        if i % 40 == 39 {
+            recorder
+                .send(Item::Status(t, serde_json::json!({ "i": i })))
+                .unwrap();
+            recorder.send(Item::Flush).unwrap();
+        }
+    }
+    recorder.finish().unwrap();
+    assert!(published > 300, "{published} tracks");
+    let files: Vec<_> = (0..)
+        .map(|i| part_path(&base, i))
+        .take_while(|p| p.exists())
+        .collect();
+    assert!(files.len() >= 3, "{files:?}");
+    assert!(!base.exists());
+
+    // Each file alone is complete and carries the configuration; together they hold every
+    // sample once, in order.
+    let mut union = Vec::new();
+    for (i, f) in files.iter().enumerate() {
+        let alone = read_recording(f).unwrap();
+        assert!(!alone.truncated, "{}: {:?}", f.display(), alone.stop_reason);
+        assert_eq!(alone.part.as_ref().unwrap().index as usize, i);
+        assert_eq!(alone.counts[TOPIC_PART], 1);
+        assert!(alone.config.is_some(), "{}", f.display());
+        union.extend(alone.observations.into_iter().map(|(_, _, raw)| raw));
+    }
+    assert_eq!(union.len(), sent.len());
+    assert!(union == sent, "samples lost, doubled or reordered");
+
+    // The set, out of order and in both argument forms, replays exactly.
+    let est = dir.join("est.csv");
+    let mut shuffled = files.clone();
+    shuffled.rotate_left(1);
+    let (head, tail) = shuffled.split_at(2);
+    let out = std::process::Command::new(env!("CARGO_BIN_EXE_fusion-center"))
+        .args(["replay", "--out"])
+        .arg(&est)
+        .arg("--mcap")
+        .args(head)
+        .arg("--mcap")
+        .args(tail)
+        .output()
+        .unwrap();
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(out.status.success(), "{stdout}\n{stderr}");
+    assert!(
+        stdout.contains(&format!("recorded {published}: reproduced exactly")),
+        "{stdout}"
+    );
+    assert!(
+        stdout.contains(&format!("replayed {} samples", sent.len())),
+        "{stdout}"
+    );
+
+    // One later file on its own replays (from a fresh fusion center, not compared).
+    let out = std::process::Command::new(env!("CARGO_BIN_EXE_fusion-center"))
+        .args(["replay", "--out"])
+        .arg(&est)
+        .arg("--mcap")
+        .arg(&files[1])
+        .output()
+        .unwrap();
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    assert!(out.status.success(), "{stdout}");
+    assert!(stdout.contains("not compared"), "{stdout}");
+
+    // A set with a file missing in between is refused, naming the gap.
+    let out = std::process::Command::new(env!("CARGO_BIN_EXE_fusion-center"))
+        .args(["replay", "--out"])
+        .arg(&est)
+        .arg("--mcap")
+        .arg(&files[0])
+        .arg(&files[2])
+        .output()
+        .unwrap();
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(!out.status.success());
+    assert!(stderr.contains("part 1 is missing"), "{stderr}");
+    let _ = std::fs::remove_dir_all(&dir);
+}

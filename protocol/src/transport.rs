@@ -162,21 +162,110 @@ impl ZenohArgs {
     }
 }
 
+/// How a binary writes its log lines (`--log-format`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, clap::ValueEnum)]
+pub enum LogFormat {
+    /// Human-readable lines; ANSI colour only when stderr is a terminal and `NO_COLOR` is
+    /// unset, so a file or a pipe gets plain text.
+    #[default]
+    Text,
+    /// One JSON object per line (timestamp, level, target, fields) for log shippers.
+    Json,
+}
+
+/// Whether text logs are coloured: only on a terminal, and never with `NO_COLOR` set
+/// (<https://no-color.org>).
+pub fn log_colour(stderr_is_terminal: bool, no_color: Option<&std::ffi::OsStr>) -> bool {
+    stderr_is_terminal && no_color.is_none_or(|v| v.is_empty())
+}
+
+/// The log subscriber of [`init_logging`], writing to `writer`: separate so that a test can
+/// read what a format produces.
+pub fn log_subscriber<W>(format: LogFormat, colour: bool, writer: W) -> tracing::Dispatch
+where
+    W: for<'w> tracing_subscriber::fmt::MakeWriter<'w> + Send + Sync + 'static,
+{
+    let filter = tracing_subscriber::EnvFilter::try_from_default_env()
+        .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("info,zenoh=warn"));
+    let builder = tracing_subscriber::fmt()
+        .with_env_filter(filter)
+        .with_writer(writer);
+    match format {
+        LogFormat::Text => tracing::Dispatch::new(builder.with_ansi(colour).finish()),
+        LogFormat::Json => tracing::Dispatch::new(builder.json().with_ansi(false).finish()),
+    }
+}
+
 /// Logging of every tiltfuse binary: `tracing` to stderr, filtered by `RUST_LOG` (default
-/// `info`, with zenoh's own chatter at `warn`).
-pub fn init_logging() {
-    tracing_subscriber::fmt()
-        .with_env_filter(
-            tracing_subscriber::EnvFilter::try_from_default_env()
-                .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("info,zenoh=warn")),
-        )
-        .with_writer(std::io::stderr)
-        .init();
+/// `info`, with zenoh's own chatter at `warn`), in the given format.
+pub fn init_logging(format: LogFormat) {
+    use std::io::IsTerminal;
+    let colour = log_colour(
+        std::io::stderr().is_terminal(),
+        std::env::var_os("NO_COLOR").as_deref(),
+    );
+    use tracing_subscriber::util::SubscriberInitExt;
+    log_subscriber(format, colour, std::io::stderr).init();
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// A writer into a shared buffer, to read what a subscriber wrote.
+    #[derive(Clone, Default)]
+    struct Captured(std::sync::Arc<std::sync::Mutex<Vec<u8>>>);
+
+    impl std::io::Write for Captured {
+        fn write(&mut self, b: &[u8]) -> std::io::Result<usize> {
+            if let Ok(mut v) = self.0.lock() {
+                v.extend_from_slice(b);
+            }
+            Ok(b.len())
+        }
+        fn flush(&mut self) -> std::io::Result<()> {
+            Ok(())
+        }
+    }
+
+    fn logged(format: LogFormat, colour: bool) -> String {
+        let buf = Captured::default();
+        let out = buf.clone();
+        let d = log_subscriber(format, colour, move || out.clone());
+        tracing::dispatcher::with_default(&d, || {
+            tracing::info!(camera = "cam1", dropped = 3, "frames dropped");
+        });
+        let bytes = buf.0.lock().map(|v| v.clone()).unwrap_or_default();
+        String::from_utf8(bytes).unwrap()
+    }
+
+    /// `--log-format json` writes one parseable object per line with the message and fields;
+    /// text without colour has no escape sequences (a file or pipe), with colour it has them.
+    #[test]
+    fn log_formats_are_what_they_say() {
+        let json = logged(LogFormat::Json, true);
+        let line: serde_json::Value = serde_json::from_str(json.trim()).unwrap();
+        assert_eq!(line["level"], "INFO", "{json}");
+        assert_eq!(line["fields"]["message"], "frames dropped", "{json}");
+        assert_eq!(line["fields"]["camera"], "cam1", "{json}");
+        assert_eq!(line["fields"]["dropped"], 3, "{json}");
+        assert!(!json.contains('\u{1b}'));
+        let plain = logged(LogFormat::Text, false);
+        assert!(
+            plain.contains("frames dropped") && !plain.contains('\u{1b}'),
+            "{plain:?}"
+        );
+        assert!(logged(LogFormat::Text, true).contains('\u{1b}'));
+    }
+
+    #[test]
+    fn colour_only_on_a_terminal_without_no_color() {
+        use std::ffi::OsStr;
+        assert!(log_colour(true, None));
+        assert!(log_colour(true, Some(OsStr::new(""))));
+        assert!(!log_colour(true, Some(OsStr::new("1"))));
+        assert!(!log_colour(false, None));
+    }
 
     #[test]
     fn loopback_settings_build_a_config_without_multicast() {

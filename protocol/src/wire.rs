@@ -11,6 +11,57 @@ use thiserror::Error;
 /// Current schema version of every tiltfuse payload.
 pub const SCHEMA_VERSION: u8 = 3;
 
+/// The kinds of payload tiltfuse publishes. Each names its Zenoh encoding, so a subscriber
+/// that is not Rust, or a router log, can tell what a sample holds and in which version.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Payload {
+    /// A [`Observation`] on `tiltfuse/<site>/obs/<camera>`.
+    Observation,
+    /// An observation followed by its 64-byte Ed25519 signature (`crate::signing`).
+    SignedObservation,
+    /// A [`TrackEstimate`] on `tiltfuse/<site>/track`.
+    Track,
+    /// A fusion center's `crate::status::FusionStatus` on `tiltfuse/<site>/status/<node>`.
+    FusionStatus,
+    /// An edge node's `crate::status::EdgeStatus` on the same key space.
+    EdgeStatus,
+}
+
+/// The MIME type of every postcard payload ([`encode`]'s version byte, then postcard).
+pub const POSTCARD_MIME: &str = "application/x-postcard";
+
+impl Payload {
+    /// The schema's name, after the Rust type.
+    pub fn schema_name(self) -> &'static str {
+        match self {
+            Payload::Observation => "tiltfuse.Observation",
+            Payload::SignedObservation => "tiltfuse.SignedObservation",
+            Payload::Track => "tiltfuse.TrackEstimate",
+            Payload::FusionStatus => "tiltfuse.FusionStatus",
+            Payload::EdgeStatus => "tiltfuse.EdgeStatus",
+        }
+    }
+
+    /// The Zenoh encoding string: `application/x-postcard;<schema>/v<SCHEMA_VERSION>`, e.g.
+    /// `application/x-postcard;tiltfuse.TrackEstimate/v3`.
+    pub fn encoding(self) -> String {
+        format!("{POSTCARD_MIME};{}/v{SCHEMA_VERSION}", self.schema_name())
+    }
+
+    /// The kind an encoding string names, if it is one of this build's (same version).
+    pub fn from_encoding(encoding: &str) -> Option<Payload> {
+        [
+            Payload::Observation,
+            Payload::SignedObservation,
+            Payload::Track,
+            Payload::FusionStatus,
+            Payload::EdgeStatus,
+        ]
+        .into_iter()
+        .find(|p| p.encoding() == encoding)
+    }
+}
+
 /// Why a payload could not be decoded.
 #[derive(Debug, Error)]
 pub enum DecodeError {
@@ -69,6 +120,32 @@ pub fn decode_track(bytes: &[u8]) -> Result<TrackEstimate, DecodeError> {
 
 #[cfg(test)]
 mod tests {
+    #[test]
+    fn encodings_name_format_schema_and_version_and_parse_back() {
+        use super::Payload;
+        assert_eq!(
+            Payload::Track.encoding(),
+            format!(
+                "application/x-postcard;tiltfuse.TrackEstimate/v{}",
+                super::SCHEMA_VERSION
+            )
+        );
+        for p in [
+            Payload::Observation,
+            Payload::SignedObservation,
+            Payload::Track,
+            Payload::FusionStatus,
+            Payload::EdgeStatus,
+        ] {
+            assert_eq!(Payload::from_encoding(&p.encoding()), Some(p));
+        }
+        assert_eq!(Payload::from_encoding("zenoh/bytes"), None);
+        assert_eq!(
+            Payload::from_encoding("application/x-postcard;tiltfuse.TrackEstimate/v1"),
+            None
+        );
+    }
+
     use super::*;
     use crate::observation::{Detection, Measured};
     use crate::{CameraId, CaptureTime, Seq};

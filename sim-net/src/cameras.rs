@@ -124,6 +124,11 @@ pub fn run_cameras(
         }
         let publisher = session
             .declare_publisher(obs_key(&opts.site, &c.id))
+            .encoding(if signers.contains_key(&c.id) {
+                protocol::wire::Payload::SignedObservation.encoding()
+            } else {
+                protocol::wire::Payload::Observation.encoding()
+            })
             .congestion_control(if opts.block_when_congested {
                 CongestionControl::Block
             } else {

@@ -91,6 +91,8 @@ fn spawn_fusion(opts: &DemoOptions, name: &str, port: u16) -> anyhow::Result<Chi
         ])
         .args(["--node", name])
         .args(["--exit-when-idle", "3"])
+        // JSON track and status beside the postcard ones, for clients that are not Rust.
+        .arg("--json")
         .arg("--record")
         .arg(out.join(format!("fusion-{name}.mcap")))
         .arg("--estimates-out")

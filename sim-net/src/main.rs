@@ -47,6 +47,9 @@ fn load_scenario(
 #[derive(Parser)]
 #[command(name = "sim-net", version, about = "tiltfuse simulation harness")]
 struct Cli {
+    /// Log lines as text (coloured only on a terminal) or as JSON objects.
+    #[arg(long, global = true, value_enum, default_value_t)]
+    log_format: protocol::transport::LogFormat,
     #[command(subcommand)]
     command: Command,
 }
@@ -87,6 +90,12 @@ enum Command {
         /// Worker threads.
         #[arg(long, default_value_t = 2)]
         threads: usize,
+        /// PSD factors of the IMM bank run beside the default (comma-separated, quiet first).
+        #[arg(long, value_delimiter = ',', default_values_t = fusion_center::imm::ImmConfig::default().psd_factors)]
+        imm_psd_factors: Vec<f64>,
+        /// Mean model sojourn of the IMM bank (s).
+        #[arg(long, default_value_t = fusion_center::imm::ImmConfig::default().sojourn_s)]
+        imm_sojourn: f64,
         /// Output folder.
         #[arg(long, default_value = "out/suite")]
         out: PathBuf,
@@ -264,8 +273,9 @@ enum Command {
 }
 
 fn main() -> Result<()> {
-    protocol::transport::init_logging();
-    match Cli::parse().command {
+    let cli = Cli::parse();
+    protocol::transport::init_logging(cli.log_format);
+    match cli.command {
         Command::Run {
             scenario,
             duration,
@@ -283,6 +293,8 @@ fn main() -> Result<()> {
             no_tune,
             config,
             threads,
+            imm_psd_factors,
+            imm_sojourn,
             out,
         } => {
             let filter = match config {
@@ -294,6 +306,10 @@ fn main() -> Result<()> {
                 tune: !no_tune,
                 threads,
                 filter,
+                imm: fusion_center::imm::ImmConfig {
+                    psd_factors: imm_psd_factors,
+                    sojourn_s: imm_sojourn,
+                },
                 ..Default::default()
             };
             let n = sim_net::suite::scenario_files(&scenarios)?.len() as u64;

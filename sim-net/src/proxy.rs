@@ -32,8 +32,9 @@ pub struct ProxyOptions {
     pub duration_s: Option<f64>,
 }
 
-/// A delivery waiting for its time: (due since start, arrival order, key, payload).
-type Pending = Reverse<(Duration, u64, String, Vec<u8>)>;
+/// A delivery waiting for its time: (due since start, arrival order, key, payload, the
+/// sample's encoding as its string: the heap needs `Ord`).
+type Pending = Reverse<(Duration, u64, String, Vec<u8>, String)>;
 
 fn stable_hash(s: &str) -> u64 {
     s.bytes().fold(0xcbf2_9ce4_8422_2325u64, |h, b| {
@@ -65,13 +66,15 @@ pub fn run_proxy(opts: &ProxyOptions, stop: Arc<AtomicBool>) -> anyhow::Result<V
         {
             break;
         }
-        while let Some(Reverse((due, _, _, _))) = queue.peek() {
+        while let Some(Reverse((due, ..))) = queue.peek() {
             if *due > start.elapsed() {
                 break;
             }
-            if let Some(Reverse((_, _, key, payload))) = queue.pop() {
+            if let Some(Reverse((_, _, key, payload, encoding))) = queue.pop() {
+                // The sample's own encoding goes with it: the proxy is transparent.
                 session
                     .put(&key, payload)
+                    .encoding(zenoh::bytes::Encoding::from(encoding))
                     .wait()
                     .map_err(|e| anyhow::anyhow!("publishing on {key}: {e}"))?;
             }
@@ -132,6 +135,7 @@ pub fn run_proxy(opts: &ProxyOptions, stop: Arc<AtomicBool>) -> anyhow::Result<V
                         order,
                         format!("{}{suffix}", opts.to),
                         payload.clone(),
+                        sample.encoding().to_string(),
                     )));
                 }
             }

@@ -7,6 +7,7 @@
 use crate::scenario::{Scenario, ScenarioError};
 use crate::score::{score, Score};
 use crate::simulate::simulate;
+use fusion_center::imm::{replay_imm, ImmConfig};
 use fusion_center::replay::{replay, ReplayOptions};
 use fusion_center::tune::{tune, TuneError, TuneGrid};
 use fusion_center::FilterConfig;
@@ -82,6 +83,11 @@ pub struct SuiteRow {
     pub tuned: Option<Score>,
     /// The tuned horizontal, vertical PSD and adaptation switch.
     pub tuned_settings: Option<(f64, f64, bool)>,
+    /// The alternative to the default adaptation: an IMM bank ([`fusion_center::imm`]) of
+    /// fixed-PSD baseline filters, and of tilt filters.
+    pub imm_baseline: Score,
+    /// The IMM bank of tilt filters.
+    pub imm_tilt: Score,
 }
 
 impl SuiteRow {
@@ -92,6 +98,14 @@ impl SuiteRow {
     /// How much worse the default tilt filter's mean is than the oracle's (%).
     pub fn tilt_vs_oracle_percent(&self) -> f64 {
         100.0 * (self.tilt.mean - self.oracle.mean) / self.oracle.mean
+    }
+    /// How much worse the IMM tilt bank's mean is than the oracle's (%).
+    pub fn imm_vs_oracle_percent(&self) -> f64 {
+        100.0 * (self.imm_tilt.mean - self.oracle.mean) / self.oracle.mean
+    }
+    /// E_cum reduction of the IMM tilt bank over the IMM baseline bank (%).
+    pub fn imm_gain_percent(&self) -> f64 {
+        100.0 * (self.imm_baseline.e_cum - self.imm_tilt.e_cum) / self.imm_baseline.e_cum
     }
     /// The same for the tuned filter.
     pub fn tuned_vs_oracle_percent(&self) -> Option<f64> {
@@ -115,6 +129,8 @@ pub struct SuiteOptions {
     /// A filter configuration used instead of each scenario's own `[filter]` table (a user's
     /// `fusion.toml` checked on the suite).
     pub filter: Option<FilterConfig>,
+    /// The IMM bank run beside the default adaptation.
+    pub imm: ImmConfig,
 }
 
 impl Default for SuiteOptions {
@@ -125,6 +141,7 @@ impl Default for SuiteOptions {
             oracle_grid: ORACLE_GRID.to_vec(),
             threads: 2,
             filter: None,
+            imm: ImmConfig::default(),
         }
     }
 }
@@ -161,6 +178,22 @@ fn run_filter(
         source,
     })?;
     let rows: Vec<_> = out.steps.iter().map(|s| s.row).collect();
+    Ok(score(truth, &rows, from_ns))
+}
+
+fn run_imm(
+    sc: &Scenario,
+    obs: &[Observation],
+    cfg: &FilterConfig,
+    imm: &ImmConfig,
+    truth: &crate::truth::TruthSeries,
+    from_ns: i64,
+) -> Result<Score, SuiteError> {
+    let horizon = ReplayOptions::default().reorder_horizon_s;
+    let rows = replay_imm(obs, cfg, imm, horizon).map_err(|source| SuiteError::Filter {
+        scenario: sc.name.clone(),
+        source,
+    })?;
     Ok(score(truth, &rows, from_ns))
 }
 
@@ -210,7 +243,18 @@ pub fn run_one(sc: &Scenario, opts: &SuiteOptions) -> Result<SuiteRow, SuiteErro
     } else {
         (None, None)
     };
+    let imm_baseline = run_imm(
+        sc,
+        &obs,
+        &tilt_cfg.clone().baseline(),
+        &opts.imm,
+        &sim.truth,
+        from_ns,
+    )?;
+    let imm_tilt = run_imm(sc, &obs, &tilt_cfg, &opts.imm, &sim.truth, from_ns)?;
     Ok(SuiteRow {
+        imm_baseline,
+        imm_tilt,
         scenario: sc.name.clone(),
         accel_rms_mps2: (ss / n.max(1) as f64).sqrt(),
         cameras: sc.cameras.len(),
@@ -272,7 +316,7 @@ pub fn run_suite(
 }
 
 /// The columns of `suite.csv`.
-pub const SUITE_HEADER: &str = "scenario,accel_rms_mps2,cameras,baseline_mean_m,tilt_mean_m,oracle_tilt_mean_m,oracle_jerk_psd,tuned_tilt_mean_m,tuned_jerk_psd,tuned_jerk_psd_vertical,tuned_adaptive,baseline_ecum_ms,tilt_ecum_ms,tilt_gain_percent,tilt_vs_oracle_percent,tuned_vs_oracle_percent";
+pub const SUITE_HEADER: &str = "scenario,accel_rms_mps2,cameras,baseline_mean_m,tilt_mean_m,oracle_tilt_mean_m,oracle_jerk_psd,tuned_tilt_mean_m,tuned_jerk_psd,tuned_jerk_psd_vertical,tuned_adaptive,baseline_ecum_ms,tilt_ecum_ms,tilt_gain_percent,tilt_vs_oracle_percent,tuned_vs_oracle_percent,imm_baseline_mean_m,imm_tilt_mean_m,imm_tilt_ecum_ms,imm_gain_percent,imm_vs_oracle_percent";
 
 fn opt(v: Option<f64>) -> String {
     v.map(|x| format!("{x:.4}")).unwrap_or_default()
@@ -289,7 +333,7 @@ pub fn format_csv(rows: &[SuiteRow]) -> String {
         };
         let _ = writeln!(
             s,
-            "{},{:.3},{},{:.4},{:.4},{:.4},{},{},{},{},{},{:.3},{:.3},{:.2},{:.2},{}",
+            "{},{:.3},{},{:.4},{:.4},{:.4},{},{},{},{},{},{:.3},{:.3},{:.2},{:.2},{},{:.4},{:.4},{:.3},{:.2},{:.2}",
             r.scenario,
             r.accel_rms_mps2,
             r.cameras,
@@ -306,6 +350,11 @@ pub fn format_csv(rows: &[SuiteRow]) -> String {
             r.tilt_gain_percent(),
             r.tilt_vs_oracle_percent(),
             opt(r.tuned_vs_oracle_percent()),
+            r.imm_baseline.mean,
+            r.imm_tilt.mean,
+            r.imm_tilt.e_cum,
+            r.imm_gain_percent(),
+            r.imm_vs_oracle_percent(),
         );
     }
     s
@@ -316,7 +365,7 @@ pub fn format_table(rows: &[SuiteRow]) -> String {
     let mut s = String::new();
     let _ = writeln!(
         s,
-        "{:<24} {:>6} {:>4} {:>9} {:>9} {:>9} {:>7} {:>9} {:>8} {:>9} {:>9}",
+        "{:<24} {:>6} {:>4} {:>9} {:>9} {:>9} {:>7} {:>9} {:>8} {:>9} {:>9} {:>9} {:>8} {:>9}",
         "scenario",
         "a_rms",
         "cams",
@@ -327,12 +376,15 @@ pub fn format_table(rows: &[SuiteRow]) -> String {
         "tuned",
         "gain",
         "tilt/orc",
-        "tuned/orc"
+        "tuned/orc",
+        "imm",
+        "imm gain",
+        "imm/orc"
     );
     for r in rows {
         let _ = writeln!(
             s,
-            "{:<24} {:>6.2} {:>4} {:>9.3} {:>9.3} {:>9.3} {:>7} {:>9} {:>7.1}% {:>+8.1}% {:>9}",
+            "{:<24} {:>6.2} {:>4} {:>9.3} {:>9.3} {:>9.3} {:>7} {:>9} {:>7.1}% {:>+8.1}% {:>9} {:>9.3} {:>7.1}% {:>+8.1}%",
             r.scenario,
             r.accel_rms_mps2,
             r.cameras,
@@ -347,11 +399,14 @@ pub fn format_table(rows: &[SuiteRow]) -> String {
             r.tilt_vs_oracle_percent(),
             r.tuned_vs_oracle_percent()
                 .map_or("-".into(), |x| format!("{x:+.1}%")),
+            r.imm_tilt.mean,
+            r.imm_gain_percent(),
+            r.imm_vs_oracle_percent(),
         );
     }
     let _ = writeln!(
         s,
-        "(mean 0.5 s-prediction error in m; gain = E_cum cut of tilt vs baseline; tilt/orc, tuned/orc = mean vs the oracle)"
+        "(mean 0.5 s-prediction error in m; gain = E_cum cut of tilt vs baseline; tilt/orc, tuned/orc = mean vs the oracle; imm = a 3-model IMM bank instead of the default adaptation, its gain over an IMM baseline and its mean vs the oracle)"
     );
     s
 }

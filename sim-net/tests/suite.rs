@@ -56,8 +56,9 @@ fn the_suite_spans_the_deployments_the_issue_names() {
     assert!(lo <= 60.0 && hi >= 500.0, "ranges {lo:.0}..{hi:.0} m");
 }
 
-/// One suite row on a short run: every column is filled, the oracle is the grid's best, and
-/// the tilt filter beats the baseline on an aggressive flight.
+/// One suite row on a short run: every column is filled, the oracle is the grid's best, the
+/// tilt filter beats the baseline on an aggressive flight, and so does the IMM bank, which
+/// also beats the default adaptation there.
 #[test]
 fn a_suite_row_has_baseline_tilt_oracle_and_tuned() {
     let mut sc = Scenario::load(&suite_dir().join("racing-aggressive.toml")).unwrap();
@@ -76,6 +77,9 @@ fn a_suite_row_has_baseline_tilt_oracle_and_tuned() {
     assert!(row.tilt.mean < row.baseline.mean, "{row:?}");
     assert!(opts.oracle_grid.contains(&row.oracle_jerk_psd));
     assert!(row.tuned.is_some() && row.tuned_settings.is_some());
+    assert!(row.imm_tilt.mean < row.imm_baseline.mean, "{row:?}");
+    // README: on the racing flight the IMM bank predicts better than the default adaptation.
+    assert!(row.imm_tilt.mean < row.tilt.mean, "{row:?}");
     let csv = sim_net::suite::format_csv(&[row]);
     let header: Vec<&str> = csv.lines().next().unwrap().split(',').collect();
     for col in [
@@ -85,6 +89,7 @@ fn a_suite_row_has_baseline_tilt_oracle_and_tuned() {
         "oracle_tilt_mean_m",
         "oracle_jerk_psd",
         "tuned_tilt_mean_m",
+        "imm_tilt_mean_m",
     ] {
         assert!(header.contains(&col), "{col}");
     }

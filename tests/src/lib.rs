@@ -40,3 +40,182 @@ pub fn free_port() -> u16 {
         .map(|a| a.port())
         .unwrap_or(0)
 }
+
+// ---------------------------------------------------------------------------------------------
+// Hosts: network namespaces joined by veth links (tests/hosts.rs, issue 13)
+// ---------------------------------------------------------------------------------------------
+
+/// Runs `ip ARGS` (iproute2); `Err` holds what went wrong (the command's stderr, or why it
+/// could not be started).
+pub fn ip(args: &[&str]) -> Result<(), String> {
+    let out = std::process::Command::new("ip")
+        .args(args)
+        .output()
+        .map_err(|e| format!("cannot run `ip` (iproute2): {e}"))?;
+    if out.status.success() {
+        Ok(())
+    } else {
+        Err(format!(
+            "`ip {}`: {}",
+            args.join(" "),
+            String::from_utf8_lossy(&out.stderr).trim()
+        ))
+    }
+}
+
+/// A network namespace standing for one host (`ip netns add`), with its loopback up; deleted
+/// on drop, panics included (processes still running in it must be ended first).
+#[derive(Debug)]
+pub struct Netns {
+    /// The namespace's name (`ip netns list`).
+    pub name: String,
+}
+
+impl Netns {
+    /// Creates namespace `name` (one left over from a killed run of the same name is deleted
+    /// first). Panics with a message saying that network namespaces are required when it
+    /// cannot be created: a test that needs hosts fails there rather than passing silently.
+    pub fn create(name: &str) -> Netns {
+        let _ = ip(&["netns", "del", name]);
+        if let Err(e) = ip(&["netns", "add", name]) {
+            panic!(
+                "these tests need network namespaces (root, iproute2's `ip netns`, a kernel \
+                 with veth): creating namespace {name} failed: {e}"
+            );
+        }
+        let ns = Netns {
+            name: name.to_string(),
+        };
+        ns.ip(&["link", "set", "lo", "up"])
+            .unwrap_or_else(|e| panic!("bringing up loopback in {name}: {e}"));
+        ns
+    }
+
+    /// Runs `ip -n <name> ARGS`.
+    pub fn ip(&self, args: &[&str]) -> Result<(), String> {
+        let mut all = vec!["-n", self.name.as_str()];
+        all.extend_from_slice(args);
+        ip(&all)
+    }
+
+    /// A command that runs `program` inside the namespace (`ip netns exec <name> program`:
+    /// `ip` execs the program, so the child's pid is the program's and signals reach it).
+    pub fn command(&self, program: impl AsRef<std::ffi::OsStr>) -> std::process::Command {
+        let mut c = std::process::Command::new("ip");
+        c.args(["netns", "exec", &self.name]).arg(program);
+        c
+    }
+
+    /// Whether something in the namespace listens on TCP port `port` (`ss -ltn`).
+    pub fn listens_on(&self, port: u16) -> bool {
+        self.command("ss")
+            .args(["-Hltn", &format!("sport = :{port}")])
+            .output()
+            .is_ok_and(|o| o.status.success() && !o.stdout.trim_ascii().is_empty())
+    }
+}
+
+impl Drop for Netns {
+    fn drop(&mut self) {
+        // Deleting a namespace also deletes the veth ends in it (and their peers).
+        let _ = ip(&["netns", "del", &self.name]);
+    }
+}
+
+/// Joins namespaces `a` and `b` with a veth pair: interface `a_if` in `a` with address
+/// `a_addr` (CIDR, e.g. `10.213.0.1/24`), `b_if` in `b` with `b_addr`, both up. Interface
+/// names are at most 15 characters.
+pub fn veth(a: &Netns, a_if: &str, a_addr: &str, b: &Netns, b_if: &str, b_addr: &str) {
+    let link = [
+        "link", "add", a_if, "netns", &a.name, "type", "veth", "peer", "name", b_if, "netns",
+        &b.name,
+    ];
+    ip(&link).unwrap_or_else(|e| panic!("creating the veth link {a_if}–{b_if}: {e}"));
+    for (ns, dev, addr) in [(a, a_if, a_addr), (b, b_if, b_addr)] {
+        ns.ip(&["addr", "add", addr, "dev", dev])
+            .and_then(|()| ns.ip(&["link", "set", dev, "up"]))
+            .unwrap_or_else(|e| panic!("configuring {dev} in {}: {e}", ns.name));
+    }
+}
+
+/// A child process that is killed (SIGKILL) and reaped when dropped, so that a failing test
+/// leaves nothing running.
+#[derive(Debug)]
+pub struct Guarded(pub std::process::Child);
+
+impl Guarded {
+    /// Starts `cmd`; panics naming `what` when it cannot be started.
+    pub fn spawn(cmd: &mut std::process::Command, what: &str) -> Guarded {
+        Guarded(
+            cmd.spawn()
+                .unwrap_or_else(|e| panic!("starting {what}: {e}")),
+        )
+    }
+
+    /// Sends `signal` (a `kill` name such as `INT` or `KILL`) to the process.
+    pub fn signal(&self, signal: &str) {
+        let _ = std::process::Command::new("kill")
+            .args([format!("-{signal}"), self.0.id().to_string()])
+            .status();
+    }
+
+    /// Waits at most `timeout` for the process to exit; its status, or `None` if it is still
+    /// running.
+    pub fn wait_timeout(
+        &mut self,
+        timeout: std::time::Duration,
+    ) -> Option<std::process::ExitStatus> {
+        let deadline = std::time::Instant::now() + timeout;
+        loop {
+            match self.0.try_wait() {
+                Ok(Some(s)) => return Some(s),
+                Ok(None) if std::time::Instant::now() < deadline => {
+                    std::thread::sleep(std::time::Duration::from_millis(20))
+                }
+                _ => return None,
+            }
+        }
+    }
+
+    /// Kills the process (SIGKILL) and reaps it.
+    pub fn kill(&mut self) {
+        let _ = self.0.kill();
+        let _ = self.0.wait();
+    }
+}
+
+impl Drop for Guarded {
+    fn drop(&mut self) {
+        self.kill();
+    }
+}
+
+/// Polls `check` every 100 ms until it returns `Ok`, for at most `timeout`, and returns its
+/// value; panics saying what was awaited (`what`) and, from `check`'s last `Err`, what was
+/// seen instead.
+pub fn poll_until<T>(
+    what: &str,
+    timeout: std::time::Duration,
+    check: impl FnMut() -> Result<T, String>,
+) -> T {
+    poll_every(what, timeout, std::time::Duration::from_millis(100), check)
+}
+
+/// [`poll_until`] with another interval between checks (for a check that costs).
+pub fn poll_every<T>(
+    what: &str,
+    timeout: std::time::Duration,
+    every: std::time::Duration,
+    mut check: impl FnMut() -> Result<T, String>,
+) -> T {
+    let deadline = std::time::Instant::now() + timeout;
+    loop {
+        match check() {
+            Ok(v) => return v,
+            Err(seen) if std::time::Instant::now() >= deadline => {
+                panic!("waited {timeout:?} for {what}; last seen: {seen}")
+            }
+            Err(_) => std::thread::sleep(every),
+        }
+    }
+}

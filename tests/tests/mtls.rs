@@ -195,7 +195,13 @@ fn the_system_runs_over_mutual_tls_and_the_router_refuses_intruders() {
     let watcher = open(&client("cam1")).expect("cam1 opens a second session");
     let fake_tracks = Arc::new(AtomicU64::new(0));
     let real_tracks = Arc::new(AtomicU64::new(0));
-    let (f, r) = (fake_tracks.clone(), real_tracks.clone());
+    let described_tracks = Arc::new(AtomicU64::new(0));
+    let (f, r, d) = (
+        fake_tracks.clone(),
+        real_tracks.clone(),
+        described_tracks.clone(),
+    );
+    let track_encoding = protocol::wire::Payload::Track.encoding();
     let _watch = watcher
         .declare_subscriber("tiltfuse/default/track")
         .callback(move |s| {
@@ -203,6 +209,10 @@ fn the_system_runs_over_mutual_tls_and_the_router_refuses_intruders() {
                 f.fetch_add(1, Ordering::Relaxed);
             } else {
                 r.fetch_add(1, Ordering::Relaxed);
+                // Self-describing topics: the sample names its format, schema and version.
+                if s.encoding().to_string() == track_encoding {
+                    d.fetch_add(1, Ordering::Relaxed);
+                }
             }
         })
         .wait()
@@ -262,6 +272,12 @@ fn the_system_runs_over_mutual_tls_and_the_router_refuses_intruders() {
         fake_tracks.load(Ordering::Relaxed),
         0,
         "a forged track was delivered"
+    );
+    assert_eq!(
+        described_tracks.load(Ordering::Relaxed),
+        real_tracks.load(Ordering::Relaxed),
+        "every track sample carries the encoding {}",
+        protocol::wire::Payload::Track.encoding()
     );
     let _ = std::fs::remove_dir_all(&dir);
 }

@@ -85,6 +85,11 @@ pub struct StepReport {
     pub innovation: Vec<f64>,
     /// Components of the fused detection.
     pub components: Vec<Component>,
+    /// Log-likelihood `ln N(ν; 0, S)` of the chosen detection's innovation under the filter's
+    /// prediction, all its components (tilt included, before their own gate), without the
+    /// gate's widening or soft inflation; set for fused and hard-rejected detections. It
+    /// weighs the models of an interacting-multiple-model bank ([`crate::imm`]).
+    pub log_likelihood: Option<f64>,
 }
 
 /// Filter-wide counters.

@@ -515,3 +515,90 @@ pub(super) fn scene_update(
     }
     json!({ "deletions": deletions, "entities": entities })
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use std::collections::BTreeSet;
+
+    /// The schemas published in the repository (`protocol/schemas/`) for clients of the JSON
+    /// topics and of recordings: file name and schema.
+    fn published_schemas() -> Vec<(&'static str, Value)> {
+        vec![
+            ("observation.json", observation_schema()),
+            ("track.json", track_schema()),
+            ("status.json", status_schema()),
+        ]
+    }
+
+    fn keys(v: &Value) -> BTreeSet<String> {
+        v.as_object()
+            .map(|o| o.keys().cloned().collect())
+            .unwrap_or_default()
+    }
+
+    /// `protocol/schemas/*.json` are these schemas (regenerate with
+    /// `TILTFUSE_WRITE_SCHEMAS=1 cargo test -p fusion-center published_schemas`).
+    #[test]
+    fn published_schemas_are_the_recorded_ones() {
+        let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../protocol/schemas");
+        for (name, schema) in published_schemas() {
+            let path = dir.join(name);
+            if std::env::var_os("TILTFUSE_WRITE_SCHEMAS").is_some() {
+                let text = serde_json::to_string_pretty(&schema).unwrap() + "\n";
+                std::fs::write(&path, text).unwrap();
+            }
+            let committed: Value =
+                serde_json::from_str(&std::fs::read_to_string(&path).unwrap()).unwrap();
+            assert_eq!(committed, schema, "{} is stale", path.display());
+        }
+    }
+
+    /// The schemas describe what serde makes of the Rust types: a track's JSON has exactly the
+    /// schema's properties; an observation's top-level keys are its properties and every key
+    /// of a detection is one of the item properties, the required ones always present.
+    #[test]
+    fn schemas_match_the_rust_types() {
+        let track = protocol::TrackEstimate {
+            t_ns: 1,
+            state: [0.0; 9],
+            covariance: vec![0.0; 81],
+            pred_t_ns: 2,
+            pred_position: [0.0; 3],
+            pred_covariance: [0.0; 9],
+        };
+        let schema = track_schema();
+        let json = serde_json::to_value(&track).unwrap();
+        assert_eq!(keys(&json), keys(&schema["properties"]));
+        let obs = protocol::Observation {
+            camera: protocol::CameraId::new("cam1"),
+            seq: protocol::Seq(3),
+            t_capture: protocol::CaptureTime(5),
+            cam_position: [0.0; 3],
+            world_from_cam: [1.0, 0.0, 0.0, 0.0],
+            detections: vec![protocol::Detection {
+                az: protocol::Measured::new(0.1, 1e-3),
+                el: protocol::Measured::new(0.1, 1e-3),
+                range: Some(protocol::Measured::new(100.0, 1.0)),
+                roll: Some(protocol::Measured::new(0.1, 0.03)),
+                pitch: None,
+                pitch_abs: Some(protocol::Measured::new(0.1, 0.03)),
+                confidence: 0.9,
+            }],
+        };
+        let schema = observation_schema();
+        let json = serde_json::to_value(&obs).unwrap();
+        assert_eq!(keys(&json), keys(&schema["properties"]));
+        let item = &schema["properties"]["detections"]["items"];
+        let det = &json["detections"][0];
+        let present = keys(det);
+        assert!(present.is_subset(&keys(&item["properties"])), "{present:?}");
+        for r in item["required"].as_array().unwrap() {
+            assert!(present.contains(r.as_str().unwrap()), "{r}");
+        }
+        assert_eq!(
+            keys(&det["az"]),
+            keys(&item["properties"]["az"]["properties"])
+        );
+    }
+}

@@ -1,0 +1,297 @@
+//! Interacting multiple models (Blom & Bar-Shalom 1988): a bank of augmented UKFs that differ
+//! only in their white-jerk PSD, mixed before every observation and weighted by the
+//! likelihood of its innovation. It is the alternative the accuracy issue asks the default
+//! maneuver adaptation ([`crate::adapt`], covariance matching) to be measured against; `sim-net
+//! suite` runs both on every scenario (`imm_*` columns). The default stays the adaptive
+//! single filter (see ARCHITECTURE.md, "Maneuver adaptation").
+//!
+//! Every model sees every observation, so their layouts and times agree; the mixing is the
+//! textbook one on the full augmented state (the attitude-error angles are small, so a
+//! weighted mean of them is meaningful). Model switching is a continuous-time Markov chain
+//! with mean sojourn `sojourn_s` ([`ImmTracker`]'s `transition`).
+
+use crate::config::InvalidConfig;
+use crate::filter::{StepError, StepOutcome, StepReport, Tracker};
+use crate::reorder::ReorderBuffer;
+use crate::FilterConfig;
+use nalgebra::{DMatrix, DVector};
+use protocol::files::EstimateRow;
+use protocol::{CaptureTime, Observation, TrackEstimate};
+
+/// The model bank of an IMM run.
+#[derive(Debug, Clone, PartialEq)]
+pub struct ImmConfig {
+    /// Factors applied to the configuration's horizontal and vertical jerk PSD, one per model
+    /// (quiet to aggressive). Each model runs with the adaptation off.
+    pub psd_factors: Vec<f64>,
+    /// Mean time a model stays in force (s).
+    pub sojourn_s: f64,
+}
+
+impl Default for ImmConfig {
+    /// Three white-jerk levels spanning the suite's oracles (0.3, 2 and 12 m²/s⁵ with the
+    /// default horizontal PSD of 5), a 4 s sojourn.
+    fn default() -> Self {
+        Self {
+            psd_factors: vec![0.06, 0.4, 2.4],
+            sojourn_s: 4.0,
+        }
+    }
+}
+
+/// A bank of trackers, mixed and weighted as one IMM estimator.
+#[derive(Debug, Clone)]
+pub struct ImmTracker {
+    models: Vec<Tracker>,
+    mu: Vec<f64>,
+    sojourn_s: f64,
+    t_mix: Option<CaptureTime>,
+}
+
+impl ImmTracker {
+    /// One model per PSD factor, all else from `base`.
+    pub fn new(base: &FilterConfig, imm: &ImmConfig) -> Result<Self, InvalidConfig> {
+        let invalid = |field| InvalidConfig::Range {
+            field,
+            rule: "finite and positive, with at least one model",
+        };
+        if imm.psd_factors.is_empty()
+            || imm.psd_factors.iter().any(|f| !(f.is_finite() && *f > 0.0))
+        {
+            return Err(invalid("imm.psd_factors"));
+        }
+        if !(imm.sojourn_s.is_finite() && imm.sojourn_s > 0.0) {
+            return Err(invalid("imm.sojourn_s"));
+        }
+        let models = imm
+            .psd_factors
+            .iter()
+            .map(|f| {
+                let mut cfg = base.clone();
+                cfg.process.jerk_psd *= f;
+                cfg.process.jerk_psd_vertical *= f;
+                cfg.process.adaptive.enabled = false;
+                Tracker::new(cfg)
+            })
+            .collect::<Result<Vec<_>, _>>()?;
+        let m = models.len();
+        Ok(Self {
+            models,
+            mu: vec![1.0 / m as f64; m],
+            sojourn_s: imm.sojourn_s,
+            t_mix: None,
+        })
+    }
+
+    /// The model probabilities, in `psd_factors` order.
+    pub fn probabilities(&self) -> &[f64] {
+        &self.mu
+    }
+
+    /// Whether any model holds a confirmed track.
+    pub fn has_track(&self) -> bool {
+        self.models.iter().any(Tracker::has_track)
+    }
+
+    /// Transition probabilities over `dt` seconds: of keeping a model, and of switching to
+    /// each one other. The chain leaves a model at rate `1/T` towards the others uniformly,
+    /// so `P(dt) = e^(−κ) I + (1 − e^(−κ))/M · 11ᵀ` with `κ = M/(M−1) · dt/T`, which makes
+    /// `P(a + b) = P(a) P(b)` (how often observations arrive does not change the chain).
+    fn transition(&self, dt: f64) -> (f64, f64) {
+        let m = self.models.len();
+        if m == 1 {
+            return (1.0, 0.0);
+        }
+        let m = m as f64;
+        let kappa = m / (m - 1.0) * dt.max(0.0) / self.sojourn_s;
+        let decay = (-kappa).exp();
+        let switch = (1.0 - decay) / m;
+        (decay + switch, switch)
+    }
+
+    /// The predicted model probabilities `c_j = Σ_i p_ij μ_i` over `dt`.
+    fn predicted(&self, dt: f64) -> Vec<f64> {
+        let (stay, switch) = self.transition(dt);
+        (0..self.mu.len())
+            .map(|j| {
+                self.mu
+                    .iter()
+                    .enumerate()
+                    .map(|(i, mu)| if i == j { stay * mu } else { switch * mu })
+                    .sum()
+            })
+            .collect()
+    }
+
+    /// The interaction step: each model restarts from the mixture of all models' estimates
+    /// weighted by `μ_{i|j}`. Skipped while the models do not share one track (one lost it).
+    fn mix(&mut self, dt: f64) {
+        let all_tracking = self.models.iter().all(Tracker::has_track);
+        let n = self.models[0].state().len();
+        if !all_tracking || self.models.iter().any(|m| m.state().len() != n) {
+            return;
+        }
+        let (stay, switch) = self.transition(dt);
+        let c = self.predicted(dt);
+        let states: Vec<(DVector<f64>, DMatrix<f64>)> = self
+            .models
+            .iter()
+            .map(|m| (m.state().clone(), m.covariance().clone()))
+            .collect();
+        for (j, model) in self.models.iter_mut().enumerate() {
+            if c[j] <= 0.0 {
+                continue;
+            }
+            let w: Vec<f64> = (0..states.len())
+                .map(|i| (if i == j { stay } else { switch }) * self.mu[i] / c[j])
+                .collect();
+            let (x, p) = mixture(&states, &w);
+            // A failed overwrite (non-finite mixture) keeps the model's own state.
+            let _ = model.overwrite_state(x, p);
+        }
+    }
+
+    /// Processes one observation in capture-time order: mixing, every model's step, the
+    /// probability update. Returns the most probable model's report.
+    pub fn process(&mut self, obs: &Observation) -> Result<StepReport, StepError> {
+        let dt = self
+            .t_mix
+            .map_or(0.0, |t0| obs.t_capture.seconds_since(t0).max(0.0));
+        self.mix(dt);
+        let mut reports = Vec::with_capacity(self.models.len());
+        for model in &mut self.models {
+            reports.push(model.process(obs)?);
+        }
+        self.t_mix = Some(obs.t_capture);
+        let mut mu = self.predicted(dt);
+        let any_fused = reports
+            .iter()
+            .any(|r| matches!(r.outcome, StepOutcome::Fused { .. }));
+        let lls: Option<Vec<f64>> = reports.iter().map(|r| r.log_likelihood).collect();
+        if let (true, Some(lls)) = (any_fused, lls) {
+            let top = lls.iter().copied().fold(f64::NEG_INFINITY, f64::max);
+            for (m, ll) in mu.iter_mut().zip(&lls) {
+                *m *= (ll - top).exp();
+            }
+        }
+        let total: f64 = mu.iter().sum();
+        if total.is_finite() && total > 0.0 {
+            self.mu = mu.iter().map(|m| m / total).collect();
+        }
+        // Models that all restarted a track start again from equal weights.
+        if reports
+            .iter()
+            .all(|r| r.outcome == StepOutcome::Initialised)
+        {
+            let m = self.mu.len();
+            self.mu = vec![1.0 / m as f64; m];
+        }
+        let best = (0..self.mu.len())
+            .max_by(|a, b| self.mu[*a].total_cmp(&self.mu[*b]))
+            .unwrap_or(0);
+        Ok(reports.swap_remove(best))
+    }
+
+    /// The combined track: the probability-weighted mixture of the models that hold one
+    /// (mean and covariance of the Gaussian mixture, prediction included).
+    pub fn estimate(&self) -> Option<TrackEstimate> {
+        let parts: Vec<(f64, TrackEstimate)> = self
+            .models
+            .iter()
+            .zip(&self.mu)
+            .filter_map(|(m, mu)| m.estimate().map(|e| (*mu, e)))
+            .collect();
+        let total: f64 = parts.iter().map(|(w, _)| w).sum();
+        let first = parts.first()?.1.clone();
+        if total.is_nan() || total <= 0.0 {
+            return Some(first);
+        }
+        let w: Vec<f64> = parts.iter().map(|(w, _)| w / total).collect();
+        let states: Vec<(DVector<f64>, DMatrix<f64>)> = parts
+            .iter()
+            .map(|(_, e)| {
+                (
+                    DVector::from_column_slice(&e.state),
+                    DMatrix::from_row_slice(9, 9, &e.covariance),
+                )
+            })
+            .collect();
+        let preds: Vec<(DVector<f64>, DMatrix<f64>)> = parts
+            .iter()
+            .map(|(_, e)| {
+                (
+                    DVector::from_column_slice(&e.pred_position),
+                    DMatrix::from_row_slice(3, 3, &e.pred_covariance),
+                )
+            })
+            .collect();
+        let (x, p) = mixture(&states, &w);
+        let (xp, pp) = mixture(&preds, &w);
+        let mut state = [0.0; 9];
+        state.copy_from_slice(x.as_slice());
+        let mut pred_position = [0.0; 3];
+        pred_position.copy_from_slice(xp.as_slice());
+        let mut pred_covariance = [0.0; 9];
+        for k in 0..9 {
+            pred_covariance[k] = pp[(k / 3, k % 3)];
+        }
+        Some(TrackEstimate {
+            t_ns: first.t_ns,
+            state,
+            covariance: (0..81).map(|k| p[(k / 9, k % 9)]).collect(),
+            pred_t_ns: first.pred_t_ns,
+            pred_position,
+            pred_covariance,
+        })
+    }
+}
+
+/// Mean and covariance of a Gaussian mixture with weights `w` (summing to 1).
+fn mixture(parts: &[(DVector<f64>, DMatrix<f64>)], w: &[f64]) -> (DVector<f64>, DMatrix<f64>) {
+    let n = parts[0].0.len();
+    let mut x = DVector::zeros(n);
+    for ((xi, _), wi) in parts.iter().zip(w) {
+        x.axpy(*wi, xi, 1.0);
+    }
+    let mut p = DMatrix::zeros(n, n);
+    for ((xi, pi), wi) in parts.iter().zip(w) {
+        let d = xi - &x;
+        p += (pi + &d * d.transpose()) * *wi;
+    }
+    (x, p)
+}
+
+/// Replays observations given in arrival order through a reorder buffer (duplicates and
+/// too-late ones dropped, as [`crate::replay::replay`] does) and an IMM bank; one estimates
+/// row per processed observation while a track exists.
+pub fn replay_imm<'a>(
+    observations: impl IntoIterator<Item = &'a Observation>,
+    base: &FilterConfig,
+    imm: &ImmConfig,
+    reorder_horizon_s: f64,
+) -> Result<Vec<EstimateRow>, InvalidConfig> {
+    let mut tracker = ImmTracker::new(base, imm)?;
+    let mut buffer = ReorderBuffer::new(reorder_horizon_s);
+    let mut rows = Vec::new();
+    let mut run = |obs: Observation| {
+        if tracker.process(&obs).is_ok() {
+            if let Some(est) = tracker.estimate() {
+                rows.push(EstimateRow::from(&est));
+            }
+        }
+    };
+    for obs in observations {
+        // A too-late or duplicate observation is counted by the buffer.
+        let _ = buffer.push(obs.clone());
+        while let Some(ready) = buffer.pop_ready() {
+            run(ready);
+        }
+    }
+    while let Some(ready) = buffer.pop_any() {
+        run(ready);
+    }
+    Ok(rows)
+}
+
+#[cfg(test)]
+mod tests;

@@ -1,0 +1,79 @@
+//! Unit tests of the IMM's private algebra.
+use super::*;
+
+fn bank(factors: &[f64], sojourn_s: f64) -> ImmTracker {
+    let imm = ImmConfig {
+        psd_factors: factors.to_vec(),
+        sojourn_s,
+    };
+    match ImmTracker::new(&FilterConfig::default(), &imm) {
+        Ok(t) => t,
+        Err(e) => panic!("{e}"),
+    }
+}
+
+/// Hand-worked: two unit-variance 1-D Gaussians at 0 and 2 with equal weight have mean 1 and
+/// variance 1 + 1 (the spread of the means); weights 0.25/0.75 give mean 1.5 and variance
+/// 1 + 0.25·1.5² + 0.75·0.5² = 1.75.
+#[test]
+fn mixture_moments_match_the_hand_worked_case() {
+    let parts = vec![
+        (
+            DVector::from_element(1, 0.0),
+            DMatrix::from_element(1, 1, 1.0),
+        ),
+        (
+            DVector::from_element(1, 2.0),
+            DMatrix::from_element(1, 1, 1.0),
+        ),
+    ];
+    let (x, p) = mixture(&parts, &[0.5, 0.5]);
+    assert!((x[0] - 1.0).abs() < 1e-12 && (p[(0, 0)] - 2.0).abs() < 1e-12);
+    let (x, p) = mixture(&parts, &[0.25, 0.75]);
+    assert!((x[0] - 1.5).abs() < 1e-12, "{x}");
+    assert!((p[(0, 0)] - 1.75).abs() < 1e-12, "{p}");
+}
+
+/// The switching chain is a continuous-time one: its rows sum to 1, P(a + b) = P(a)·P(b),
+/// and the chance of still being in the first model after a mean sojourn is e^(-1) plus what
+/// comes back (for two models: (1 + e^(-2))/2).
+#[test]
+fn model_switching_is_a_semigroup() {
+    for m in [2usize, 3, 5] {
+        let t = bank(&vec![1.0; m], 4.0);
+        let matrix = |dt: f64| {
+            let (stay, switch) = t.transition(dt);
+            DMatrix::from_fn(m, m, |i, j| if i == j { stay } else { switch })
+        };
+        for dt in [0.01, 0.3, 2.0] {
+            let p = matrix(dt);
+            for i in 0..m {
+                assert!((p.row(i).sum() - 1.0).abs() < 1e-12);
+            }
+            let twice = &p * &p;
+            let direct = matrix(2.0 * dt);
+            assert!((twice - direct).abs().max() < 1e-12, "m {m} dt {dt}");
+        }
+    }
+    let (stay, _) = bank(&[1.0, 1.0], 4.0).transition(4.0);
+    assert!(
+        (stay - 0.5 * (1.0 + (-2.0f64).exp())).abs() < 1e-12,
+        "{stay}"
+    );
+}
+
+#[test]
+fn invalid_banks_are_refused() {
+    for (f, s) in [
+        (vec![], 4.0),
+        (vec![1.0, 0.0], 4.0),
+        (vec![1.0], f64::NAN),
+        (vec![1.0], 0.0),
+    ] {
+        let imm = ImmConfig {
+            psd_factors: f,
+            sojourn_s: s,
+        };
+        assert!(ImmTracker::new(&FilterConfig::default(), &imm).is_err());
+    }
+}
