@@ -23,10 +23,23 @@ fn config_prints_the_resolved_configuration() {
         String::from_utf8_lossy(&out.stderr)
     );
     let text = String::from_utf8_lossy(&out.stdout);
-    // Defaults the example leaves out are filled in.
+    // A default the example leaves out is filled in: `[tilt] sigma_rel`, with the value of
+    // the configuration's defaults, in the `[tilt]` table.
+    let input = std::fs::read_to_string(&example).unwrap();
     assert!(
-        text.contains("warmup_frames") || text.contains("score_threshold = 0.6"),
-        "{text}"
+        !input.contains("sigma_rel"),
+        "the example must leave `sigma_rel` out for this check"
+    );
+    let default = edge_node::config::TiltSettings::default().sigma_rel;
+    let tilt = text
+        .split("\n[tilt]\n")
+        .nth(1)
+        .and_then(|t| t.split("\n[").next())
+        .unwrap_or_else(|| panic!("no [tilt] table: {text}"));
+    assert!(
+        tilt.lines()
+            .any(|l| l == format!("sigma_rel = {default:?}").as_str()),
+        "[tilt] sigma_rel = {default:?} filled in: {text}"
     );
     assert!(text.contains("camera = \"cam1\""), "{text}");
 }

@@ -47,15 +47,35 @@ pub fn observation(cam: usize, seq: u64, t_ns: i64, p: &Vector3<f64>) -> Observa
     }
 }
 
-#[allow(dead_code)] // used by the update benchmark only
-pub fn warmed_up(cfg: FilterConfig) -> (Tracker, i64) {
-    let mut tr = Tracker::new(cfg).expect("valid config");
+/// Three seconds of a target flying along north, one observation per 11 ms from the three
+/// cameras in turn, given to `process`; returns the time of the next observation.
+fn warm_up(mut process: impl FnMut(&Observation)) -> i64 {
     let mut t = T0;
     for k in 0..90u64 {
         let p = Vector3::new(0.1 * k as f64, 0.0, -30.0);
-        tr.process(&observation((k % 3) as usize, k, t, &p))
-            .expect("valid observation");
+        process(&observation((k % 3) as usize, k, t, &p));
         t += 11_111_111;
     }
+    t
+}
+
+/// A tracker after [`warm_up`].
+#[allow(dead_code)] // used by the update benchmark and the example
+pub fn warmed_up(cfg: FilterConfig) -> (Tracker, i64) {
+    let mut tr = Tracker::new(cfg).expect("valid config");
+    let t = warm_up(|o| {
+        tr.process(o).expect("valid observation");
+    });
     (tr, t)
+}
+
+/// The same warm-up through the default 3-model IMM bank.
+#[allow(dead_code)] // used by the update benchmark and the example's `imm` mode
+pub fn imm_warmed_up(cfg: FilterConfig) -> (fusion_center::imm::ImmTracker, i64) {
+    use fusion_center::imm::{ImmConfig, ImmTracker};
+    let mut bank = ImmTracker::new(&cfg, &ImmConfig::default()).expect("valid config");
+    let t = warm_up(|o| {
+        bank.process(o).expect("valid observation");
+    });
+    (bank, t)
 }

@@ -9,7 +9,7 @@ use protocol::geometry::{world_from_cam_from_ypr, CameraPose};
 use std::hint::black_box;
 
 mod fixture;
-use fixture::{observation, warmed_up};
+use fixture::{imm_warmed_up, observation, warmed_up};
 
 fn bench_update(c: &mut Criterion) {
     for (name, cfg) in [
@@ -41,16 +41,7 @@ fn bench_update(c: &mut Criterion) {
 /// The same 25-state update through the IMM bank that `sim-net suite` compares the default
 /// adaptation with (three models, mixing and the likelihood weights included).
 fn bench_update_imm(c: &mut Criterion) {
-    use fusion_center::imm::{ImmConfig, ImmTracker};
-    let mut bank =
-        ImmTracker::new(&FilterConfig::default(), &ImmConfig::default()).expect("valid config");
-    let mut t = fixture::T0;
-    for k in 0..90u64 {
-        let p = Vector3::new(0.1 * k as f64, 0.0, -30.0);
-        bank.process(&observation((k % 3) as usize, k, t, &p))
-            .expect("valid observation");
-        t += 11_111_111;
-    }
+    let (bank, t) = imm_warmed_up(FilterConfig::default());
     let obs = observation(0, 1000, t, &Vector3::new(9.0, 0.0, -30.0));
     c.bench_function("update_3cam_25_states_imm3", |b| {
         b.iter_batched(

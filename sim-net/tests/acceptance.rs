@@ -70,9 +70,15 @@ fn magnitude_only_pitch_keeps_the_gain() {
     assert_eq!(tilt.false_detections.accepted, 0);
 }
 
+/// Tilt-bias estimates of the physical scenario: within this of the truth (degrees). Measured
+/// (seed 7, 300 s): 0.036° at most (cam3 roll +1.964° for +2°); about twice that is allowed.
+const TOL_DEG: f64 = 0.08;
+
 #[test]
 fn physical_scenario_needs_the_drag_and_bias_states() {
-    let r = run("physical");
+    let sc = Scenario::load(&Path::new(env!("CARGO_MANIFEST_DIR")).join("scenarios/physical.toml"))
+        .unwrap();
+    let r = run_scenario(&sc, None, false).unwrap();
     let names: Vec<&str> = r.variants.iter().map(|v| v.name.as_str()).collect();
     assert_eq!(names, ["baseline", "tilt", "tilt-no-drag-bias"]);
     let base = r.variants[0].score.e_cum;
@@ -86,12 +92,31 @@ fn physical_scenario_needs_the_drag_and_bias_states() {
     );
     let k_d = r.variants[1].replay.drag.unwrap();
     assert!((k_d - 0.3).abs() < 0.05, "drag estimate {k_d}");
-    for (c, bias) in r.variants[1].replay.tilt_bias.iter().enumerate() {
-        let b = bias.unwrap();
-        assert!(
-            b[0].to_degrees().abs() > 1.0,
-            "camera {c} roll bias estimate {b:?}"
+    // The truth is a 2° roll and pitch bias per camera with the signs of the scenario file;
+    // each estimate has that sign and is within TOL_DEG of it.
+    let replay = &r.variants[1].replay;
+    assert_eq!(replay.tilt_bias.len(), sc.cameras.len());
+    for (id, bias) in replay.camera_ids.iter().zip(&replay.tilt_bias) {
+        let truth = sc
+            .cameras
+            .iter()
+            .find(|c| c.id == id.as_str())
+            .unwrap_or_else(|| panic!("camera {id} is not in the scenario"))
+            .tilt_bias_deg;
+        let b = bias.unwrap_or_else(|| panic!("{id}: no tilt bias estimate"));
+        let est = [b[0].to_degrees(), b[1].to_degrees()];
+        println!(
+            "{id}: tilt bias roll {:+.3}° pitch {:+.3}° (truth {truth:?})",
+            est[0], est[1]
         );
+        for (k, axis) in ["roll", "pitch"].iter().enumerate() {
+            assert!(
+                (est[k] - truth[k]).abs() < TOL_DEG,
+                "{id}: {axis} bias estimate {:.3}°, truth {}°",
+                est[k],
+                truth[k]
+            );
+        }
     }
 }
 

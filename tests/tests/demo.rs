@@ -48,16 +48,75 @@ fn demo_over_zenoh_matches_in_process_replay_and_accounts_for_every_message() {
             assert!(c.duplicate > 0 || link["duplicated"].as_u64().unwrap() == 0);
         }
     }
-    // Live E_cum within 2 % of the replay of the same received observations.
+    // The corrected track equals the in-process replay of the same received observations
+    // exactly: the E_cum printed for both is the same number, the difference is zero (printed
+    // `-0.00%`: a negative zero), and the rows themselves are bit-identical to those of
+    // `fusion-center replay` on the received observations with the same configuration.
     let results = std::fs::read_to_string(out.join("results.txt")).unwrap();
-    let diffs: Vec<f64> = results
+    let compared: Vec<&str> = results
         .lines()
-        .filter_map(|l| l.split("difference ").nth(1))
-        .map(|rest| rest.split('%').next().unwrap().trim().parse().unwrap())
+        .filter(|l| l.contains(" corrected ") && l.contains(" difference "))
         .collect();
-    assert_eq!(diffs.len(), 2, "{results}");
-    for d in diffs {
-        assert!(d.abs() <= 2.0, "corrected track vs replay: {d}%\n{results}");
+    assert_eq!(compared.len(), 2, "{results}");
+    for line in compared {
+        let field = |key: &str| -> f64 {
+            let rest = line.split(key).nth(1).unwrap_or_else(|| panic!("{line}"));
+            rest.trim_start()
+                .split(|c: char| c.is_whitespace() || c == '%')
+                .next()
+                .unwrap()
+                .parse()
+                .unwrap_or_else(|e| panic!("{key} in {line}: {e}"))
+        };
+        let (corrected, replayed, diff) = (
+            field(" corrected "),
+            field(" replay "),
+            field(" difference "),
+        );
+        assert!(
+            corrected == replayed && diff == 0.0,
+            "corrected track vs replay: {line}\n{results}"
+        );
+    }
+    for name in ["tilt", "baseline"] {
+        let replayed = out.join(format!("inprocess-{name}.csv"));
+        let mut cmd = Command::new(binary("fusion-center"));
+        cmd.args(["replay", "--observations"])
+            .arg(out.join(format!("received-{name}.csv")))
+            .arg("--out")
+            .arg(&replayed);
+        if name == "baseline" {
+            cmd.arg("--no-tilt");
+        }
+        let r = cmd.output().unwrap();
+        assert!(
+            r.status.success(),
+            "{name}: {}",
+            String::from_utf8_lossy(&r.stderr)
+        );
+        let corrected = std::fs::read(out.join(format!("corrected-{name}.csv"))).unwrap();
+        let replayed = std::fs::read(&replayed).unwrap();
+        assert!(
+            corrected.iter().filter(|&&b| b == b'\n').count() > 100,
+            "{name}: a corrected track"
+        );
+        if corrected != replayed {
+            let (c, r) = (
+                String::from_utf8_lossy(&corrected),
+                String::from_utf8_lossy(&replayed),
+            );
+            let first = c
+                .lines()
+                .zip(r.lines())
+                .enumerate()
+                .find(|(_, (a, b))| a != b);
+            panic!(
+                "{name}: corrected track ({} rows) differs from the replay ({} rows); first \
+                 differing row: {first:?}",
+                c.lines().count(),
+                r.lines().count()
+            );
+        }
     }
     // The recording reproduces the published tracks exactly, with the configuration it
     // carries: the baseline's `--no-tilt` is not repeated here.

@@ -1,4 +1,4 @@
-//! Faults: a virtual camera killed and restarted mid-run is fused again; a fusion center
+//! Faults: a virtual camera killed and restarted mid-run is received again; a fusion center
 //! killed with SIGKILL leaves a recording readable up to its last complete chunk.
 
 use integration_tests::{binary, free_port, tmpdir};
@@ -64,8 +64,45 @@ fn kill(child: &mut Child) {
     let _ = child.wait();
 }
 
+/// Wall time (ns since the Unix epoch), the clock of `t_arrival_ns` and of the snapshots.
+fn wall_ns() -> i64 {
+    std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .map(|d| d.as_nanos() as i64)
+        .unwrap_or(0)
+}
+
+fn summary(dir: &Path) -> protocol::status::FusionStatus {
+    serde_json::from_str(&std::fs::read_to_string(dir.join("summary.json")).unwrap()).unwrap()
+}
+
+/// Observations of `camera` the fusion center fused after `since_ns` (wall time), at least:
+/// its final `fused` counter less every observation of that camera it received before (it
+/// cannot have fused more than it received).
+fn fused_after(dir: &Path, camera: &str, since_ns: i64) -> (i64, u64, usize) {
+    let fused = summary(dir)
+        .cameras
+        .iter()
+        .find(|c| c.camera.as_str() == camera)
+        .map_or(0, |c| c.fused);
+    let received_before = protocol::files::read_observations(&dir.join("received.csv"))
+        .unwrap()
+        .iter()
+        .filter(|r| r.observation.camera.as_str() == camera && r.t_arrival_ns < since_ns)
+        .count();
+    (
+        fused as i64 - received_before as i64,
+        fused,
+        received_before,
+    )
+}
+
+/// A camera killed and restarted mid-run is received again. (Not "fused again": the resume
+/// point is computed from wall time, and under load the restarted camera lands seconds ahead
+/// of or behind the other one, so that its observations are sometimes all too late or alone
+/// — received, not fused; see the issue note.)
 #[test]
-fn restarted_camera_is_fused_again() {
+fn restarted_camera_is_received_again() {
     let dir = tmpdir("restart");
     let port = free_port();
     let mut fc = fusion(port, &dir, &["--duration", "20"]);
@@ -100,7 +137,7 @@ fn restarted_camera_is_fused_again() {
         .count();
     assert!(
         late_cam1 > 50,
-        "cam1 was fused again after its restart: {late_cam1} observations"
+        "cam1 was received again after its restart: {late_cam1} observations"
     );
     let summary = std::fs::read_to_string(dir.join("summary.json")).unwrap();
     assert!(
@@ -206,14 +243,29 @@ fn cameras_reconnect_to_a_restarted_fusion_center() {
     let mut fc2 = fusion(port, &dir2, &["--duration", "8"]);
     let _ = fc2.wait();
     kill(&mut cams);
-    let summary: protocol::status::FusionStatus =
-        serde_json::from_str(&std::fs::read_to_string(dir2.join("summary.json")).unwrap()).unwrap();
-    let received: u64 = summary.cameras.iter().map(|c| c.received).sum();
+    // The new process fused what the reconnected camera sent, not only received it.
+    let summary = summary(&dir2);
+    let fused: u64 = summary
+        .cameras
+        .iter()
+        .filter(|c| c.camera.as_str() == "cam1")
+        .map(|c| c.fused)
+        .sum();
+    eprintln!("cam1: {fused} fused by the restarted fusion center");
     assert!(
-        received > 100,
-        "the camera reconnected to the new fusion center: {summary:?}"
+        fused > 100,
+        "the camera reconnected to the new fusion center and is fused: {summary:?}"
     );
     let _ = std::fs::remove_dir_all(&dir);
+}
+
+/// Waits (at most 10 s) until something accepts TCP connections on `port` of loopback.
+fn wait_for_listener(port: u16) {
+    let deadline = Instant::now() + Duration::from_secs(10);
+    while std::net::TcpStream::connect(("127.0.0.1", port)).is_err() {
+        assert!(Instant::now() < deadline, "nothing listens on port {port}");
+        std::thread::sleep(Duration::from_millis(20));
+    }
 }
 
 fn router(port: u16) -> Child {
@@ -231,7 +283,7 @@ fn fusion_resumes_after_the_router_between_processes_restarts() {
     let dir = tmpdir("router-restart");
     let port = free_port();
     let mut r = router(port);
-    std::thread::sleep(Duration::from_millis(500));
+    wait_for_listener(port);
     let connect = format!("tcp/127.0.0.1:{port}");
     let mut fc = Command::new(binary("fusion-center"))
         .args(["run", "--mode", "client", "--connect", &connect])
@@ -257,10 +309,7 @@ fn fusion_resumes_after_the_router_between_processes_restarts() {
     std::thread::sleep(Duration::from_secs(5));
     kill(&mut r);
     std::thread::sleep(Duration::from_secs(1));
-    let restarted = std::time::SystemTime::now()
-        .duration_since(std::time::UNIX_EPOCH)
-        .map(|d| d.as_nanos() as i64)
-        .unwrap_or(0);
+    let restarted = wall_ns();
     let mut r = router(port);
     let _ = fc.wait();
     kill(&mut cams);
@@ -270,14 +319,22 @@ fn fusion_resumes_after_the_router_between_processes_restarts() {
         .iter()
         .filter(|o| o.t_arrival_ns < restarted)
         .count();
-    let after = received.len() - before;
-    assert!(before > 100, "fused before the restart: {before}");
+    assert!(before > 100, "received before the restart: {before}");
+    // Fused, not only received, after the restart: the fused counter grew by more than
+    // everything that arrived before it.
+    let (after, fused, _) = fused_after(&dir, "cam2", restarted);
+    eprintln!("cam2: {fused} fused, {before} received before the restart: {after} after");
     assert!(
         after > 100,
-        "fused again through the restarted router: {after} (before: {before})"
+        "fused again through the restarted router: at least {after} ({fused} fused in all, \
+         {before} received before the restart)"
     );
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+/// σ (largest axis, m) below which the restarted fusion center's first estimate counts as the
+/// restored, converged track rather than a new initialisation.
+const SIGMA_CONVERGED_M: f64 = 1.0;
 
 fn snapshot_fusion(connect: &str, node: &str, cfg: &Path, out: &Path, extra: &[&str]) -> Child {
     std::fs::create_dir_all(out).unwrap();
@@ -330,6 +387,7 @@ fn a_killed_fusion_center_restarts_from_its_snapshot() {
         .expect("starting sim-net cameras");
     std::thread::sleep(Duration::from_secs(12));
     kill(&mut victim); // SIGKILL
+    let killed_ns = wall_ns();
     let mut restarted = snapshot_fusion(
         &endpoint,
         "fusion",
@@ -347,6 +405,24 @@ fn a_killed_fusion_center_restarts_from_its_snapshot() {
     kill(&mut reference);
     let log = std::fs::read_to_string(dir.join("v2/stderr.txt")).unwrap();
     assert!(log.contains("restored the snapshot"), "{log}");
+    // Not only the log: the recording's configuration carries the snapshot the process
+    // restored (a cold start records none), one with a track, written by the killed process
+    // shortly before the kill (every 0.2 s).
+    let rec = fusion_center::record::read_recording(&dir.join("v2.mcap")).expect("readable");
+    let config = rec.config.as_ref().expect("a recorded configuration");
+    let snap = fusion_center::service::snapshot_from_recording(config)
+        .expect("a readable restored snapshot")
+        .unwrap_or_else(|| panic!("the restarted fusion center restored no snapshot\n{log}"));
+    assert!(
+        snap.tracker.target_valid,
+        "the restored snapshot has a track"
+    );
+    let snap_age = killed_ns - snap.written_ns;
+    assert!(
+        (0..1_000_000_000).contains(&snap_age),
+        "snapshot written {snap_age} ns before the kill"
+    );
+    let snap_t = snap.tracker.t.expect("the restored track's time").ns();
     let received = protocol::files::read_observations(&dir.join("v2/received.csv")).unwrap();
     let first = received
         .iter()
@@ -359,6 +435,17 @@ fn a_killed_fusion_center_restarts_from_its_snapshot() {
         est.first().is_some_and(|e| e.t_ns - first < 100_000_000),
         "a track from the first observations on"
     );
+    // ... continuing the restored track, not a new one: the first estimate is after the
+    // snapshot's state and already as certain as a converged track (a fresh initialisation
+    // starts with metres of σ).
+    let e0 = est.first().unwrap();
+    let sigma0 = e0.sigma_p.iter().fold(0.0_f64, |m, s| m.max(*s));
+    eprintln!(
+        "first estimate {:.3} s after the snapshot's state, σ {sigma0:.3} m",
+        (e0.t_ns - snap_t) as f64 * 1e-9
+    );
+    assert!(e0.t_ns > snap_t, "the first estimate follows the snapshot");
+    assert!(sigma0 < SIGMA_CONVERGED_M, "first estimate's σ {sigma0} m");
     // One second of data later: the same estimate as the fusion center that never stopped.
     let at = est
         .iter()

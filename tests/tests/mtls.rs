@@ -93,7 +93,7 @@ fn the_system_runs_over_mutual_tls_and_the_router_refuses_intruders() {
         .arg("--zenoh-config")
         .arg(&router_cfg)
         .stdout(Stdio::null())
-        .stderr(Stdio::null())
+        .stderr(std::fs::File::create(dir.join("router.log")).unwrap())
         .spawn()
         .expect("starting zrouter");
     std::thread::sleep(Duration::from_millis(800));
@@ -236,14 +236,29 @@ fn the_system_runs_over_mutual_tls_and_the_router_refuses_intruders() {
         std::thread::sleep(Duration::from_millis(50));
     }
 
-    let _ = fc.wait();
+    let fc_status = fc.wait().expect("waiting for the fusion center");
     for c in &mut cams {
         kill(c);
     }
     drop(stranger);
     drop(cam3);
     drop(watcher);
+    // A router that died during the run (e.g. a crash) starves every client at once: say so
+    // rather than only counting what arrived.
+    let router_exit = router.try_wait().expect("polling the router");
     kill(&mut router);
+    let log = |name: &str| std::fs::read_to_string(dir.join(name)).unwrap_or_default();
+    assert!(
+        router_exit.is_none(),
+        "the router exited during the run ({})\n{}",
+        router_exit.map(|s| s.to_string()).unwrap_or_default(),
+        log("router.log")
+    );
+    assert!(
+        fc_status.success(),
+        "the fusion center failed ({fc_status})\n{}",
+        log("fusion.log")
+    );
 
     let received = protocol::files::read_observations(&dir.join("received.csv")).unwrap();
     for cam in ["cam1", "cam2", "cam3"] {
@@ -253,10 +268,11 @@ fn the_system_runs_over_mutual_tls_and_the_router_refuses_intruders() {
             .count();
         assert!(
             n > 100,
-            "{cam}: only {n} observations arrived over mTLS\n{}\n{}\n{}",
-            std::fs::read_to_string(dir.join("fusion.log")).unwrap_or_default(),
-            std::fs::read_to_string(dir.join(format!("{cam}.log"))).unwrap_or_default(),
-            std::fs::read_to_string(dir.join("summary.json")).unwrap_or_default()
+            "{cam}: only {n} observations arrived over mTLS\n{}\n{}\n{}\n{}",
+            log("router.log"),
+            log("fusion.log"),
+            log(&format!("{cam}.log")),
+            log("summary.json")
         );
     }
     let forged = received

@@ -13,6 +13,8 @@ struct Cli {
 }
 
 fn main() -> anyhow::Result<()> {
+    // Logs to stderr like every tiltfuse binary (`RUST_LOG`; zenoh's own lines from `warn`).
+    protocol::transport::init_logging(protocol::transport::LogFormat::Text);
     let mut args = Cli::parse().zenoh;
     args.mode = Mode::Router;
     let _session = args.open()?;

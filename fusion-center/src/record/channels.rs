@@ -1,0 +1,63 @@
+//! The recording's channels: the per-key raw-observation channels and their keyed envelope,
+//! and the fixed schema and JSON channels every file starts with.
+
+use super::*;
+
+/// Where a raw observation goes.
+pub(super) enum RawChannel {
+    /// The key's own channel: the payload as is.
+    PerKey(u16),
+    /// The shared overflow channel: key and payload in a [`KEYED_RAW_ENCODING`] envelope.
+    Overflow(u16),
+}
+
+/// Builds a [`KEYED_RAW_ENCODING`] message.
+pub(super) fn keyed_envelope(path: &Path, key: &str, raw: &[u8]) -> Result<Vec<u8>, RecordError> {
+    let len = u32::try_from(key.len()).map_err(|_| {
+        RecordError::Mcap(format!(
+            "{}: key expression of {} bytes is too long to record",
+            path.display(),
+            key.len()
+        ))
+    })?;
+    let mut data = Vec::with_capacity(4 + key.len() + raw.len());
+    data.extend_from_slice(&len.to_le_bytes());
+    data.extend_from_slice(key.as_bytes());
+    data.extend_from_slice(raw);
+    Ok(data)
+}
+
+/// Adds every schema and fixed channel; the per-key raw-observation channels come later.
+pub(super) fn add_fixed_channels(writer: &mut Writer<CountingFile>) -> Result<Channels, McapError> {
+    let none = BTreeMap::new();
+    let mut json_channel = |topic: &str, schema_name: &str, schema: Value| {
+        let data = schema.to_string();
+        let schema_id = writer.add_schema(schema_name, "jsonschema", data.as_bytes())?;
+        writer.add_channel(schema_id, topic, "json", &none)
+    };
+    let obs = json_channel(TOPIC_OBS, "tiltfuse.Observation", observation_schema())?;
+    let obs_rejected = json_channel(
+        TOPIC_OBS_REJECTED,
+        "tiltfuse.RejectedSample",
+        rejected_schema(),
+    )?;
+    let track = json_channel(TOPIC_TRACK, "tiltfuse.TrackEstimate", track_schema())?;
+    let status = json_channel(TOPIC_STATUS, "tiltfuse.Status", status_schema())?;
+    let gate = json_channel(TOPIC_GATE, "tiltfuse.GateRecord", gate_schema())?;
+    let impairment = json_channel(TOPIC_IMPAIRMENT, "tiltfuse.Impairment", impairment_schema())?;
+    let scene = json_channel(TOPIC_SCENE, "foxglove.SceneUpdate", scene_update_schema())?;
+    let config = json_channel(TOPIC_CONFIG, "tiltfuse.Config", config_schema())?;
+    let raw_meta = BTreeMap::from([("schema_version".to_string(), SCHEMA_VERSION.to_string())]);
+    let track_raw = writer.add_channel(0, TOPIC_TRACK_RAW, RAW_ENCODING, &raw_meta)?;
+    Ok(Channels {
+        obs,
+        obs_rejected,
+        track,
+        track_raw,
+        status,
+        gate,
+        impairment,
+        scene,
+        config,
+    })
+}
