@@ -219,3 +219,22 @@ pub fn poll_every<T>(
         }
     }
 }
+
+/// The demo's accounting identity at a fusion center, checked on every camera of its status:
+/// each received observation is fused, gated, too late, a duplicate or invalid — nothing
+/// else. Also that the status lists `cameras` cameras.
+pub fn assert_accounting_identity(
+    name: &str,
+    status: &protocol::status::FusionStatus,
+    cameras: usize,
+) {
+    assert_eq!(status.cameras.len(), cameras, "{name}: {status:?}");
+    for c in &status.cameras {
+        assert_eq!(
+            c.received,
+            c.fused + c.gated + c.too_late + c.duplicate + c.invalid,
+            "{name}/{}: accounting identity",
+            c.camera
+        );
+    }
+}

@@ -27,14 +27,8 @@ fn demo_over_zenoh_matches_in_process_replay_and_accounts_for_every_message() {
             &std::fs::read_to_string(out.join(format!("summary-{name}.json"))).unwrap(),
         )
         .unwrap();
-        assert_eq!(status.cameras.len(), 3, "{name}: {status:?}");
+        integration_tests::assert_accounting_identity(name, &status, 3);
         for c in &status.cameras {
-            assert_eq!(
-                c.received,
-                c.fused + c.gated + c.too_late + c.duplicate + c.invalid,
-                "{name}/{}: accounting identity",
-                c.camera
-            );
             let link = links
                 .iter()
                 .find(|l| l["camera"] == c.camera.as_str())

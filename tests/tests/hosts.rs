@@ -349,14 +349,8 @@ fn stop_fusion(
 
 /// The demo's accounting identity at the fusion center, and the recording against the status.
 fn status_identity(name: &str, status: &FusionStatus, rec: &BTreeMap<String, Vec<Arrival>>) {
-    assert_eq!(status.cameras.len(), 3, "{name}: {status:?}");
+    integration_tests::assert_accounting_identity(name, status, 3);
     for c in &status.cameras {
-        assert_eq!(
-            c.received,
-            c.fused + c.gated + c.too_late + c.duplicate + c.invalid,
-            "{name}/{}: accounting identity",
-            c.camera
-        );
         let samples = rec.get(&c.camera).map_or(&[][..], |v| v.as_slice());
         assert_eq!(
             samples.len() as u64,
