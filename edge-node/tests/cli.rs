@@ -9,6 +9,15 @@ fn edge_node() -> Command {
     Command::new(env!("CARGO_BIN_EXE_edge-node"))
 }
 
+/// The command exited 0; its stderr is the message otherwise.
+fn assert_success(out: &std::process::Output) {
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+}
+
 #[test]
 fn config_prints_the_resolved_configuration() {
     let example = Path::new(env!("CARGO_MANIFEST_DIR")).join("../deploy/edge/cam1.toml");
@@ -17,11 +26,7 @@ fn config_prints_the_resolved_configuration() {
         .arg(&example)
         .output()
         .unwrap();
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
+    assert_success(&out);
     let text = String::from_utf8_lossy(&out.stdout);
     // A default the example leaves out is filled in: `[tilt] sigma_rel`, with the value of
     // the configuration's defaults, in the `[tilt]` table.
@@ -52,11 +57,7 @@ fn the_label_example_resolves() {
         .arg(&example)
         .output()
         .unwrap();
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
+    assert_success(&out);
     let text = String::from_utf8_lossy(&out.stdout);
     // Paths are resolved next to the file; defaults the example leaves out are filled in.
     assert!(text.contains("deploy/edge/Camera_1.mp4"), "{text}");
@@ -112,22 +113,14 @@ fn render_config_writes_a_loadable_configuration_with_the_renders_lens() {
         .arg(&cfg)
         .output()
         .unwrap();
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
+    assert_success(&out);
     let out = edge_node()
         .args(["config", "--config"])
         .arg(&cfg)
         .output()
         .unwrap();
     let text = String::from_utf8_lossy(&out.stdout);
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
+    assert_success(&out);
     for want in [
         "kind = \"pinhole\"",
         "fx = 457.0",
@@ -181,9 +174,5 @@ fn the_systemd_unit_uses_flags_the_node_has() {
         .arg(&example)
         .output()
         .unwrap();
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
+    assert_success(&out);
 }

@@ -124,15 +124,15 @@ impl ImmTracker {
     }
 
     /// The interaction step: each model restarts from the mixture of all models' estimates
-    /// weighted by `μ_{i|j}`. Skipped while the models do not share one track (one lost it).
-    fn mix(&mut self, dt: f64) {
+    /// weighted by `μ_{i|j}`, with `c` the predicted probabilities over `dt`. Skipped while
+    /// the models do not share one track (one lost it).
+    fn mix(&mut self, dt: f64, c: &[f64]) {
         let all_tracking = self.models.iter().all(Tracker::has_track);
         let n = self.models[0].state().len();
         if !all_tracking || self.models.iter().any(|m| m.state().len() != n) {
             return;
         }
         let (stay, switch) = self.transition(dt);
-        let c = self.predicted(dt);
         let states: Vec<(DVector<f64>, DMatrix<f64>)> = self
             .models
             .iter()
@@ -157,13 +157,14 @@ impl ImmTracker {
         let dt = self
             .t_mix
             .map_or(0.0, |t0| obs.t_capture.seconds_since(t0).max(0.0));
-        self.mix(dt);
+        let predicted = self.predicted(dt);
+        self.mix(dt, &predicted);
         let mut reports = Vec::with_capacity(self.models.len());
         for model in &mut self.models {
             reports.push(model.process(obs)?);
         }
         self.t_mix = Some(obs.t_capture);
-        let mut mu = self.predicted(dt);
+        let mut mu = predicted;
         let any_fused = reports
             .iter()
             .any(|r| matches!(r.outcome, StepOutcome::Fused { .. }));
@@ -273,23 +274,13 @@ pub fn replay_imm<'a>(
     let mut tracker = ImmTracker::new(base, imm)?;
     let mut buffer = ReorderBuffer::new(reorder_horizon_s);
     let mut rows = Vec::new();
-    let mut run = |obs: Observation| {
+    buffer.replay_in_capture_order(observations, |obs| {
         if tracker.process(&obs).is_ok() {
             if let Some(est) = tracker.estimate() {
                 rows.push(EstimateRow::from(&est));
             }
         }
-    };
-    for obs in observations {
-        // A too-late or duplicate observation is counted by the buffer.
-        let _ = buffer.push(obs.clone());
-        while let Some(ready) = buffer.pop_ready() {
-            run(ready);
-        }
-    }
-    while let Some(ready) = buffer.pop_any() {
-        run(ready);
-    }
+    });
     Ok(rows)
 }
 

@@ -52,6 +52,26 @@ impl ReorderBuffer {
         }
     }
 
+    /// Feeds observations given in arrival order through the buffer and hands each on to `f`
+    /// in capture order, draining it at the end: the offline replays' one loop. Too-late and
+    /// repeated ones are counted by the buffer and dropped.
+    pub fn replay_in_capture_order<'a>(
+        &mut self,
+        observations: impl IntoIterator<Item = &'a Observation>,
+        mut f: impl FnMut(Observation),
+    ) {
+        for obs in observations {
+            // A too-late or duplicate observation is counted by the buffer.
+            let _ = self.push(obs.clone());
+            while let Some(ready) = self.pop_ready() {
+                f(ready);
+            }
+        }
+        while let Some(ready) = self.pop_any() {
+            f(ready);
+        }
+    }
+
     /// Adds an observation; a repeated one is refused as a duplicate (within the horizon) or
     /// as too late.
     pub fn push(&mut self, obs: Observation) -> Result<(), Refused> {

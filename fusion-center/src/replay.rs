@@ -135,16 +135,7 @@ pub fn replay<'a>(
             Err(e) => out.refused.push((obs.camera.clone(), e)),
         }
     };
-    for obs in observations {
-        // A too-late or duplicate observation is counted by the buffer.
-        let _ = buffer.push(obs.clone());
-        while let Some(ready) = buffer.pop_ready() {
-            run(ready, &mut out, &mut tracker);
-        }
-    }
-    while let Some(ready) = buffer.pop_any() {
-        run(ready, &mut out, &mut tracker);
-    }
+    buffer.replay_in_capture_order(observations, |ready| run(ready, &mut out, &mut tracker));
     out.too_late = buffer.too_late();
     out.duplicates = buffer.duplicates();
     out.camera_ids = tracker.camera_ids();

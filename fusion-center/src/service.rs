@@ -82,12 +82,41 @@ struct EncodeFailures {
 }
 
 impl EncodeFailures {
-    fn note(&mut self, what: &str, e: &protocol::wire::EncodeError) {
+    fn note(&mut self, what: &str, e: &dyn std::fmt::Display) {
         self.count += 1;
         if self.count <= 10 || self.count.is_power_of_two() {
             tracing::error!(count = self.count, "{what} not published: {e}");
         }
     }
+}
+
+/// Publishes `value` in its wire encoding on `wire` and, with `--json`, as JSON on `json`. A
+/// value that cannot be encoded is counted and logged (nothing truncated is sent); a failed
+/// put stops the service.
+fn publish<T: serde::Serialize>(
+    what: &str,
+    value: &T,
+    wire: &zenoh::pubsub::Publisher<'_>,
+    json: Option<&zenoh::pubsub::Publisher<'_>>,
+    failures: &mut EncodeFailures,
+) -> anyhow::Result<()> {
+    match encode(value) {
+        Ok(bytes) => wire
+            .put(bytes)
+            .wait()
+            .map_err(|e| anyhow::anyhow!("publishing the {what}: {e}"))?,
+        Err(e) => failures.note(what, &e),
+    }
+    if let Some(json) = json {
+        match serde_json::to_vec(value) {
+            Ok(bytes) => json
+                .put(bytes)
+                .wait()
+                .map_err(|e| anyhow::anyhow!("publishing the JSON {what}: {e}"))?,
+            Err(e) => failures.note(what, &e),
+        }
+    }
+    Ok(())
 }
 
 mod fusion;
@@ -297,19 +326,13 @@ pub fn run(opts: ServiceOptions, stop: Arc<AtomicBool>) -> anyhow::Result<Fusion
             if let Some(track) = to_publish {
                 deferred = 0;
                 last_publish = Instant::now();
-                match encode(&track) {
-                    Ok(bytes) => track_pub
-                        .put(bytes)
-                        .wait()
-                        .map_err(|e| anyhow::anyhow!("publishing the track: {e}"))?,
-                    Err(e) => encode_failures.note("track", &e),
-                }
-                if let Some((json_track, _)) = json_pubs.as_ref() {
-                    json_track
-                        .put(serde_json::to_vec(&track)?)
-                        .wait()
-                        .map_err(|e| anyhow::anyhow!("publishing the JSON track: {e}"))?;
-                }
+                publish(
+                    "track",
+                    &track,
+                    &track_pub,
+                    json_pubs.as_ref().map(|j| &j.0),
+                    &mut encode_failures,
+                )?;
                 if let Some(o) = obs.as_ref() {
                     fusion.record_latency(arrival, o.t_capture.ns());
                 }
@@ -369,19 +392,13 @@ pub fn run(opts: ServiceOptions, stop: Arc<AtomicBool>) -> anyhow::Result<Fusion
                 r.send(Item::Flush)?;
             }
             let status = fusion.status();
-            match encode(&status) {
-                Ok(bytes) => status_pub
-                    .put(bytes)
-                    .wait()
-                    .map_err(|e| anyhow::anyhow!("publishing the status: {e}"))?,
-                Err(e) => encode_failures.note("status", &e),
-            }
-            if let Some((_, json_status)) = json_pubs.as_ref() {
-                json_status
-                    .put(serde_json::to_vec(&status)?)
-                    .wait()
-                    .map_err(|e| anyhow::anyhow!("publishing the JSON status: {e}"))?;
-            }
+            publish(
+                "status",
+                &status,
+                &status_pub,
+                json_pubs.as_ref().map(|j| &j.1),
+                &mut encode_failures,
+            )?;
             if let Some(r) = recorder.as_ref() {
                 r.send(Item::Status(
                     now_ns().max(0) as u64,
