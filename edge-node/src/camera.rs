@@ -46,6 +46,10 @@ impl CameraGeometry {
                 distortion,
             )),
             CameraModelConfig::Calibration { file } => read_calibration(file),
+            CameraModelConfig::CameraInfo { file } => {
+                let info = crate::camera_info::read_camera_info(file)?;
+                Ok(Self::pinhole(info.k, info.size, &info.distortion))
+            }
         }
     }
 

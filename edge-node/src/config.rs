@@ -43,42 +43,6 @@ pub enum ConfigError {
     },
 }
 
-/// An edge-node config value out of its valid range ([`EdgeConfig::validate`]); the message
-/// names the field and the value.
-#[derive(Debug, Clone, PartialEq, thiserror::Error)]
-pub enum InvalidEdgeConfig {
-    /// A camera id or site that cannot be a Zenoh key segment.
-    #[error("{what} `{value}` is not a valid key segment")]
-    KeySegment {
-        /// `camera id` or `site`.
-        what: &'static str,
-        /// The value.
-        value: String,
-    },
-    /// A value that must be finite and positive.
-    #[error("{field} must be positive, got {value}")]
-    NotPositive {
-        /// The field.
-        field: &'static str,
-        /// The value.
-        value: f64,
-    },
-    /// A value that must be finite and non-negative.
-    #[error("{field} must be finite and >= 0, got {value}")]
-    Negative {
-        /// The field.
-        field: &'static str,
-        /// The value.
-        value: f64,
-    },
-    /// More than five distortion coefficients.
-    #[error("model.distortion has at most 5 coefficients")]
-    Distortion,
-    /// A fixed attitude that is not a unit quaternion.
-    #[error("extrinsics.world_from_cam_wxyz must be a unit quaternion (norm {0})")]
-    NotUnit(f64),
-}
-
 /// The whole edge-node configuration.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -90,6 +54,9 @@ pub struct EdgeConfig {
     pub site: String,
     /// Where frames come from.
     pub source: SourceConfig,
+    /// How a live frame's capture time is taken (latency correction).
+    #[serde(default)]
+    pub capture: CaptureConfig,
     /// How pixels map to bearings.
     pub model: CameraModelConfig,
     /// Where the camera is and where it looks.
@@ -118,24 +85,68 @@ fn default_site() -> String {
     "default".into()
 }
 
+/// Capture-time settings.
+///
+/// Convention: a frame's capture time is the **middle of its exposure** (for a rolling
+/// shutter, the middle of the exposure of the middle row), in ns since the Unix epoch on the
+/// host's disciplined clock. A live source's raw timestamp (the V4L2 driver's buffer time when
+/// it is a plausible clock, else the host clock when `read()` returned) comes after that
+/// instant; `latency_s` is the measured delay from mid-exposure to that raw timestamp and is
+/// subtracted from it. Recorded sources (files, image sequences) are not corrected: their
+/// times come from the container or `start_ns + k/fps`, which already name the capture times.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, Default)]
+#[serde(deny_unknown_fields, default)]
+pub struct CaptureConfig {
+    /// Delay from mid-exposure to the live source's raw timestamp (s), subtracted from it;
+    /// `0 <= latency_s < 5`. Measure it by filming a clock (see the README).
+    pub latency_s: f64,
+}
+
+/// Largest `capture.latency_s` accepted (s): more than that is a unit mistake, not a camera.
+pub const MAX_LATENCY_S: f64 = 5.0;
+
+/// Largest `extrinsics.extrapolate_max_s` accepted (s).
+pub const MAX_POSE_EXTRAPOLATION_S: f64 = 1.0;
+
+/// Where a video file's frame times come from.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[serde(rename_all = "snake_case")]
+pub enum FileTimestamps {
+    /// The container's timestamps (`CAP_PROP_POS_MSEC` after each read) when the backend
+    /// gives usable ones (finite, increasing, not all zero), else `start_ns + k/fps`; the
+    /// choice is logged.
+    #[default]
+    Auto,
+    /// Always `start_ns + k/fps` (a file whose timestamps are known to be wrong).
+    FrameRate,
+}
+
 /// A frame source, opened through OpenCV's `VideoCapture`.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(tag = "kind", rename_all = "snake_case", deny_unknown_fields)]
 pub enum SourceConfig {
-    /// A video file. Files carry no capture clock: frame k's capture time is
-    /// `start_ns + k / fps` (`start_ns` defaults to the host clock when the file is opened).
+    /// A video file. Frame k's capture time is `start_ns` plus the container's timestamp of
+    /// frame k relative to frame 0 (`timestamps = "auto"`, when the backend gives usable
+    /// ones), else `start_ns + k / fps` (`start_ns` defaults to the host clock when the file
+    /// is opened).
     File {
         /// Video file.
         path: PathBuf,
         /// Capture time of the first frame (ns since the Unix epoch).
         #[serde(default)]
         start_ns: Option<i64>,
-        /// Frame rate, if the file's own is wrong or missing.
+        /// Frame rate for `start_ns + k/fps`, if the file's own is wrong or missing (used
+        /// only when the container timestamps are not).
         #[serde(default)]
         fps: Option<f64>,
+        /// Container timestamps when usable (`auto`) or always `start_ns + k/fps`
+        /// (`frame_rate`).
+        #[serde(default)]
+        timestamps: FileTimestamps,
     },
-    /// A V4L2 device (`/dev/video<index>`); capture time from the driver's timestamp when it
-    /// gives one, else the host clock at grab.
+    /// A V4L2 device (`/dev/video<index>`); capture time from the driver's buffer timestamp
+    /// when it is a plausible clock, else the host clock when the frame was read, minus
+    /// `capture.latency_s` either way.
     Device {
         /// Device index.
         index: i32,
@@ -149,7 +160,9 @@ pub enum SourceConfig {
         #[serde(default)]
         fps: Option<f64>,
     },
-    /// A network stream (RTSP/HTTP URL); capture time is the host clock at grab.
+    /// A network stream (RTSP/HTTP URL); capture time is the host clock when the frame was
+    /// read minus `capture.latency_s` (the stream's own timestamps are positions since the
+    /// stream started, not a clock).
     Url {
         /// Stream URL.
         url: String,
@@ -196,6 +209,15 @@ pub enum CameraModelConfig {
     /// `image_width`, `image_height`), as written by OpenCV's calibration tools.
     Calibration {
         /// YAML/XML file read with `cv::FileStorage`.
+        file: PathBuf,
+    },
+    /// A ROS `camera_info` YAML file as written by ROS `camera_calibration` (`image_width`,
+    /// `image_height`, `camera_matrix`, `distortion_model` `plumb_bob` or
+    /// `rational_polynomial` with k4..k6 zero, `distortion_coefficients`,
+    /// `rectification_matrix`, `projection_matrix`); frames are used unrectified, so only
+    /// the camera matrix and the distortion are used.
+    CameraInfo {
+        /// The YAML file.
         file: PathBuf,
     },
     /// Pinhole intrinsics given inline, with Brown–Conrady distortion `[k1, k2, p1, p2, k3]`.
@@ -282,6 +304,11 @@ pub enum ExtrinsicsConfig {
         /// skipped (counted) (s).
         #[serde(default = "default_pose_max_gap")]
         max_gap_s: f64,
+        /// A frame newer than the newest pose sample gets a pose extrapolated from the last
+        /// two samples up to this far (s); a frame further ahead is dropped and counted as
+        /// `pose_stale` (in `frames_without_pose` of the status). `0 <= x < 1`.
+        #[serde(default = "default_pose_extrapolate_max")]
+        extrapolate_max_s: f64,
     },
 }
 
@@ -290,6 +317,9 @@ fn default_pose_history() -> f64 {
 }
 fn default_pose_max_gap() -> f64 {
     0.2
+}
+fn default_pose_extrapolate_max() -> f64 {
+    0.1
 }
 
 /// The detector.
@@ -497,183 +527,10 @@ pub struct ZenohSettings {
     pub listen: Vec<String>,
 }
 
-impl EdgeConfig {
-    /// Reads and checks a config file.
-    pub fn load(path: &Path) -> Result<Self, ConfigError> {
-        let text = std::fs::read_to_string(path).map_err(|source| ConfigError::Io {
-            path: path.to_path_buf(),
-            source,
-        })?;
-        let cfg: EdgeConfig = toml::from_str(&text).map_err(|source| ConfigError::Parse {
-            path: path.to_path_buf(),
-            source,
-        })?;
-        cfg.validate().map_err(|source| ConfigError::Range {
-            path: path.to_path_buf(),
-            source,
-        })?;
-        Ok(cfg)
-    }
-
-    /// Range checks the type system cannot express.
-    pub fn validate(&self) -> Result<(), InvalidEdgeConfig> {
-        if !protocol::observation::is_valid_camera_id(&self.camera) {
-            return Err(InvalidEdgeConfig::KeySegment {
-                what: "camera id",
-                value: self.camera.clone(),
-            });
-        }
-        if !protocol::observation::is_valid_camera_id(&self.site) {
-            return Err(InvalidEdgeConfig::KeySegment {
-                what: "site",
-                value: self.site.clone(),
-            });
-        }
-        let positive = |field: &'static str, value: f64| {
-            if value.is_finite() && value > 0.0 {
-                Ok(())
-            } else {
-                Err(InvalidEdgeConfig::NotPositive { field, value })
-            }
-        };
-        match &self.model {
-            CameraModelConfig::Fov {
-                fov_x_deg,
-                fov_y_deg,
-                width,
-                height,
-            } => {
-                positive("model.fov_x_deg", *fov_x_deg)?;
-                positive("model.fov_y_deg", *fov_y_deg)?;
-                positive("model.width", f64::from(*width))?;
-                positive("model.height", f64::from(*height))?;
-            }
-            CameraModelConfig::Pinhole {
-                fx,
-                fy,
-                width,
-                height,
-                distortion,
-                ..
-            } => {
-                positive("model.fx", *fx)?;
-                positive("model.fy", *fy)?;
-                positive("model.width", f64::from(*width))?;
-                positive("model.height", f64::from(*height))?;
-                if distortion.len() > 5 {
-                    return Err(InvalidEdgeConfig::Distortion);
-                }
-            }
-            CameraModelConfig::Calibration { .. } => {}
-        }
-        match &self.source {
-            SourceConfig::Images { fps, .. } => positive("source.fps", *fps)?,
-            SourceConfig::File { fps: Some(f), .. } => positive("source.fps", *f)?,
-            _ => {}
-        }
-        if let ExtrinsicsConfig::Fixed {
-            world_from_cam_wxyz: Some(q),
-            ..
-        } = &self.extrinsics
-        {
-            let n = q.iter().map(|x| x * x).sum::<f64>().sqrt();
-            if (n - 1.0).abs() > 1e-6 {
-                return Err(InvalidEdgeConfig::NotUnit(n));
-            }
-        }
-        if let RangeConfig::Span {
-            span_m,
-            sigma_fraction,
-        } = &self.range
-        {
-            positive("range.span_m", *span_m)?;
-            positive("range.sigma_fraction", *sigma_fraction)?;
-        }
-        positive("measurement.sigma_px", self.measurement.sigma_px)?;
-        positive("tilt.k_w", self.tilt.k_w)?;
-        positive("tilt.k_h", self.tilt.k_h)?;
-        positive("tilt.sigma_roll_deg", self.tilt.sigma_roll_deg)?;
-        positive("tilt.sigma_pitch_abs_deg", self.tilt.sigma_pitch_abs_deg)?;
-        positive("tilt.sigma_px", self.tilt.sigma_px)?;
-        if !(self.tilt.sigma_rel.is_finite() && self.tilt.sigma_rel >= 0.0) {
-            return Err(InvalidEdgeConfig::Negative {
-                field: "tilt.sigma_rel",
-                value: self.tilt.sigma_rel,
-            });
-        }
-        if let DetectorConfig::Motion(m) = &self.detector {
-            positive("detector.min_area", m.min_area)?;
-            positive("detector.max_area_fraction", m.max_area_fraction)?;
-        }
-        Ok(())
-    }
-}
+#[path = "config_validate.rs"]
+mod validate;
+pub use validate::InvalidEdgeConfig;
 
 #[cfg(test)]
-mod tests {
-    use super::*;
-
-    const FILE_CONFIG: &str = r#"
-camera = "cam1"
-[source]
-kind = "file"
-path = "cam1.avi"
-start_ns = 1700000000000000000
-[model]
-kind = "fov"
-fov_x_deg = 40.0
-fov_y_deg = 22.5
-width = 640
-height = 360
-[extrinsics]
-kind = "fixed"
-position = [0.0, -60.0, -2.0]
-yaw_deg = 90.0
-pitch_deg = 15.0
-[detector]
-kind = "motion"
-"#;
-
-    #[test]
-    fn a_minimal_config_resolves_with_defaults() {
-        let cfg: EdgeConfig = toml::from_str(FILE_CONFIG).unwrap();
-        cfg.validate().unwrap();
-        assert_eq!(cfg.site, "default");
-        assert_eq!(
-            cfg.detector,
-            DetectorConfig::Motion(MotionConfig::default())
-        );
-        assert!(cfg.source.is_recorded());
-        // The resolved config prints and parses back to the same value.
-        let text = toml::to_string_pretty(&cfg).unwrap();
-        assert_eq!(toml::from_str::<EdgeConfig>(&text).unwrap(), cfg);
-    }
-
-    #[test]
-    fn unknown_keys_and_bad_values_are_errors() {
-        let typo = FILE_CONFIG.replace("fov_x_deg", "fovx_deg");
-        assert!(toml::from_str::<EdgeConfig>(&typo).is_err());
-        let extra = format!("{FILE_CONFIG}\nhistroy = 3\n");
-        assert!(toml::from_str::<EdgeConfig>(&extra).is_err());
-        let nested = FILE_CONFIG.replace("kind = \"motion\"", "kind = \"motion\"\nhistroy = 3");
-        assert!(toml::from_str::<EdgeConfig>(&nested).is_err());
-        let negative: EdgeConfig =
-            toml::from_str(&FILE_CONFIG.replace("fov_x_deg = 40.0", "fov_x_deg = -4.0")).unwrap();
-        assert!(negative
-            .validate()
-            .unwrap_err()
-            .to_string()
-            .contains("fov_x_deg"));
-        let bad_id: EdgeConfig =
-            toml::from_str(&FILE_CONFIG.replace("\"cam1\"\n", "\"cam/1\"\n")).unwrap();
-        assert!(bad_id.validate().is_err());
-    }
-
-    #[test]
-    fn the_deployed_example_config_is_valid() {
-        let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("../deploy/edge/cam1.toml");
-        let cfg = EdgeConfig::load(&path).unwrap();
-        assert!(matches!(cfg.source, SourceConfig::Device { index: 0, .. }));
-        assert!(matches!(cfg.detector, DetectorConfig::Yolo { .. }));
-    }
-}
+#[path = "config_tests.rs"]
+mod tests;

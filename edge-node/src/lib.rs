@@ -6,6 +6,8 @@
 //! target span); the camera's pose at the frame's capture time completes the observation.
 
 pub mod camera;
+pub mod camera_info;
+pub mod capture_time;
 pub mod config;
 pub mod error;
 pub mod evaluate;
@@ -19,5 +21,6 @@ pub mod obb;
 pub mod obb_tilt;
 pub mod pose;
 pub mod yolo;
+pub mod yolo_check;
 
 pub use error::DecodeError;

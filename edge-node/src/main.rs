@@ -240,7 +240,7 @@ fn main() -> Result<()> {
             let flag = stop.clone();
             ctrlc::set_handler(move || flag.store(true, Ordering::Relaxed))
                 .context("installing the signal handler")?;
-            let status = run(
+            let summary = run(
                 &NodeOptions {
                     config: cfg,
                     zenoh,
@@ -251,12 +251,15 @@ fn main() -> Result<()> {
                 },
                 stop,
             )?;
+            let status = &summary.status;
             eprintln!(
-                "{}: processed {} frames ({} dropped, {} without pose, {} read errors), {} detections, {} pose samples rejected",
+                "{}: processed {} frames ({} dropped, {} without pose of which {} pose_stale, {} with an extrapolated pose, {} read errors), {} detections, {} pose samples rejected",
                 status.camera,
                 status.frames_processed,
                 status.frames_dropped,
                 status.frames_without_pose,
+                summary.poses.stale,
+                summary.poses.extrapolated,
                 status.read_errors,
                 status.detections,
                 status.poses_rejected

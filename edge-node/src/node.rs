@@ -4,11 +4,12 @@
 //! dropped (counted) rather than queued when detection is slower than the camera.
 
 use crate::camera::CameraGeometry;
+use crate::capture_time::{now_ns, LiveClock, RecordedClock};
 use crate::config::{DetectorConfig, EdgeConfig, ExtrinsicsConfig, SourceConfig};
 use crate::measure::Measurer;
 use crate::motion::MotionDetector;
 use crate::obb::{corners, Obb};
-use crate::pose::PoseSource;
+use crate::pose::{PoseCounts, PoseLookup, PoseSource};
 use crate::yolo::{StageTimes, YoloDetector};
 use anyhow::Context as _;
 use opencv::core::{Mat, Point, Scalar, Size};
@@ -25,7 +26,7 @@ use protocol::wire::{decode, encode};
 use protocol::{CameraId, CaptureTime, Observation, Seq};
 use std::path::PathBuf;
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
-use std::sync::{Arc, Mutex, MutexGuard};
+use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 use zenoh::qos::{CongestionControl, Priority};
 use zenoh::Wait;
@@ -47,13 +48,12 @@ pub struct NodeOptions {
     pub max_frames: Option<u64>,
 }
 
+#[path = "node_live.rs"]
+mod live;
+use live::{lock_recovering, next_frame, spawn_grabber, Mailbox, StatusPeriod};
+
 /// How long a recorded source waits for a mobile camera's pose stream to reach a frame.
 const POSE_WAIT: Duration = Duration::from_secs(2);
-
-/// Wall-clock now (ns since the Unix epoch).
-fn now_ns() -> i64 {
-    protocol::CaptureTime::now().ns()
-}
 
 enum Detector {
     Yolo(Box<YoloDetector>),
@@ -150,122 +150,6 @@ pub fn open_source(src: &SourceConfig) -> anyhow::Result<VideoCapture> {
     Ok(cap)
 }
 
-/// Capture times of a recorded source: frame k at `start + k/fps`.
-struct RecordedClock {
-    start_ns: i64,
-    fps: f64,
-}
-
-impl RecordedClock {
-    fn new(src: &SourceConfig, cap: &VideoCapture) -> Option<Self> {
-        let (start, fps) = match src {
-            SourceConfig::File { start_ns, fps, .. } => (*start_ns, *fps),
-            SourceConfig::Images { start_ns, fps, .. } => (*start_ns, Some(*fps)),
-            _ => return None,
-        };
-        let fps = fps
-            .or_else(|| cap.get(videoio::CAP_PROP_FPS).ok())
-            .filter(|f| f.is_finite() && *f > 0.0)
-            .unwrap_or(30.0);
-        Some(Self {
-            start_ns: start.unwrap_or_else(now_ns),
-            fps,
-        })
-    }
-    fn at(&self, k: u64) -> i64 {
-        self.start_ns + (k as f64 * 1e9 / self.fps).round() as i64
-    }
-}
-
-/// The newest grabbed frame of a live source.
-#[derive(Default)]
-struct Mailbox {
-    frame: Option<(Mat, i64)>,
-    grabbed: u64,
-    dropped: u64,
-    read_errors: u64,
-    alive: bool,
-    last_error: Option<String>,
-}
-
-/// Locks the pose source. A lock poisoned by a thread that panicked while holding it (the pose
-/// subscriber's callback) is recovered, never read as "no pose" for ever: the poses are used
-/// as that thread left them, the poison is cleared, and the recovery is logged and counted in
-/// `recovered`.
-fn lock_recovering<'a, T>(m: &'a Mutex<T>, what: &str, recovered: &AtomicU64) -> MutexGuard<'a, T> {
-    match m.lock() {
-        Ok(g) => g,
-        Err(poisoned) => {
-            let n = recovered.fetch_add(1, Ordering::Relaxed) + 1;
-            tracing::error!(
-                count = n,
-                "{what}: a thread panicked while holding it; continuing with its data"
-            );
-            let g = poisoned.into_inner();
-            m.clear_poison();
-            g
-        }
-    }
-}
-
-/// The newest frame of a live source, with the grabber's counters copied into `status`. The
-/// grabber thread panicking (with or without the mailbox locked) is an error, not "no frame"
-/// for ever.
-fn next_frame(
-    mailbox: &Mutex<Mailbox>,
-    grabber_finished: bool,
-    status: &mut EdgeStatus,
-) -> anyhow::Result<Option<(Mat, i64)>> {
-    let mut m = mailbox.lock().map_err(|_| {
-        anyhow::anyhow!("the frame grabber thread panicked while holding the frame mailbox")
-    })?;
-    status.frames_grabbed = m.grabbed;
-    status.frames_dropped = m.dropped;
-    status.read_errors = m.read_errors;
-    status.source_alive = m.alive;
-    if m.last_error.is_some() {
-        status.last_error = m.last_error.clone();
-    }
-    let frame = m.frame.take();
-    anyhow::ensure!(
-        frame.is_some() || !grabber_finished,
-        "the frame grabber thread stopped (it panicked)"
-    );
-    Ok(frame)
-}
-
-fn spawn_grabber(
-    mut cap: VideoCapture,
-    src: SourceConfig,
-    mailbox: Arc<Mutex<Mailbox>>,
-    stop: Arc<AtomicBool>,
-) -> std::thread::JoinHandle<()> {
-    std::thread::spawn(move || {
-        let mut frame = Mat::default();
-        while !stop.load(Ordering::Relaxed) {
-            let ok = cap.read(&mut frame).unwrap_or(false) && !frame.empty();
-            let t = now_ns();
-            let Ok(mut m) = mailbox.lock() else { return };
-            if ok {
-                m.grabbed += 1;
-                m.alive = true;
-                if m.frame.replace((frame.clone(), t)).is_some() {
-                    m.dropped += 1;
-                }
-                continue;
-            }
-            m.read_errors += 1;
-            m.alive = false;
-            m.last_error = Some("the source stopped delivering frames; reopening".into());
-            drop(m);
-            std::thread::sleep(Duration::from_secs(1));
-            if let Ok(c) = open_source(&src) {
-                cap = c;
-            }
-        }
-    })
-}
-
 fn observation(
     cfg: &EdgeConfig,
     seq: u64,
@@ -338,8 +222,18 @@ fn draw(frame: &mut Mat, boxes: &[Obb]) -> anyhow::Result<()> {
     Ok(())
 }
 
+/// What a run ends with.
+#[derive(Debug, Clone)]
+pub struct RunSummary {
+    /// The last status.
+    pub status: EdgeStatus,
+    /// Frames given an extrapolated pose, and frames without a pose by reason (the status
+    /// has their sum in `frames_without_pose`).
+    pub poses: PoseCounts,
+}
+
 /// Runs until the source ends (recorded), `max_frames`, or `stop`; returns the last status.
-pub fn run(opts: &NodeOptions, stop: Arc<AtomicBool>) -> anyhow::Result<EdgeStatus> {
+pub fn run(opts: &NodeOptions, stop: Arc<AtomicBool>) -> anyhow::Result<RunSummary> {
     let cfg = &opts.config;
     let geometry = CameraGeometry::from_config(&cfg.model)?;
     let measurer = Measurer::new(geometry, &cfg.tilt, &cfg.range, &cfg.measurement);
@@ -419,12 +313,14 @@ pub fn run(opts: &NodeOptions, stop: Arc<AtomicBool>) -> anyhow::Result<EdgeStat
         .as_deref()
         .map(CsvWriter::observations)
         .transpose()?;
-    let recorded = RecordedClock::new(&cfg.source, &cap);
+    let mut recorded = RecordedClock::new(&cfg.source, &cap);
     let mailbox = Arc::new(Mutex::new(Mailbox::default()));
     let mut cap = Some(cap);
     let grabber = if recorded.is_none() {
-        cap.take()
-            .map(|c| spawn_grabber(c, cfg.source.clone(), mailbox.clone(), stop.clone()))
+        cap.take().map(|c| {
+            let clock = LiveClock::for_source(&cfg.source, cfg.capture.latency_s);
+            spawn_grabber(c, cfg.source.clone(), clock, mailbox.clone(), stop.clone())
+        })
     } else {
         None
     };
@@ -435,6 +331,7 @@ pub fn run(opts: &NodeOptions, stop: Arc<AtomicBool>) -> anyhow::Result<EdgeStat
         ..Default::default()
     };
     let mut period = StatusPeriod::new();
+    let mut pose_counts = PoseCounts::default();
     let mut frame = Mat::default();
     let mut seq = 0u64;
     let mut index = 0u64;
@@ -442,12 +339,12 @@ pub fn run(opts: &NodeOptions, stop: Arc<AtomicBool>) -> anyhow::Result<EdgeStat
         && opts.max_frames.is_none_or(|m| status.frames_processed < m)
     {
         // Grab.
-        let t_ns = if let (Some(clock), Some(c)) = (&recorded, cap.as_mut()) {
+        let t_ns = if let (Some(clock), Some(c)) = (recorded.as_mut(), cap.as_mut()) {
             match c.read(&mut frame) {
                 Ok(true) if !frame.empty() => {
                     status.frames_grabbed += 1;
                     index += 1;
-                    clock.at(index - 1)
+                    clock.at(index - 1, c.get(videoio::CAP_PROP_POS_MSEC).ok())
                 }
                 Ok(_) => break, // end of the recording (or a truncated file's last frame)
                 Err(e) => {
@@ -476,6 +373,7 @@ pub fn run(opts: &NodeOptions, stop: Arc<AtomicBool>) -> anyhow::Result<EdgeStat
                     period.publish(
                         &mut status,
                         &poses_rejected,
+                        &pose_counts,
                         publishers.as_ref().map(|p| &p.1),
                     );
                     continue;
@@ -489,16 +387,16 @@ pub fn run(opts: &NodeOptions, stop: Arc<AtomicBool>) -> anyhow::Result<EdgeStat
         // Pose at the capture time. A recorded source runs ahead of real time, so it waits
         // (up to POSE_WAIT) for a mobile camera's pose stream to reach the frame's time.
         let pose_lock = || lock_recovering(&poses, "the pose source", &poses_recovered);
-        let mut pose = pose_lock().pose_at(t_ns);
-        if pose.is_none() && recorded.is_some() {
+        let mut lookup = pose_lock().lookup(t_ns);
+        if !matches!(lookup, PoseLookup::Interpolated(_)) && recorded.is_some() {
             let deadline = Instant::now() + POSE_WAIT;
-            while pose.is_none()
+            while !matches!(lookup, PoseLookup::Interpolated(_))
                 && Instant::now() < deadline
                 && !stop.load(Ordering::Relaxed)
                 && pose_lock().pending_at(t_ns)
             {
                 std::thread::sleep(Duration::from_millis(5));
-                pose = pose_lock().pose_at(t_ns);
+                lookup = pose_lock().lookup(t_ns);
             }
         }
         let recovered = poses_recovered.load(Ordering::Relaxed);
@@ -508,8 +406,7 @@ pub fn run(opts: &NodeOptions, stop: Arc<AtomicBool>) -> anyhow::Result<EdgeStat
                 "the pose source's lock was poisoned {recovered} times (a thread panicked); recovered"
             ));
         }
-        let Some(pose) = pose else {
-            status.frames_without_pose += 1;
+        let Some(pose) = pose_counts.count(lookup, t_ns, &mut status) else {
             continue;
         };
         // Detect and measure.
@@ -595,6 +492,7 @@ pub fn run(opts: &NodeOptions, stop: Arc<AtomicBool>) -> anyhow::Result<EdgeStat
         period.publish(
             &mut status,
             &poses_rejected,
+            &pose_counts,
             publishers.as_ref().map(|p| &p.1),
         );
     }
@@ -610,124 +508,13 @@ pub fn run(opts: &NodeOptions, stop: Arc<AtomicBool>) -> anyhow::Result<EdgeStat
     }
     status.poses_rejected = poses_rejected.load(Ordering::Relaxed);
     status.t_ns = now_ns();
-    Ok(status)
-}
-
-/// The status period: frames and detector time since the last status.
-struct StatusPeriod {
-    since: Instant,
-    frames: u64,
-    detect_ms: f64,
-}
-
-impl StatusPeriod {
-    fn new() -> Self {
-        Self {
-            since: Instant::now(),
-            frames: 0,
-            detect_ms: 0.0,
-        }
-    }
-
-    /// Once a second: fills the period's rates into `status`, logs and publishes it.
-    fn publish(
-        &mut self,
-        status: &mut EdgeStatus,
-        poses_rejected: &AtomicU64,
-        publisher: Option<&zenoh::pubsub::Publisher<'_>>,
-    ) {
-        let elapsed = self.since.elapsed().as_secs_f64();
-        if elapsed < 1.0 {
-            return;
-        }
-        status.fps = self.frames as f64 / elapsed;
-        status.detect_ms = if self.frames > 0 {
-            self.detect_ms / self.frames as f64
-        } else {
-            0.0
-        };
-        status.poses_rejected = poses_rejected.load(Ordering::Relaxed);
-        status.t_ns = now_ns();
-        *self = Self::new();
-        tracing::info!(
-            fps = format!("{:.1}", status.fps),
-            detect_ms = format!("{:.1}", status.detect_ms),
-            processed = status.frames_processed,
-            dropped = status.frames_dropped,
-            detections = status.detections,
-            "status"
-        );
-        if let Some(p) = publisher {
-            match encode(&*status) {
-                Ok(bytes) => {
-                    if let Err(e) = p.put(bytes).wait() {
-                        tracing::warn!("publishing the status: {e}");
-                    }
-                }
-                Err(e) => tracing::error!("status not published: {e}"),
-            }
-        }
-    }
+    pose_counts.log_summary(&cfg.camera);
+    Ok(RunSummary {
+        status,
+        poses: pose_counts,
+    })
 }
 
 #[cfg(test)]
-mod tests {
-    use super::*;
-
-    /// Poisons `m` by panicking on another thread while holding it.
-    fn poison<T: Send>(m: &Mutex<T>) {
-        std::thread::scope(|s| {
-            let _ = s
-                .spawn(|| {
-                    let _held = m.lock();
-                    panic!("poisoning the lock on purpose");
-                })
-                .join();
-        });
-        assert!(m.is_poisoned());
-    }
-
-    /// Issue 13: a poisoned pose lock read as "no pose" for ever; it is recovered, logged and
-    /// counted, and the lock works again.
-    #[test]
-    fn a_poisoned_pose_lock_is_recovered_and_counted() {
-        let poses = Mutex::new(vec![1, 2, 3]);
-        poison(&poses);
-        let recovered = AtomicU64::new(0);
-        assert_eq!(*lock_recovering(&poses, "test", &recovered), vec![1, 2, 3]);
-        assert_eq!(recovered.load(Ordering::Relaxed), 1);
-        assert!(!poses.is_poisoned(), "the poison is cleared");
-        lock_recovering(&poses, "test", &recovered).push(4);
-        assert_eq!(
-            recovered.load(Ordering::Relaxed),
-            1,
-            "a healthy lock is not counted"
-        );
-        assert_eq!(poses.lock().map(|p| p.len()).ok(), Some(4));
-    }
-
-    /// Issue 13: a grabber that panicked (holding the mailbox, or not) is an error, not "no
-    /// frame" for ever.
-    #[test]
-    fn a_dead_grabber_is_an_error_not_an_empty_mailbox() {
-        let mut status = EdgeStatus::default();
-        let mailbox = Mutex::new(Mailbox {
-            grabbed: 5,
-            ..Default::default()
-        });
-        assert!(next_frame(&mailbox, false, &mut status).unwrap().is_none());
-        assert_eq!(status.frames_grabbed, 5);
-        let err = next_frame(&mailbox, true, &mut status)
-            .unwrap_err()
-            .to_string();
-        assert!(err.contains("grabber thread stopped"), "{err}");
-        poison(&mailbox);
-        let err = next_frame(&mailbox, false, &mut status)
-            .unwrap_err()
-            .to_string();
-        assert!(
-            err.contains("panicked while holding the frame mailbox"),
-            "{err}"
-        );
-    }
-}
+#[path = "node_tests.rs"]
+mod tests;

@@ -1,11 +1,14 @@
 //! The camera's nominal pose at a frame's capture time: fixed, from a pose log, or composed
-//! from a mobile carrier's odometry and gimbal samples interpolated to that time.
+//! from a mobile carrier's odometry and gimbal samples interpolated to that time (position
+//! linear, attitude slerp), or extrapolated from the last two samples up to a limit; a frame
+//! further ahead of the pose stream is dropped and counted ([`PoseCounts`]).
 
 use crate::config::ExtrinsicsConfig;
 use anyhow::Context as _;
 use nalgebra::{Quaternion, UnitQuaternion, Vector3};
 use protocol::geometry::{world_from_cam_from_ypr, CameraPose};
 use protocol::pose::PoseSample;
+use protocol::status::EdgeStatus;
 use std::collections::VecDeque;
 use std::path::Path;
 
@@ -47,15 +50,19 @@ impl PoseSource {
                 mount_ypr_deg,
                 history_s,
                 max_gap_s,
-            } => PoseSource::Mobile(MobilePoses::new(
-                world_from_cam_from_ypr(
-                    mount_ypr_deg[0].to_radians(),
-                    mount_ypr_deg[1].to_radians(),
-                    mount_ypr_deg[2].to_radians(),
-                ),
-                *history_s,
-                *max_gap_s,
-            )),
+                extrapolate_max_s,
+            } => PoseSource::Mobile(
+                MobilePoses::new(
+                    world_from_cam_from_ypr(
+                        mount_ypr_deg[0].to_radians(),
+                        mount_ypr_deg[1].to_radians(),
+                        mount_ypr_deg[2].to_radians(),
+                    ),
+                    *history_s,
+                    *max_gap_s,
+                )
+                .with_extrapolation(*extrapolate_max_s),
+            ),
         })
     }
 
@@ -70,12 +77,130 @@ impl PoseSource {
 
     /// The pose at `t_ns`, or `None` when it is not known there.
     pub fn pose_at(&self, t_ns: i64) -> Option<CameraPose> {
+        self.lookup(t_ns).pose()
+    }
+
+    /// The pose at `t_ns` and how it was found.
+    pub fn lookup(&self, t_ns: i64) -> PoseLookup {
         match self {
-            PoseSource::Fixed(p) => Some(*p),
-            PoseSource::Log(samples) => interpolate(samples, t_ns, i64::MAX),
-            PoseSource::Mobile(m) => m.pose_at(t_ns),
+            PoseSource::Fixed(p) => PoseLookup::Interpolated(*p),
+            PoseSource::Log(samples) => interpolate(samples, t_ns, i64::MAX)
+                .map_or(PoseLookup::Missing, PoseLookup::Interpolated),
+            PoseSource::Mobile(m) => m.lookup(t_ns),
         }
     }
+}
+
+/// A pose lookup's outcome.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum PoseLookup {
+    /// Between two samples (or at one; or held at the oldest within `max_gap_s`).
+    Interpolated(CameraPose),
+    /// Ahead of the newest sample, within `extrapolate_max_s`: extrapolated from the last
+    /// two samples (held when there is only one, or they are `max_gap_s` apart).
+    Extrapolated(CameraPose),
+    /// Further ahead of the newest sample than `extrapolate_max_s` by `ahead_ns`.
+    Stale {
+        /// How far the frame is ahead of the newest sample (ns).
+        ahead_ns: i64,
+    },
+    /// No sample near the frame's time.
+    Missing,
+}
+
+impl PoseLookup {
+    /// The pose, if one was found.
+    pub fn pose(self) -> Option<CameraPose> {
+        match self {
+            PoseLookup::Interpolated(p) | PoseLookup::Extrapolated(p) => Some(p),
+            PoseLookup::Stale { .. } | PoseLookup::Missing => None,
+        }
+    }
+}
+
+/// Pose lookups that were not interpolations, counted for the status and the logs.
+#[derive(Debug, Clone, Default, PartialEq, Eq)]
+pub struct PoseCounts {
+    /// Frames given an extrapolated pose.
+    pub extrapolated: u64,
+    /// Frames dropped because the pose stream was more than `extrapolate_max_s` behind.
+    pub stale: u64,
+    /// Frames dropped with no pose sample near their time.
+    pub missing: u64,
+}
+
+impl PoseCounts {
+    /// Counts `lookup` for the frame at `t_ns` and returns its pose. A frame without one is
+    /// counted in `status.frames_without_pose`; a stale one also here, in
+    /// `status.last_error` and in a (rate-limited) warning.
+    pub fn count(
+        &mut self,
+        lookup: PoseLookup,
+        t_ns: i64,
+        status: &mut EdgeStatus,
+    ) -> Option<CameraPose> {
+        match lookup {
+            PoseLookup::Interpolated(p) => return Some(p),
+            PoseLookup::Extrapolated(p) => {
+                self.extrapolated += 1;
+                status.frames_pose_extrapolated += 1;
+                return Some(p);
+            }
+            PoseLookup::Stale { ahead_ns } => {
+                self.stale += 1;
+                status.frames_pose_stale += 1;
+                let message = format!(
+                    "frame at {t_ns} ns dropped: the newest pose sample is {:.3} s older, more \
+                     than extrinsics.extrapolate_max_s allows (pose_stale {} so far)",
+                    (ahead_ns as f64 * 1e-9),
+                    self.stale
+                );
+                if self.stale <= 10 || self.stale.is_power_of_two() {
+                    tracing::warn!(pose_stale = self.stale, "{message}");
+                }
+                status.last_error = Some(message);
+            }
+            PoseLookup::Missing => self.missing += 1,
+        }
+        status.frames_without_pose += 1;
+        None
+    }
+
+    /// Logs the totals (at the end of a run).
+    pub fn log_summary(&self, camera: &str) {
+        if self.extrapolated + self.stale + self.missing > 0 {
+            tracing::info!(
+                camera,
+                pose_extrapolated = self.extrapolated,
+                pose_stale = self.stale,
+                pose_missing = self.missing,
+                "pose lookups that were not interpolations"
+            );
+        }
+    }
+}
+
+/// The pose at `t_ns` on the line through `(ta, a)` and `(tb, b)`: position linear, attitude
+/// along the shortest rotation from `a` to `b` (slerp; beyond `b` continued at the same rate).
+fn blend(ta: i64, a: &CameraPose, tb: i64, b: &CameraPose, t_ns: i64) -> CameraPose {
+    let s = if tb > ta {
+        (t_ns - ta) as f64 / (tb - ta) as f64
+    } else {
+        0.0
+    };
+    let position = a.position.lerp(&b.position, s);
+    let q = if (0.0..=1.0).contains(&s) {
+        a.world_from_cam
+            .try_slerp(&b.world_from_cam, s, 1e-9)
+            .unwrap_or(a.world_from_cam)
+    } else {
+        let mut delta = b.world_from_cam * a.world_from_cam.inverse();
+        if delta.w < 0.0 {
+            delta = UnitQuaternion::new_unchecked(-delta.into_inner());
+        }
+        delta.powf(s) * a.world_from_cam
+    };
+    CameraPose::new(position, q)
 }
 
 /// Linear interpolation of positions and slerp of attitudes between the samples around
@@ -90,17 +215,7 @@ fn interpolate(samples: &[(i64, CameraPose)], t_ns: i64, max_gap_ns: i64) -> Opt
             if tb - ta > max_gap_ns && (t_ns - ta).min(tb - t_ns) > max_gap_ns {
                 return None;
             }
-            let s = if tb > ta {
-                (t_ns - ta) as f64 / (tb - ta) as f64
-            } else {
-                0.0
-            };
-            let position = a.position.lerp(&b.position, s);
-            let q = a
-                .world_from_cam
-                .try_slerp(&b.world_from_cam, s, 1e-9)
-                .unwrap_or(a.world_from_cam);
-            Some(CameraPose::new(position, q))
+            Some(blend(*ta, a, *tb, b, t_ns))
         }
         (Some((ta, a)), None) => (t_ns - ta <= max_gap_ns).then_some(*a),
         (None, Some((tb, b))) => (tb - t_ns <= max_gap_ns).then_some(*b),
@@ -163,6 +278,7 @@ pub struct MobilePoses {
     gimbal_from_cam: UnitQuaternion<f64>,
     history_ns: i64,
     max_gap_ns: i64,
+    extrapolate_max_ns: i64,
     samples: VecDeque<(i64, CameraPose)>,
 }
 
@@ -173,8 +289,16 @@ impl MobilePoses {
             gimbal_from_cam,
             history_ns: (history_s * 1e9) as i64,
             max_gap_ns: (max_gap_s * 1e9) as i64,
+            extrapolate_max_ns: (max_gap_s * 1e9) as i64,
             samples: VecDeque::new(),
         }
+    }
+
+    /// Frames up to `extrapolate_max_s` ahead of the newest sample get an extrapolated pose
+    /// (default: `max_gap_s`, the limit a pose was held before).
+    pub fn with_extrapolation(mut self, extrapolate_max_s: f64) -> Self {
+        self.extrapolate_max_ns = (extrapolate_max_s * 1e9).round() as i64;
+        self
     }
 
     /// Adds a validated sample (out-of-order ones are inserted in place); returns false for a
@@ -212,10 +336,32 @@ impl MobilePoses {
         self.samples.back().map(|(t, _)| *t)
     }
 
-    /// The pose at `t_ns`, if samples lie within the allowed gap.
+    /// The pose at `t_ns`, if samples lie within the allowed gap or extrapolation limit.
     pub fn pose_at(&self, t_ns: i64) -> Option<CameraPose> {
+        self.lookup(t_ns).pose()
+    }
+
+    /// The pose at `t_ns`: interpolated between the samples around it, extrapolated from
+    /// the last two up to `extrapolate_max_s` past the newest, stale beyond that.
+    pub fn lookup(&self, t_ns: i64) -> PoseLookup {
         // `push` keeps the buffer contiguous.
-        interpolate(self.samples.as_slices().0, t_ns, self.max_gap_ns)
+        let samples = self.samples.as_slices().0;
+        let Some((tn, newest)) = samples.last() else {
+            return PoseLookup::Missing;
+        };
+        if t_ns <= *tn {
+            return interpolate(samples, t_ns, self.max_gap_ns)
+                .map_or(PoseLookup::Missing, PoseLookup::Interpolated);
+        }
+        let ahead_ns = t_ns - tn;
+        if ahead_ns > self.extrapolate_max_ns {
+            return PoseLookup::Stale { ahead_ns };
+        }
+        let pose = match samples.len().checked_sub(2).and_then(|i| samples.get(i)) {
+            Some((tp, prev)) if tn - tp <= self.max_gap_ns => blend(*tp, prev, *tn, newest, t_ns),
+            _ => *newest,
+        };
+        PoseLookup::Extrapolated(pose)
     }
 }
 
@@ -249,6 +395,98 @@ mod tests {
         // Too far from every sample: no pose.
         assert!(m.pose_at(1_500_000_000).is_none());
         assert!(m.pose_at(1_250_000_000).is_some());
+    }
+
+    fn yawed(t_ns: i64, position: [f64; 3], yaw: f64) -> PoseSample {
+        let h = 0.5 * yaw;
+        PoseSample {
+            t_ns,
+            position,
+            world_from_body: [h.cos(), 0.0, 0.0, h.sin()],
+            gimbal_ypr: [0.0, 0.0, 0.0],
+        }
+    }
+
+    /// Hand-worked: half way between (0,0,0) yawed 0 and (2,4,-6) yawed 90°, the camera is
+    /// at (1,2,-3) yawed 45°: `world_from_cam = [cos 22.5°, 0, 0, sin 22.5°]`.
+    #[test]
+    fn a_frame_between_two_poses_gets_the_midpoint_and_the_slerp() {
+        let mut m = MobilePoses::new(UnitQuaternion::identity(), 5.0, 0.2);
+        m.push(&yawed(2_000_000_000, [0.0, 0.0, 0.0], 0.0));
+        m.push(&yawed(
+            2_100_000_000,
+            [2.0, 4.0, -6.0],
+            std::f64::consts::FRAC_PI_2,
+        ));
+        let PoseLookup::Interpolated(p) = m.lookup(2_050_000_000) else {
+            panic!("not interpolated: {:?}", m.lookup(2_050_000_000));
+        };
+        assert!((p.position - Vector3::new(1.0, 2.0, -3.0)).norm() < 1e-12);
+        let q = p.world_from_cam;
+        let h = 22.5f64.to_radians();
+        let expected = [h.cos(), 0.0, 0.0, h.sin()];
+        for (got, want) in [q.w, q.i, q.j, q.k].iter().zip(expected) {
+            assert!((got - want).abs() < 1e-12, "{q:?}");
+        }
+        // A quarter of the way: yaw 22.5°, not the midpoint.
+        let p = m.pose_at(2_025_000_000).unwrap();
+        let axis = p.world_from_cam * Vector3::x();
+        assert!((axis.y.atan2(axis.x) - h).abs() < 1e-12);
+        assert!((p.position.x - 0.5).abs() < 1e-12);
+    }
+
+    #[test]
+    fn frames_ahead_of_the_pose_stream_are_extrapolated_up_to_the_limit_then_counted_stale() {
+        let mut m = MobilePoses::new(UnitQuaternion::identity(), 5.0, 0.2).with_extrapolation(0.1);
+        m.push(&yawed(1_000_000_000, [0.0, 0.0, -1.0], 0.0));
+        m.push(&yawed(1_100_000_000, [1.0, 0.0, -1.0], 0.1));
+        // 50 ms past the newest sample: moving on at 10 m/s and 1 rad/s.
+        let PoseLookup::Extrapolated(p) = m.lookup(1_150_000_000) else {
+            panic!("not extrapolated");
+        };
+        assert!((p.position.x - 1.5).abs() < 1e-12, "{}", p.position.x);
+        let axis = p.world_from_cam * Vector3::x();
+        assert!((axis.y.atan2(axis.x) - 0.15).abs() < 1e-12);
+        // Exactly at the limit: still extrapolated.
+        let at_limit = m.lookup(1_200_000_000);
+        assert!(
+            matches!(at_limit, PoseLookup::Extrapolated(p) if (p.position.x - 2.0).abs() < 1e-12)
+        );
+        // One nanosecond beyond: stale, dropped and counted.
+        let beyond = m.lookup(1_200_000_001);
+        assert_eq!(
+            beyond,
+            PoseLookup::Stale {
+                ahead_ns: 100_000_001
+            }
+        );
+        let mut counts = PoseCounts::default();
+        let mut status = EdgeStatus::default();
+        assert!(counts.count(at_limit, 1_200_000_000, &mut status).is_some());
+        assert!(counts.count(beyond, 1_200_000_001, &mut status).is_none());
+        assert!(counts
+            .count(m.lookup(1_300_000_000), 1_300_000_000, &mut status)
+            .is_none());
+        assert_eq!(
+            (counts.extrapolated, counts.stale, counts.missing),
+            (1, 2, 0)
+        );
+        assert_eq!(status.frames_without_pose, 2);
+        assert_eq!(
+            (status.frames_pose_extrapolated, status.frames_pose_stale),
+            (1, 2),
+            "the status carries the counts"
+        );
+        let err = status.last_error.clone().unwrap_or_default();
+        assert!(
+            err.contains("pose_stale 2") && err.contains("0.200 s"),
+            "{err}"
+        );
+        // Frames within the samples are interpolations, not counted.
+        assert!(counts
+            .count(m.lookup(1_050_000_000), 0, &mut status)
+            .is_some());
+        assert_eq!(counts.extrapolated, 1);
     }
 
     #[test]

@@ -4,6 +4,7 @@
 
 use crate::letterbox::Letterbox;
 use crate::obb::{decode, nms_rotated, to_source, Obb};
+use crate::yolo_check::{check_obb_model, ModelMetadata};
 use anyhow::Context as _;
 use opencv::core::{Mat, Size};
 use opencv::imgproc;
@@ -68,6 +69,8 @@ pub struct YoloDetector {
     iou_threshold: f32,
     max_detections: usize,
     resized: Mat,
+    /// A mono or BGRA frame converted to BGR.
+    colour: Mat,
     input: Vec<f32>,
     /// Stage times of the last frame.
     pub times: StageTimes,
@@ -114,26 +117,27 @@ impl YoloDetector {
                 .and_then(|o| o.dtype().tensor_shape().map(|s| &**s)),
             "output",
         )?;
-        anyhow::ensure!(
-            input.len() == 4 && input[1] == 3 && input[2] > 0 && input[3] > 0,
-            "{}: input must be (1, 3, H, W) with fixed H, W, found {input:?}",
-            model.display()
-        );
-        anyhow::ensure!(
-            output.len() == 3 && output[1] >= 6,
-            "{}: output must be (1, 4 + classes + 1, N), found {output:?}",
-            model.display()
-        );
+        let metadata = session
+            .metadata()
+            .map(|m| ModelMetadata {
+                task: m.custom("task"),
+                names: m.custom("names"),
+                end2end: m.custom("end2end"),
+            })
+            .unwrap_or_default();
+        let num_classes =
+            check_obb_model(&model.display().to_string(), &input, &output, &metadata)?;
         let (input_h, input_w) = (input[2] as u32, input[3] as u32);
         Ok(Self {
             session,
             input_w,
             input_h,
-            num_classes: (output[1] - 5) as usize,
+            num_classes,
             score_threshold,
             iou_threshold,
             max_detections,
             resized: Mat::default(),
+            colour: Mat::default(),
             input: vec![0.0; 3 * input_w as usize * input_h as usize],
             times: StageTimes::default(),
         })
@@ -144,11 +148,31 @@ impl YoloDetector {
         (self.input_w, self.input_h)
     }
 
-    /// Detects in a BGR frame; boxes in frame pixels, canonical, best first.
+    /// Detects in a BGR, mono (a grey or IR camera: the model sees it as grey BGR) or BGRA
+    /// 8-bit frame; boxes in frame pixels, canonical, best first.
     pub fn detect(&mut self, frame: &Mat) -> anyhow::Result<Vec<Obb>> {
         let t0 = Instant::now();
         let (w, h) = (frame.cols(), frame.rows());
         anyhow::ensure!(w > 0 && h > 0, "empty frame");
+        let conversion = match frame.channels() {
+            3 => None,
+            1 => Some(imgproc::COLOR_GRAY2BGR),
+            4 => Some(imgproc::COLOR_BGRA2BGR),
+            n => anyhow::bail!("a frame of {n} channels (the detector takes 1, 3 or 4)"),
+        };
+        anyhow::ensure!(
+            frame.depth() == opencv::core::CV_8U,
+            "a frame of OpenCV depth {} (the detector takes 8-bit frames, CV_8U)",
+            frame.depth()
+        );
+        if let Some(code) = conversion {
+            imgproc::cvt_color_def(frame, &mut self.colour, code)
+                .context("converting the frame to BGR")?;
+            let colour = std::mem::take(&mut self.colour);
+            let result = self.detect(&colour);
+            self.colour = colour;
+            return result;
+        }
         let lb = Letterbox::new(w as u32, h as u32, self.input_w, self.input_h)?;
         imgproc::resize(
             frame,

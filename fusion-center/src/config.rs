@@ -358,14 +358,17 @@ mod tests {
             err.contains("signing.public_keys.cam1") && err.contains("not a hex digit"),
             "{err}"
         );
-        let refused = crate::service::Fusion::new(&cfg, "n", 1.0)
-            .err()
-            .map(|e| e.to_string());
-        assert_eq!(
-            refused,
-            Some(err),
-            "the fusion center refuses it with the same message"
-        );
+        #[cfg(feature = "service")]
+        {
+            let refused = crate::service::Fusion::new(&cfg, "n", 1.0)
+                .err()
+                .map(|e| e.to_string());
+            assert_eq!(
+                refused,
+                Some(err),
+                "the fusion center refuses it with the same message"
+            );
+        }
         let signer = protocol::signing::CameraSigner::from_seed(&[3; 32]);
         let ok = format!(
             "[signing.public_keys]\ncam1 = \"{}\"\n",

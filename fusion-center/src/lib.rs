@@ -1,5 +1,10 @@
 //! The tiltfuse fusion center: the augmented UKF with image-domain tilt observations
 //! (paper section 4), per-camera gating, reordering and replay of observation streams.
+//!
+//! The default `service` feature adds the running service (Zenoh, MCAP recording, signals:
+//! `service`, `record`, `recorder_thread`) and the `fusion-center` binary. Without it
+//! (`default-features = false`) the crate is the filter, replay, tuning and scoring alone, on
+//! nalgebra, serde and the wire types; `examples/replay_csv.rs` uses it that way.
 
 pub mod adapt;
 pub mod clock;
@@ -10,15 +15,22 @@ pub mod history;
 pub mod imm;
 mod init;
 pub mod layout;
+#[cfg(feature = "service")]
+pub mod live;
 pub mod motion;
 pub mod observe;
+#[cfg(feature = "service")]
 pub mod record;
+#[cfg(feature = "service")]
 pub mod recorder_thread;
 pub mod reorder;
 pub mod replay;
+pub mod score;
 pub mod selfcheck;
+#[cfg(feature = "service")]
 pub mod service;
 pub mod snapshot;
+pub mod truth;
 pub mod tune;
 pub mod ukf;
 mod update;

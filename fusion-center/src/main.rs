@@ -125,6 +125,13 @@ enum Command {
         /// `tiltfuse/<site>/status/<node>/json`, for clients that are not Rust.
         #[arg(long)]
         json: bool,
+        /// Serve a live view for Foxglove on this address (`IP:PORT`, e.g. `127.0.0.1:8765`;
+        /// port 0 picks a free one): the recording's channels (scene, track, status, gate,
+        /// observations, configuration) over the Foxglove WebSocket protocol. In Foxglove:
+        /// Open connection → Foxglove WebSocket → `ws://IP:PORT`. Works with or without
+        /// --record; a slow viewer loses messages, never delays the filter.
+        #[arg(long, value_name = "IP:PORT")]
+        foxglove: Option<std::net::SocketAddr>,
     },
     /// Print the resolved configuration (defaults filled in) as TOML.
     Config {
@@ -258,6 +265,7 @@ fn main() -> Result<()> {
             duration,
             exit_when_idle,
             json,
+            foxglove,
         } => {
             let mut cfg = load_config(config.as_deref())?;
             if no_tilt {
@@ -286,6 +294,7 @@ fn main() -> Result<()> {
                     duration_s: duration,
                     exit_when_idle_s: exit_when_idle,
                     json,
+                    foxglove,
                 },
                 stop,
             )?;

@@ -414,13 +414,13 @@ impl Recorder {
     /// An observation the fusion center accepted (as it decoded it, after its signature was
     /// verified) as JSON on [`TOPIC_OBS`].
     pub fn accepted(&mut self, log_time_ns: u64, obs: &Observation) -> Result<(), RecordError> {
-        let data = self.json_bytes(TOPIC_OBS, obs)?;
+        let data = observation_json(obs).map_err(|e| self.json_error(TOPIC_OBS, e))?;
         self.write(self.channels.obs, log_time_ns, &data)
     }
 
     /// A refused sample and why, as JSON on [`TOPIC_OBS_REJECTED`].
     pub fn rejected(&mut self, log_time_ns: u64, r: &RejectedRecord) -> Result<(), RecordError> {
-        let data = self.json_bytes_direct(TOPIC_OBS_REJECTED, r)?;
+        let data = rejected_json(r).map_err(|e| self.json_error(TOPIC_OBS_REJECTED, e))?;
         self.write(self.channels.obs_rejected, log_time_ns, &data)
     }
 
@@ -429,7 +429,7 @@ impl Recorder {
     /// Non-finite numbers appear as `null` in the JSON (JSON cannot hold them); the raw
     /// channel keeps them exactly.
     pub fn track(&mut self, log_time_ns: u64, track: &TrackEstimate) -> Result<(), RecordError> {
-        let data = self.json_bytes_direct(TOPIC_TRACK, track)?;
+        let data = track_json(track).map_err(|e| self.json_error(TOPIC_TRACK, e))?;
         self.write(self.channels.track, log_time_ns, &data)?;
         let raw = encode(track).map_err(|source| RecordError::Encode {
             path: self.path.clone(),
@@ -442,20 +442,20 @@ impl Recorder {
     /// Periodic status (any JSON value; a non-object is recorded as `{"value": …}`) on
     /// [`TOPIC_STATUS`].
     pub fn status(&mut self, log_time_ns: u64, status: &Value) -> Result<(), RecordError> {
-        let data = self.json_bytes(TOPIC_STATUS, as_object(status).as_ref())?;
+        let data = status_json(status).map_err(|e| self.json_error(TOPIC_STATUS, e))?;
         self.write(self.channels.status, log_time_ns, &data)
     }
 
     /// Gate decision on [`TOPIC_GATE`].
     pub fn gate(&mut self, log_time_ns: u64, g: &GateRecord) -> Result<(), RecordError> {
-        let data = self.json_bytes_direct(TOPIC_GATE, g)?;
+        let data = gate_json(g).map_err(|e| self.json_error(TOPIC_GATE, e))?;
         self.write(self.channels.gate, log_time_ns, &data)
     }
 
     /// An injected network impairment event (any JSON; a non-object is recorded as
     /// `{"value": …}`) on [`TOPIC_IMPAIRMENT`] (used by the harness).
     pub fn impairment(&mut self, log_time_ns: u64, event: &Value) -> Result<(), RecordError> {
-        let data = self.json_bytes(TOPIC_IMPAIRMENT, as_object(event).as_ref())?;
+        let data = impairment_json(event).map_err(|e| self.json_error(TOPIC_IMPAIRMENT, e))?;
         self.write(self.channels.impairment, log_time_ns, &data)
     }
 
@@ -463,7 +463,7 @@ impl Recorder {
     /// [`TOPIC_CONFIG`], with its chunk closed at once so even a process killed right after
     /// start leaves it readable.
     pub fn config(&mut self, log_time_ns: u64, config: &Value) -> Result<(), RecordError> {
-        let data = self.json_bytes(TOPIC_CONFIG, as_object(config).as_ref())?;
+        let data = config_json(config).map_err(|e| self.json_error(TOPIC_CONFIG, e))?;
         self.write(self.channels.config, log_time_ns, &data)?;
         self.flush_chunk()
     }
@@ -481,8 +481,8 @@ impl Recorder {
         prediction: [f64; 3],
         cameras: &[(String, [f64; 3])],
     ) -> Result<(), RecordError> {
-        let update = scene_update(log_time_ns, target, prediction, cameras);
-        let data = self.json_bytes(TOPIC_SCENE, &update)?;
+        let data = scene_json(log_time_ns, target, prediction, cameras)
+            .map_err(|e| self.json_error(TOPIC_SCENE, e))?;
         self.write(self.channels.scene, log_time_ns, &data)
     }
 
@@ -578,7 +578,7 @@ impl Recorder {
     }
 
     /// Serialises a value that has no optional members (or skips them itself) as JSON in one
-    /// pass; non-finite numbers become `null`, as in [`Recorder::json_bytes`].
+    /// pass; non-finite numbers become `null`.
     fn json_bytes_direct<T: Serialize + ?Sized>(
         &self,
         topic: &'static str,
@@ -591,20 +591,13 @@ impl Recorder {
         })
     }
 
-    /// Serialises `value` as JSON, absent optional members omitted.
-    fn json_bytes<T: Serialize + ?Sized>(
-        &self,
-        topic: &'static str,
-        value: &T,
-    ) -> Result<Vec<u8>, RecordError> {
-        let json_error = |source| RecordError::Json {
+    /// A JSON encoding error of a message for `topic`.
+    fn json_error(&self, topic: &'static str, source: serde_json::Error) -> RecordError {
+        RecordError::Json {
             path: self.path.clone(),
             topic,
             source,
-        };
-        let mut value = serde_json::to_value(value).map_err(json_error)?;
-        strip_null_members(&mut value);
-        serde_json::to_vec(&value).map_err(json_error)
+        }
     }
 }
 
@@ -616,6 +609,10 @@ pub use error::RecordError;
 // ---------------------------------------------------------------------------------------------
 mod schema;
 use schema::*;
+
+pub mod view;
+use view::*;
+pub use view::{json_channels, JsonChannel};
 
 mod read;
 pub use read::{read_recording, Recording};

@@ -15,7 +15,8 @@ use std::thread::JoinHandle;
 /// Queue length between the service loop and the recorder thread.
 const QUEUE: usize = 100_000;
 
-/// One thing to record.
+/// One thing to record (the live view, [`crate::live`], takes the same items).
+#[derive(Debug, Clone)]
 pub enum Item {
     /// A received sample: log time, key expression, raw payload (recorded as is, before any
     /// check; not decoded here).
@@ -96,8 +97,7 @@ impl RecorderThread {
     }
 
     /// Queues the fusion center's verdict on a sample whose raw payload was queued as
-    /// [`Item::Observation`]: the observation it accepted (`obs`, the outcome's decoded value)
-    /// on the readable channel, or the refusal with its reason. `camera` is the counter row.
+    /// [`Item::Observation`] (see [`verdict`]).
     pub fn outcome(
         &self,
         log_time_ns: u64,
@@ -106,18 +106,9 @@ impl RecorderThread {
         outcome: &SampleOutcome,
         obs: Option<&Observation>,
     ) -> Result<(), RecordError> {
-        match (outcome, obs) {
-            (SampleOutcome::Invalid(r), _) => self.send(Item::Rejected(
-                log_time_ns,
-                RejectedRecord {
-                    key: key.to_string(),
-                    camera: camera.to_string(),
-                    reason: r.reason.name().to_string(),
-                    message: r.message.clone(),
-                },
-            )),
-            (_, Some(o)) => self.send(Item::Accepted(log_time_ns, o.clone())),
-            (_, None) => Ok(()),
+        match verdict(log_time_ns, key, camera, outcome, obs) {
+            Some(item) => self.send(item),
+            None => Ok(()),
         }
     }
 
@@ -129,5 +120,30 @@ impl RecorderThread {
             Some(Err(_)) => Err(RecordError::Mcap("the recorder thread panicked".into())),
             None => Ok(()),
         }
+    }
+}
+
+/// The fusion center's verdict on a sample as an item: the observation it accepted (`obs`, the
+/// outcome's decoded value) for the readable channel, or the refusal with its reason; `None`
+/// for a sample that was neither (a duplicate, say). `camera` is the counter row.
+pub fn verdict(
+    log_time_ns: u64,
+    key: &str,
+    camera: &str,
+    outcome: &SampleOutcome,
+    obs: Option<&Observation>,
+) -> Option<Item> {
+    match (outcome, obs) {
+        (SampleOutcome::Invalid(r), _) => Some(Item::Rejected(
+            log_time_ns,
+            RejectedRecord {
+                key: key.to_string(),
+                camera: camera.to_string(),
+                reason: r.reason.name().to_string(),
+                message: r.message.clone(),
+            },
+        )),
+        (_, Some(o)) => Some(Item::Accepted(log_time_ns, o.clone())),
+        (_, None) => None,
     }
 }

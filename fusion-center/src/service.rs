@@ -3,7 +3,11 @@
 //! track after every update and a status once a second.
 
 use crate::config::FusionConfig;
-use crate::recorder_thread::Item;
+use crate::live::LiveView;
+use crate::record::{
+    TOPIC_GATE, TOPIC_OBS, TOPIC_OBS_REJECTED, TOPIC_SCENE, TOPIC_STATUS, TOPIC_TRACK,
+};
+use crate::recorder_thread::{verdict, Item, RecorderThread};
 use crate::snapshot::{Snapshot, SnapshotWriter};
 use anyhow::Context as _;
 use protocol::files::{CsvWriter, EstimateRow, ObservationRecord};
@@ -52,6 +56,9 @@ pub struct ServiceOptions {
     /// Also publish the track and the status as JSON on `<track key>/json` and
     /// `<status key>/json` (encoding `application/json`).
     pub json: bool,
+    /// Serve the live view in Foxglove (the recording's JSON channels over the Foxglove
+    /// WebSocket protocol) on this address; see [`crate::live`].
+    pub foxglove: Option<std::net::SocketAddr>,
 }
 
 /// Samples queued between the receive threads and the service loop.
@@ -119,6 +126,30 @@ fn publish<T: serde::Serialize>(
     Ok(())
 }
 
+/// Hands an item to the recorder (lossless: blocks while its queue is full) and, when a
+/// Foxglove client is subscribed to `topic`, to the live view (never blocks). The item is made
+/// only when one of them takes it.
+fn emit(
+    recorder: Option<&RecorderThread>,
+    live: Option<&LiveView>,
+    topic: &str,
+    item: impl FnOnce() -> Item,
+) -> Result<(), crate::record::RecordError> {
+    match (recorder, live.filter(|l| l.wants(topic))) {
+        (None, None) => Ok(()),
+        (None, Some(l)) => {
+            l.offer(item());
+            Ok(())
+        }
+        (Some(r), None) => r.send(item()),
+        (Some(r), Some(l)) => {
+            let item = item();
+            l.offer(item.clone());
+            r.send(item)
+        }
+    }
+}
+
 mod fusion;
 pub use fusion::{Fusion, Intake, Prepared, RejectReason, Rejection, RestoreError, SampleOutcome};
 
@@ -132,6 +163,26 @@ pub fn run(opts: ServiceOptions, stop: Arc<AtomicBool>) -> anyhow::Result<Fusion
     let mut snapshots = (!snapshot_path.as_os_str().is_empty())
         .then(|| SnapshotWriter::start(snapshot_path.clone()))
         .transpose()?;
+    // The recorded configuration, for the recording and the live view.
+    let config = if opts.record.is_some() || opts.foxglove.is_some() {
+        let mut config = recorded_config(&opts.node, opts.max_future_s, &opts.config)?;
+        if let Some(snap) = &restored {
+            config["restored_snapshot"] = serde_json::Value::String(snap.to_hex()?);
+        }
+        Some(config)
+    } else {
+        None
+    };
+    // Before Zenoh, so that an address in use fails the start at once.
+    let live = match (opts.foxglove, config.as_ref()) {
+        (Some(addr), Some(config)) => Some(LiveView::start(
+            addr,
+            &format!("tiltfuse fusion center {}", opts.node),
+            config,
+            now_ns().max(0) as u64,
+        )?),
+        _ => None,
+    };
     let session = opts.zenoh.open()?;
     // Zenoh's receive threads only stamp the arrival time and queue the sample; an intake
     // thread runs the stateless checks (signature, decoding) in arrival order, in parallel with
@@ -218,11 +269,7 @@ pub fn run(opts: ServiceOptions, stop: Arc<AtomicBool>) -> anyhow::Result<Fusion
         ),
         None => None,
     };
-    if let Some(r) = recorder.as_ref() {
-        let mut config = recorded_config(&opts.node, opts.max_future_s, &opts.config)?;
-        if let Some(snap) = &restored {
-            config["restored_snapshot"] = serde_json::Value::String(snap.to_hex()?);
-        }
+    if let (Some(r), Some(config)) = (recorder.as_ref(), config) {
         r.send(Item::Config(now_ns().max(0) as u64, config))?;
     }
     let mut estimates = opts
@@ -277,30 +324,38 @@ pub fn run(opts: ServiceOptions, stop: Arc<AtomicBool>) -> anyhow::Result<Fusion
             last_sample = Some(Instant::now());
             // The raw payload first, before anything can lose it; the verdict after the checks
             // (the payload is decoded once, by the intake, after its signature is verified).
-            let verdict_of = match recorder.as_ref() {
-                Some(r) => {
-                    r.send(Item::Observation(
-                        arrival.max(0) as u64,
-                        key.clone(),
-                        payload,
-                    ))?;
-                    Some((key, prepared.camera().to_string()))
-                }
-                None => None,
-            };
+            let live_verdict = live
+                .as_ref()
+                .is_some_and(|l| l.wants(TOPIC_OBS) || l.wants(TOPIC_OBS_REJECTED));
+            let verdict_of = (recorder.is_some() || live_verdict)
+                .then(|| (key.clone(), prepared.camera().to_string()));
+            if let Some(r) = recorder.as_ref() {
+                r.send(Item::Observation(arrival.max(0) as u64, key, payload))?;
+            }
             // Samples queued behind this one: their updates supersede its track, so publish
             // only the newest (at least every OUTPUT_COALESCE_MAX updates or 10 ms).
             fusion.defer_track = queued()
                 && deferred < OUTPUT_COALESCE_MAX
                 && last_publish.elapsed() < OUTPUT_COALESCE_AGE;
             let (outcome, obs) = fusion.handle_prepared(prepared, arrival);
-            if let (Some(r), Some((key, camera))) = (recorder.as_ref(), verdict_of) {
-                r.outcome(arrival.max(0) as u64, &key, &camera, &outcome, obs.as_ref())?;
+            if let Some((key, camera)) = verdict_of {
+                let t = arrival.max(0) as u64;
+                if let Some(item) = verdict(t, &key, &camera, &outcome, obs.as_ref()) {
+                    let topic = match item {
+                        Item::Rejected(..) => TOPIC_OBS_REJECTED,
+                        _ => TOPIC_OBS,
+                    };
+                    emit(recorder.as_ref(), live.as_ref(), topic, || item)?;
+                }
             }
+            let gates = recorder.is_some() || live.is_some();
             if fusion.defer_track && outcome == SampleOutcome::Processed(None) {
                 deferred += 1;
-                if let (Some(r), Some(g)) = (recorder.as_ref(), fusion.last_gate.take()) {
-                    r.send(Item::Gate(arrival.max(0) as u64, g))?;
+                if let Some(g) = fusion.last_gate.take().filter(|_| gates) {
+                    let t = arrival.max(0) as u64;
+                    emit(recorder.as_ref(), live.as_ref(), TOPIC_GATE, || {
+                        Item::Gate(t, g)
+                    })?;
                 }
             }
             let duplicate = outcome == SampleOutcome::Duplicate;
@@ -336,31 +391,34 @@ pub fn run(opts: ServiceOptions, stop: Arc<AtomicBool>) -> anyhow::Result<Fusion
                 if let Some(o) = obs.as_ref() {
                     fusion.record_latency(arrival, o.t_capture.ns());
                 }
-                if let (Some(r), Some(o)) = (recorder.as_ref(), obs.as_ref()) {
+                if let (true, Some(o)) = (gates, obs.as_ref()) {
                     if let Some(g) = fusion.last_gate.take() {
-                        r.send(Item::Gate(arrival.max(0) as u64, g))?;
+                        let t = arrival.max(0) as u64;
+                        emit(recorder.as_ref(), live.as_ref(), TOPIC_GATE, || {
+                            Item::Gate(t, g)
+                        })?;
                     }
                     if last_scene.elapsed() >= Duration::from_millis(100) {
                         last_scene = Instant::now();
-                        let cams: Vec<(String, [f64; 3])> = fusion
-                            .camera_positions
-                            .iter()
-                            .map(|(k, v)| (k.clone(), *v))
-                            .collect();
-                        r.send(Item::Scene(
-                            o.t_capture.ns().max(0) as u64,
-                            [track.state[0], track.state[1], track.state[2]],
-                            track.pred_position,
-                            cams,
-                        ))?;
+                        let t = o.t_capture.ns().max(0) as u64;
+                        let cameras = &fusion.camera_positions;
+                        emit(recorder.as_ref(), live.as_ref(), TOPIC_SCENE, || {
+                            Item::Scene(
+                                t,
+                                [track.state[0], track.state[1], track.state[2]],
+                                track.pred_position,
+                                cameras.iter().map(|(k, v)| (k.clone(), *v)).collect(),
+                            )
+                        })?;
                     }
                 }
                 if let Some(w) = estimates.as_mut() {
                     w.write_estimate(&EstimateRow::from(&track))?;
                 }
-                if let Some(r) = recorder.as_ref() {
-                    r.send(Item::Track(arrival.max(0) as u64, track))?;
-                }
+                let t = arrival.max(0) as u64;
+                emit(recorder.as_ref(), live.as_ref(), TOPIC_TRACK, || {
+                    Item::Track(t, track)
+                })?;
             }
             // Duplicates are left out: the CSV format cannot tell a repeated frame from the
             // rows of one frame (they are counted in the status).
@@ -399,11 +457,12 @@ pub fn run(opts: ServiceOptions, stop: Arc<AtomicBool>) -> anyhow::Result<Fusion
                 json_pubs.as_ref().map(|j| &j.1),
                 &mut encode_failures,
             )?;
-            if let Some(r) = recorder.as_ref() {
-                r.send(Item::Status(
-                    now_ns().max(0) as u64,
-                    serde_json::to_value(&status)?,
-                ))?;
+            if recorder.is_some() || live.as_ref().is_some_and(|l| l.wants(TOPIC_STATUS)) {
+                let value = serde_json::to_value(&status)?;
+                let t = now_ns().max(0) as u64;
+                emit(recorder.as_ref(), live.as_ref(), TOPIC_STATUS, || {
+                    Item::Status(t, value)
+                })?;
             }
         }
     }
@@ -427,8 +486,12 @@ pub fn run(opts: ServiceOptions, stop: Arc<AtomicBool>) -> anyhow::Result<Fusion
                 "snapshots skipped while the disk was busy"
             );
         }
-        if w.failed > 0 {
-            tracing::error!(failed = w.failed, "snapshots that could not be written");
+        if w.failed + w.write_failures() > 0 {
+            tracing::error!(
+                not_offered = w.failed,
+                write_failures = w.write_failures(),
+                "snapshots that could not be written"
+            );
         }
         if let Err(e) = w.finish(&fusion.snapshot()) {
             tracing::error!("the final snapshot was not written: {e}");
@@ -442,6 +505,15 @@ pub fn run(opts: ServiceOptions, stop: Arc<AtomicBool>) -> anyhow::Result<Fusion
     }
     if let Some(r) = recorder {
         r.finish()?;
+    }
+    if let Some(l) = live {
+        let s = l.finish();
+        tracing::info!(
+            sent = s.sent,
+            dropped = s.dropped,
+            encode_failures = s.encode_failures,
+            "live view stopped"
+        );
     }
     if let Some(w) = estimates {
         w.finish()?;

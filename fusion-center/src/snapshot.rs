@@ -138,7 +138,10 @@ pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<(), SnapshotError> {
 pub struct SnapshotWriter {
     path: PathBuf,
     tx: Option<std::sync::mpsc::SyncSender<Vec<u8>>>,
-    thread: Option<std::thread::JoinHandle<()>>,
+    /// The writer thread; it ends with the error of its last write, if that one failed.
+    thread: Option<std::thread::JoinHandle<Option<SnapshotError>>>,
+    /// Writes that failed on the disk (shared with the thread; see [`SnapshotWriter::write_failures`]).
+    write_failures: std::sync::Arc<std::sync::atomic::AtomicU64>,
     /// Snapshots skipped because the writer was busy.
     pub skipped: u64,
     /// Snapshots lost because they could not be encoded or the writer thread had stopped
@@ -157,18 +160,23 @@ impl SnapshotWriter {
     pub fn start_with(path: PathBuf, builder: std::thread::Builder) -> Result<Self, SnapshotError> {
         let (tx, rx) = std::sync::mpsc::sync_channel::<Vec<u8>>(1);
         let file = path.clone();
+        let write_failures = std::sync::Arc::new(std::sync::atomic::AtomicU64::new(0));
+        let counter = write_failures.clone();
         let thread = builder
             .name("snapshot".into())
             .spawn(move || {
-                let mut failures = 0u64;
+                let mut last = None;
                 for bytes in rx {
-                    if let Err(e) = write_atomic(&file, &bytes) {
-                        failures += 1;
+                    last = write_atomic(&file, &bytes).err();
+                    if let Some(e) = &last {
+                        let failures =
+                            counter.fetch_add(1, std::sync::atomic::Ordering::Relaxed) + 1;
                         if failures <= 3 || failures.is_power_of_two() {
                             tracing::error!(count = failures, "writing the snapshot: {e}");
                         }
                     }
                 }
+                last
             })
             .map_err(|source| SnapshotError::Thread {
                 path: path.clone(),
@@ -178,9 +186,17 @@ impl SnapshotWriter {
             path,
             tx: Some(tx),
             thread: Some(thread),
+            write_failures,
             skipped: 0,
             failed: 0,
         })
+    }
+
+    /// Snapshots the writer thread failed to put on disk so far (each logged; the status
+    /// carries the count).
+    pub fn write_failures(&self) -> u64 {
+        self.write_failures
+            .load(std::sync::atomic::Ordering::Relaxed)
     }
 
     /// Offers a snapshot: skipped (counted in `skipped`) while the previous one is still being
@@ -210,7 +226,8 @@ impl SnapshotWriter {
     }
 
     /// Writes `snap` and waits until it is on disk (at shutdown). Fails when it cannot be
-    /// encoded or the writer thread stopped (panicked) before writing it.
+    /// encoded, cannot be written (the disk's error), or the writer thread stopped (panicked)
+    /// before writing it.
     pub fn finish(mut self, snap: &Snapshot) -> Result<(), SnapshotError> {
         let stopped = || SnapshotError::WriterStopped {
             path: self.path.clone(),
@@ -220,12 +237,13 @@ impl SnapshotWriter {
             None => Ok(()),
         });
         self.tx = None; // ends the thread's loop
-        let joined = self.thread.take().is_none_or(|t| t.join().is_ok());
+        let joined = self.thread.take().map(std::thread::JoinHandle::join);
         sent?;
-        if joined {
-            Ok(())
-        } else {
-            Err(stopped())
+        match joined {
+            None | Some(Ok(None)) => Ok(()),
+            // The final snapshot was the last one sent: its write failed.
+            Some(Ok(Some(last_write))) => Err(last_write),
+            Some(Err(_)) => Err(stopped()),
         }
     }
 }
@@ -278,6 +296,26 @@ mod tests {
                 .is_some_and(|e| e.contains("starting the snapshot writer thread")),
             "{err:?}"
         );
+    }
+
+    #[test]
+    fn failed_writes_are_counted_and_the_final_one_is_an_error() {
+        let dir = std::env::temp_dir().join(format!("tf-snap-fail-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let file = dir.join("a-file");
+        std::fs::write(&file, b"").unwrap();
+        // A snapshot path under a regular file cannot be written.
+        let s = snapshot();
+        let mut w = SnapshotWriter::start(file.join("fusion.snapshot")).unwrap();
+        w.offer(&s);
+        let deadline = std::time::Instant::now() + std::time::Duration::from_secs(10);
+        while w.write_failures() == 0 && std::time::Instant::now() < deadline {
+            std::thread::sleep(std::time::Duration::from_millis(10));
+        }
+        assert_eq!(w.write_failures(), 1, "the failed write is counted");
+        let err = w.finish(&s).unwrap_err().to_string();
+        assert!(err.contains("fusion.snapshot"), "{err}");
+        std::fs::remove_dir_all(&dir).unwrap();
     }
 
     #[test]

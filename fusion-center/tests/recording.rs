@@ -263,3 +263,53 @@ fn a_rotated_recording_replays_as_one_and_each_file_alone() {
     assert!(stderr.contains("part 1 is missing"), "{stderr}");
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+/// The recording's and the live view's `/tiltfuse/gate` channel: every fused detection leaves
+/// its gate decision with `d²` for the service loop to record (the channel stayed empty: the
+/// decision was never set).
+#[test]
+fn every_gated_detection_leaves_its_gate_record() {
+    let obs = observations(100, 3);
+    let cfg = FusionConfig {
+        cameras: (0..3).map(|i| format!("cam{i}")).collect(),
+        ..FusionConfig::default()
+    };
+    let mut fusion = Fusion::new(&cfg, "fusion", 2.0).unwrap();
+    // Observations of the running track leave a record; those of the start-up do not.
+    let (mut gated, mut missing) = (Vec::new(), 0);
+    for o in &obs {
+        let key = obs_key("default", o.camera.as_str());
+        let prepared = fusion.intake().prepare(&key, &encode(o).unwrap());
+        let (outcome, _) = fusion.handle_prepared(prepared, o.t_capture.ns() + 40_000_000);
+        assert!(matches!(
+            outcome,
+            fusion_center::service::SampleOutcome::Processed(_)
+        ));
+        match fusion.last_gate.take() {
+            Some(g) => {
+                assert_eq!(
+                    (g.camera.as_str(), g.seq, g.t_capture_ns),
+                    (o.camera.as_str(), o.seq.0, o.t_capture.ns())
+                );
+                gated.push(g);
+            }
+            None if !gated.is_empty() => missing += 1,
+            None => {}
+        }
+    }
+    let fused: u64 = fusion.status().cameras.iter().map(|c| c.fused).sum();
+    let accepted = gated
+        .iter()
+        .filter(|g| g.outcome == "accepted" || g.outcome == "soft")
+        .count() as u64;
+    eprintln!(
+        "{} gate records, {accepted} accepted, {fused} fused, {missing} without one after the first",
+        gated.len()
+    );
+    // The fused counter also counts the frames that started the track.
+    assert!(
+        accepted + 20 >= fused && accepted > 250,
+        "{accepted} of {fused}"
+    );
+    assert!(gated.iter().all(|g| g.d2.is_some_and(|d| d >= 0.0)));
+}

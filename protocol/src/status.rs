@@ -85,4 +85,10 @@ pub struct EdgeStatus {
     pub source_alive: bool,
     /// The last source or detector error, if any.
     pub last_error: Option<String>,
+    /// Frames given a pose extrapolated past the newest pose sample (within
+    /// `extrinsics.extrapolate_max_s`).
+    pub frames_pose_extrapolated: u64,
+    /// Frames dropped because the pose stream lagged their capture time by more than
+    /// `extrinsics.extrapolate_max_s` (also counted in `frames_without_pose`).
+    pub frames_pose_stale: u64,
 }

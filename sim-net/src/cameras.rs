@@ -38,6 +38,10 @@ pub struct CameraOptions {
     pub record: Option<PathBuf>,
     /// Start this many seconds into the scenario (a camera restarted mid-run resumes there).
     pub skip_s: f64,
+    /// Start where the fusion center is instead: once ready to publish, wait for a track on
+    /// the site's track topic and begin just after its capture time (a camera restarted
+    /// mid-run rejoins the others, whatever its own start-up took). Overrides `skip_s`.
+    pub resume_with_track: bool,
     /// Folder of `<camera>.key` files: sign each camera's observations with its key.
     pub signing_keys: Option<PathBuf>,
     /// Block instead of dropping when the local Zenoh queue is congested. Cameras drop (the
@@ -82,6 +86,11 @@ fn reason(r: DropReason) -> &'static str {
 pub struct CamerasRun {
     /// One report per camera link.
     pub links: Vec<LinkReport>,
+    /// The schedule's origin: when the first planned message (capture time start + skip)
+    /// was due; a message of scenario time `t` is due `(t − skip)/speed` later.
+    pub schedule_start: Instant,
+    /// The scenario time the schedule started at (s; the skip, or the resume point).
+    pub skip_s: f64,
     /// When the first observation was put on the wire.
     pub first_put: Option<Instant>,
     /// When the last one was.
@@ -189,11 +198,22 @@ pub fn run_cameras(
             fate,
         });
     }
+    let skip_s = if opts.resume_with_track {
+        let reached = track_time(&session, &opts.site, &stop)?;
+        let skip_s = reached.seconds_since(t0) + RESUME_MARGIN_S;
+        plan.retain(|m| m.t_send >= skip_s);
+        tracing::info!(
+            "resuming {skip_s:.3} s into the scenario, where the fusion center's track is"
+        );
+        skip_s
+    } else {
+        opts.skip_s
+    };
     let start = Instant::now();
     let speed = opts.speed.max(1e-3);
     let (mut first_put, mut last_put) = (None, None);
     let wait = |t: f64| {
-        let due = Duration::from_secs_f64(((t - opts.skip_s) / speed).max(0.0));
+        let due = Duration::from_secs_f64(((t - skip_s) / speed).max(0.0));
         // In slices, so that a stop is seen during a long wait too.
         while let Some(left) = due.checked_sub(start.elapsed()) {
             if stop.load(Ordering::Relaxed) || left.is_zero() {
@@ -225,10 +245,47 @@ pub fn run_cameras(
         r.finish()?;
     }
     Ok(CamerasRun {
+        schedule_start: start,
+        skip_s,
         links: reports.into_values().collect(),
         first_put,
         last_put,
     })
+}
+
+/// How far past the fusion center's track time a resuming camera starts (s): ahead of the
+/// other cameras by this much at most, well inside the reorder horizon.
+const RESUME_MARGIN_S: f64 = 0.2;
+
+/// Longest wait for the track a resuming camera starts from.
+const RESUME_WAIT: Duration = Duration::from_secs(30);
+
+/// The capture time of the next track published on `site`'s track topic.
+fn track_time(
+    session: &zenoh::Session,
+    site: &str,
+    stop: &AtomicBool,
+) -> anyhow::Result<CaptureTime> {
+    let subscriber = session
+        .declare_subscriber(protocol::keys::track_key(site))
+        .wait()
+        .map_err(|e| anyhow::anyhow!("subscribing to the track of site {site}: {e}"))?;
+    let deadline = Instant::now() + RESUME_WAIT;
+    while Instant::now() < deadline && !stop.load(Ordering::Relaxed) {
+        match subscriber.recv_timeout(Duration::from_millis(100)) {
+            Ok(Some(sample)) => match protocol::wire::decode_track(&sample.payload().to_bytes()) {
+                Ok(track) => return Ok(CaptureTime(track.t_ns)),
+                Err(e) => tracing::warn!("a track sample that does not decode: {e}"),
+            },
+            Ok(None) => {}
+            Err(e) => anyhow::bail!("receiving the track of site {site}: {e}"),
+        }
+    }
+    anyhow::bail!(
+        "no track on {} within {} s to resume from",
+        protocol::keys::track_key(site),
+        RESUME_WAIT.as_secs()
+    )
 }
 
 /// What the impairment decided for one observation.
@@ -477,6 +534,7 @@ mod tests {
             wait_for: Vec::new(),
             record: Some(record.clone()),
             skip_s: 0.0,
+            resume_with_track: false,
             signing_keys: None,
             block_when_congested: false,
         };

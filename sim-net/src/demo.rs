@@ -31,6 +31,9 @@ pub struct DemoOptions {
     pub out: PathBuf,
     /// The `fusion-center` executable.
     pub fusion_center: PathBuf,
+    /// Serve the tilt fusion center's live view for Foxglove on this address
+    /// (`fusion-center run --foxglove`).
+    pub foxglove: Option<std::net::SocketAddr>,
 }
 
 /// One fusion-center variant's results.
@@ -108,6 +111,8 @@ fn spawn_fusion(opts: &DemoOptions, name: &str, port: u16) -> anyhow::Result<Chi
     if name == "baseline" {
         cmd.arg("--no-tilt")
             .args(["--track-key", "tiltfuse/default/track/baseline"]);
+    } else if let Some(addr) = opts.foxglove {
+        cmd.args(["--foxglove", &addr.to_string()]);
     }
     cmd.spawn()
         .with_context(|| format!("starting {}", opts.fusion_center.display()))
@@ -117,6 +122,11 @@ fn spawn_fusion(opts: &DemoOptions, name: &str, port: u16) -> anyhow::Result<Chi
 pub fn run_demo(opts: &DemoOptions) -> anyhow::Result<DemoReport> {
     std::fs::create_dir_all(&opts.out)
         .with_context(|| format!("creating {}", opts.out.display()))?;
+    if let Some(addr) = opts.foxglove {
+        // A clear error now rather than a fusion center that exits at start.
+        std::net::TcpListener::bind(addr)
+            .with_context(|| format!("--foxglove {addr}: cannot listen there"))?;
+    }
     let names = ["baseline", "tilt"];
     let ports = [free_port()?, free_port()?];
     let mut children = Vec::new();
@@ -133,6 +143,7 @@ pub fn run_demo(opts: &DemoOptions) -> anyhow::Result<DemoReport> {
         wait_for: names.iter().map(|s| s.to_string()).collect(),
         record: Some(opts.out.join("harness.mcap")),
         skip_s: 0.0,
+        resume_with_track: false,
         signing_keys: None,
         block_when_congested: false,
     };

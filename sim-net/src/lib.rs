@@ -12,10 +12,12 @@ pub mod proxy;
 pub mod render;
 pub mod run;
 pub mod scenario;
-pub mod score;
 pub mod simulate;
 pub mod soak;
 pub mod suite;
 pub mod throughput;
 pub mod trajectory;
-pub mod truth;
+
+/// Scoring against truth and the truth series live in the fusion center's library, so that a
+/// user of the filter alone can score it; re-exported here under their old paths.
+pub use fusion_center::{score, truth};

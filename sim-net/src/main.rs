@@ -141,6 +141,11 @@ enum Command {
         /// Start this many seconds into the scenario (resume after a restart).
         #[arg(long, default_value_t = 0.0)]
         skip: f64,
+        /// Start where the fusion center's track is (a camera restarted mid-run rejoins the
+        /// others): wait for a track on the site's track topic once ready, then begin just
+        /// after its capture time. Overrides --skip.
+        #[arg(long, conflicts_with = "skip")]
+        resume_with_track: bool,
         /// Sign each camera's observations with `DIR/<camera>.key` (`fusion-center keygen`).
         #[arg(long, value_name = "DIR")]
         signing_keys: Option<PathBuf>,
@@ -182,6 +187,10 @@ enum Command {
         /// Output folder.
         #[arg(long, default_value = "out/demo")]
         out: PathBuf,
+        /// Serve the tilt fusion center's live view for Foxglove (Open connection → Foxglove
+        /// WebSocket → `ws://IP:PORT`), on 127.0.0.1:8765 unless an address is given.
+        #[arg(long, value_name = "IP:PORT", num_args = 0..=1, default_missing_value = "127.0.0.1:8765")]
+        foxglove: Option<std::net::SocketAddr>,
     },
     /// Sustained observations per second one fusion-center process absorbs with no loss, end
     /// to end over Zenoh on loopback (recording on), at each playback speed.
@@ -366,6 +375,7 @@ fn main() -> Result<()> {
             wait_for,
             record,
             skip,
+            resume_with_track,
             signing_keys,
             mut zenoh,
         } => {
@@ -386,6 +396,7 @@ fn main() -> Result<()> {
                 wait_for,
                 record,
                 skip_s: skip,
+                resume_with_track,
                 signing_keys,
                 block_when_congested: false,
             };
@@ -428,6 +439,7 @@ fn main() -> Result<()> {
             speed,
             impairment,
             out,
+            foxglove,
         } => {
             let mut sc = sim_net::demo::default_scenario()?;
             if let Some(d) = duration {
@@ -447,7 +459,18 @@ fn main() -> Result<()> {
                 impairment: load_impairment(&impairment)?,
                 out: out.clone(),
                 fusion_center: sim_net::demo::sibling_fusion_center()?,
+                foxglove,
             };
+            if let Some(addr) = foxglove {
+                let url = if addr.port() == 0 {
+                    "the ws:// address the tilt fusion center logs".to_string()
+                } else {
+                    format!("ws://{addr}")
+                };
+                eprintln!(
+                    "live view of the tilt fusion center: in Foxglove, Open connection → Foxglove WebSocket → {url}"
+                );
+            }
             let report = sim_net::demo::run_demo(&opts)?;
             print!("{}", sim_net::demo::format_demo(&report));
             println!(

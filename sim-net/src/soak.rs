@@ -285,6 +285,7 @@ fn drive(
         wait_for: vec![NODE.to_string()],
         record: None,
         skip_s: 0.0,
+        resume_with_track: false,
         signing_keys: None,
         block_when_congested: !opts.drop_when_congested,
     };
@@ -297,21 +298,18 @@ fn drive(
     done.store(true, Ordering::Relaxed);
     let memory = sampler.join().unwrap_or_default();
     let run = run?;
-    // The cameras publish capture time t at first_put + (t − start − phase of the first frame).
-    let first_put = run.first_put.context("nothing was published")?;
-    let first_put_ns = now_ns() - first_put.elapsed().as_nanos() as i64;
-    let first_phase_ns = sc
-        .cameras
-        .iter()
-        .map(|c| (c.phase_s * 1e9) as i64)
-        .min()
-        .unwrap_or(0);
+    // A capture time t is due at the schedule's origin + (t − start)/speed (speed 1, no skip):
+    // latency is counted from when the observation was due, so a publisher running late adds
+    // to it (counting from the first put instead made a late first put read as negative
+    // latency).
+    let origin_ns = now_ns() - run.schedule_start.elapsed().as_nanos() as i64;
+    let origin_ns = origin_ns - (run.skip_s * 1e9) as i64;
     let lat = received
         .lock()
         .map_err(|_| anyhow::anyhow!("track collector poisoned"))?
         .iter()
         .map(|&(recv, t)| {
-            let published = first_put_ns + (t - sc.start_time_ns - first_phase_ns);
+            let published = origin_ns + (t - sc.start_time_ns);
             (recv - published) as f64 * 1e-6
         })
         .collect();

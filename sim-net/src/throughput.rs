@@ -165,6 +165,7 @@ fn offer(
         wait_for: vec![node.to_string()],
         record: None,
         skip_s: 0.0,
+        resume_with_track: false,
         signing_keys: None,
         block_when_congested: false,
     };

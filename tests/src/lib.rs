@@ -238,3 +238,153 @@ pub fn assert_accounting_identity(
         );
     }
 }
+
+// ---------------------------------------------------------------------------------------------
+// Serialising heavy tests
+// ---------------------------------------------------------------------------------------------
+
+/// Held by a heavy cross-process test (several binaries, seconds of CPU each) for its whole
+/// run; see [`heavy_lock`].
+#[derive(Debug)]
+pub struct HeavyGuard {
+    _in_process: std::sync::MutexGuard<'static, ()>,
+}
+
+/// Serialises the heavy cross-process tests of one test binary, so that a 2-core machine does
+/// not run several sets of processes at once (which starves them and makes their
+/// timing-dependent checks flaky); a mutex poisoned by a failed test is taken over. (Cargo runs
+/// test binaries one after another, so this is only needed within one.)
+pub fn heavy_lock() -> HeavyGuard {
+    static LOCK: std::sync::Mutex<()> = std::sync::Mutex::new(());
+    HeavyGuard {
+        _in_process: LOCK
+            .lock()
+            .unwrap_or_else(std::sync::PoisonError::into_inner),
+    }
+}
+
+/// Waits (at most `timeout`) until something accepts TCP connections on 127.0.0.1:`port`;
+/// panics naming `what` otherwise.
+pub fn wait_for_port(what: &str, port: u16, timeout: std::time::Duration) {
+    poll_until(&format!("{what} to listen on port {port}"), timeout, || {
+        std::net::TcpStream::connect_timeout(
+            &std::net::SocketAddr::from(([127, 0, 0, 1], port)),
+            std::time::Duration::from_millis(200),
+        )
+        .map(drop)
+        .map_err(|e| e.to_string())
+    });
+}
+
+/// Reads a file as text, empty when it cannot be read (for failure messages).
+pub fn read_or_empty(path: &std::path::Path) -> String {
+    std::fs::read_to_string(path).unwrap_or_default()
+}
+
+// ---------------------------------------------------------------------------------------------
+// Following a running fusion center (readiness and progress waits instead of fixed sleeps)
+// ---------------------------------------------------------------------------------------------
+
+use protocol::status::FusionStatus;
+use std::sync::{Arc, Mutex};
+use zenoh::Wait as _;
+
+/// Longest wait for one step of a test's progress (a loaded 2-core machine is slow).
+pub const STEP: std::time::Duration = std::time::Duration::from_secs(60);
+
+/// What a fusion center has published, seen from a test through its own Zenoh session:
+/// the number of tracks, the capture time of the newest, and the newest status of `node`.
+pub struct FusionWatch {
+    seen: Arc<Mutex<Seen>>,
+    _subscribers: Vec<zenoh::pubsub::Subscriber<()>>,
+    _session: zenoh::Session,
+}
+
+/// What a [`FusionWatch`] has seen.
+#[derive(Debug, Default)]
+pub struct Seen {
+    /// Tracks received.
+    pub tracks: u64,
+    /// Capture time of the newest track (ns).
+    pub latest_track_ns: i64,
+    /// The newest status of the followed node.
+    pub status: Option<FusionStatus>,
+}
+
+impl FusionWatch {
+    /// Connects to `endpoint` and follows the default site's track and `node`'s status.
+    pub fn connect(endpoint: &str, node: &str) -> FusionWatch {
+        let session = protocol::transport::ZenohArgs::loopback(&[], &[endpoint.to_string()])
+            .open()
+            .unwrap_or_else(|e| panic!("a test session to {endpoint}: {e}"));
+        let seen = Arc::new(Mutex::new(Seen::default()));
+        let on_track = seen.clone();
+        let tracks = session
+            .declare_subscriber(protocol::keys::track_key("default"))
+            .callback(move |s| {
+                if let Ok(t) = protocol::wire::decode_track(&s.payload().to_bytes()) {
+                    let mut seen = on_track.lock().unwrap_or_else(|e| e.into_inner());
+                    seen.tracks += 1;
+                    seen.latest_track_ns = seen.latest_track_ns.max(t.t_ns);
+                }
+            })
+            .wait()
+            .unwrap_or_else(|e| panic!("subscribing to the track: {e}"));
+        let on_status = seen.clone();
+        let status = session
+            .declare_subscriber(protocol::keys::status_key("default", node))
+            .callback(move |s| {
+                if let Ok(st) = protocol::wire::decode::<FusionStatus>(&s.payload().to_bytes()) {
+                    on_status.lock().unwrap_or_else(|e| e.into_inner()).status = Some(st);
+                }
+            })
+            .wait()
+            .unwrap_or_else(|e| panic!("subscribing to the status: {e}"));
+        FusionWatch {
+            seen,
+            _subscribers: vec![tracks, status],
+            _session: session,
+        }
+    }
+
+    /// Runs `f` on what has been seen so far.
+    pub fn with<T>(&self, f: impl FnOnce(&Seen) -> T) -> T {
+        f(&self.seen.lock().unwrap_or_else(|e| e.into_inner()))
+    }
+
+    /// Tracks seen so far.
+    pub fn tracks(&self) -> u64 {
+        self.with(|s| s.tracks)
+    }
+
+    /// Waits until `n` more tracks have been published than now.
+    pub fn wait_tracks(&self, what: &str, n: u64) {
+        let target = self.tracks() + n;
+        poll_until(what, STEP, || {
+            let seen = self.tracks();
+            (seen >= target)
+                .then_some(())
+                .ok_or_else(|| format!("{seen} of {target} tracks"))
+        });
+    }
+
+    /// `fused` of `camera` in the newest status (0 before any).
+    pub fn fused(&self, camera: &str) -> u64 {
+        self.with(|s| {
+            s.status
+                .as_ref()
+                .and_then(|st| st.cameras.iter().find(|c| c.camera.as_str() == camera))
+                .map_or(0, |c| c.fused)
+        })
+    }
+
+    /// Waits until the status reports `camera` fused at least `n` times.
+    pub fn wait_fused(&self, what: &str, camera: &str, n: u64) {
+        poll_until(what, STEP, || {
+            let fused = self.fused(camera);
+            (fused >= n)
+                .then_some(())
+                .ok_or_else(|| format!("{camera}: {fused} of {n} fused"))
+        });
+    }
+}

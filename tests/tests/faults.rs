@@ -1,10 +1,26 @@
-//! Faults: a virtual camera killed and restarted mid-run is received again; a fusion center
-//! killed with SIGKILL leaves a recording readable up to its last complete chunk.
+//! Faults: a virtual camera killed and restarted mid-run is fused again; a fusion center
+//! killed with SIGKILL leaves a recording readable up to its last complete chunk; cameras
+//! reconnect to a restarted fusion center and through a restarted router; a killed fusion
+//! center restarts from its snapshot. Each step waits on the fusion center's own progress (its
+//! published tracks and status, seen by a `FusionWatch`), not on fixed sleeps: only the faults
+//! themselves (a router down for 1 s) are timed.
 
-use integration_tests::{binary, free_port, tmpdir};
+use integration_tests::{
+    binary, free_port, heavy_lock, poll_until, tmpdir, wait_for_port, FusionWatch as Watch,
+    Guarded, STEP,
+};
 use std::path::Path;
-use std::process::{Child, Command, Stdio};
-use std::time::{Duration, Instant};
+use std::process::{Command, Stdio};
+use std::time::Duration;
+
+/// Stops a process the way a service manager does (SIGTERM: it finishes its files) and
+/// waits for it.
+fn terminate(process: &mut Guarded) {
+    process.signal("TERM");
+    if process.wait_timeout(STEP).is_none() {
+        process.kill();
+    }
+}
 
 fn scenario() -> String {
     Path::new(env!("CARGO_MANIFEST_DIR"))
@@ -13,55 +29,43 @@ fn scenario() -> String {
         .to_string()
 }
 
-fn fusion(port: u16, dir: &Path, extra: &[&str]) -> Child {
-    Command::new(binary("fusion-center"))
-        .args([
-            "run",
-            "--listen",
-            &format!("tcp/127.0.0.1:{port}"),
-            "--no-multicast-scouting",
-            "--record",
-        ])
-        .arg(dir.join("fusion.mcap"))
-        .arg("--observations-out")
-        .arg(dir.join("received.csv"))
-        .arg("--summary-out")
-        .arg(dir.join("summary.json"))
-        .args(extra)
-        .stdout(Stdio::null())
-        .stderr(Stdio::null())
-        .spawn()
-        .expect("starting fusion-center")
+fn fusion(port: u16, dir: &Path, extra: &[&str]) -> Command {
+    let mut cmd = Command::new(binary("fusion-center"));
+    cmd.args([
+        "run",
+        "--listen",
+        &format!("tcp/127.0.0.1:{port}"),
+        "--no-multicast-scouting",
+        "--record",
+    ])
+    .arg(dir.join("fusion.mcap"))
+    .arg("--observations-out")
+    .arg(dir.join("received.csv"))
+    .arg("--summary-out")
+    .arg(dir.join("summary.json"))
+    .args(extra)
+    .stdout(Stdio::null())
+    .stderr(Stdio::null());
+    cmd
 }
 
-fn cameras(port: u16, camera: &str, skip: f64) -> Child {
-    Command::new(binary("sim-net"))
-        .args([
-            "cameras",
-            "--scenario",
-            &scenario(),
-            "--speed",
-            "4",
-            "--camera",
-            camera,
-        ])
-        .args([
-            "--skip",
-            &skip.to_string(),
-            "--wait-for",
-            "fusion",
-            "--no-multicast-scouting",
-        ])
-        .args(["--connect", &format!("tcp/127.0.0.1:{port}")])
-        .stdout(Stdio::null())
-        .stderr(Stdio::null())
-        .spawn()
-        .expect("starting sim-net cameras")
-}
-
-fn kill(child: &mut Child) {
-    let _ = child.kill();
-    let _ = child.wait();
+fn cameras(port: u16, camera: &str, extra: &[&str]) -> Command {
+    let mut cmd = Command::new(binary("sim-net"));
+    cmd.args([
+        "cameras",
+        "--scenario",
+        &scenario(),
+        "--speed",
+        "4",
+        "--camera",
+        camera,
+    ])
+    .args(["--wait-for", "fusion", "--no-multicast-scouting"])
+    .args(["--connect", &format!("tcp/127.0.0.1:{port}")])
+    .args(extra)
+    .stdout(Stdio::null())
+    .stderr(Stdio::null());
+    cmd
 }
 
 /// Wall time (ns since the Unix epoch), the clock of `t_arrival_ns` and of the snapshots.
@@ -97,65 +101,60 @@ fn fused_after(dir: &Path, camera: &str, since_ns: i64) -> (i64, u64, usize) {
     )
 }
 
-/// A camera killed and restarted mid-run is received again. (Not "fused again": the resume
-/// point is computed from wall time, and under load the restarted camera lands seconds ahead
-/// of or behind the other one, so that its observations are sometimes all too late or alone
-/// — received, not fused; see the issue note.)
+/// A camera killed and restarted mid-run is fused again. It resumes where the fusion center's
+/// track is (`sim-net cameras --resume-with-track`), so that its observations neither arrive
+/// too late for the reorder buffer nor alone ahead of the other camera, whatever its start-up
+/// took (from wall time it missed by seconds under load).
 #[test]
-fn restarted_camera_is_received_again() {
+fn restarted_camera_is_fused_again() {
+    let _heavy = heavy_lock();
     let dir = tmpdir("restart");
     let port = free_port();
-    let mut fc = fusion(port, &dir, &["--duration", "20"]);
-    let mut others = cameras(port, "cam2", 0.0);
-    let mut cam1 = cameras(port, "cam1", 0.0);
-    let started = Instant::now();
-    std::thread::sleep(Duration::from_secs(5));
-    kill(&mut cam1);
-    std::thread::sleep(Duration::from_secs(2));
-    // Resume where the scenario is now (4× speed), with a margin.
-    let resume_at = started.elapsed().as_secs_f64() * 4.0 + 2.0;
-    let mut cam1 = cameras(port, "cam1", resume_at);
-    std::thread::sleep(Duration::from_secs(6));
-    kill(&mut cam1);
-    kill(&mut others);
-    let _ = fc.wait();
-    let received = protocol::files::read_observations(&dir.join("received.csv")).unwrap();
-    let start = received
-        .iter()
-        .map(|r| r.observation.t_capture.ns())
-        .min()
-        .unwrap();
-    let late_cam1 = received
-        .iter()
-        .filter(|r| r.observation.camera.as_str() == "cam1")
-        .filter(|r| {
-            r.observation
-                .t_capture
-                .seconds_since(protocol::CaptureTime(start))
-                > resume_at - 1.0
-        })
-        .count();
-    assert!(
-        late_cam1 > 50,
-        "cam1 was received again after its restart: {late_cam1} observations"
+    let mut fc = Guarded::spawn(&mut fusion(port, &dir, &[]), "fusion-center");
+    wait_for_port("the fusion center", port, STEP);
+    let watch = Watch::connect(&format!("tcp/127.0.0.1:{port}"), "fusion");
+    let _others = Guarded::spawn(&mut cameras(port, "cam2", &[]), "cam2");
+    let mut cam1 = Guarded::spawn(&mut cameras(port, "cam1", &[]), "cam1");
+    watch.wait_fused("cam1 fused before its kill", "cam1", 100);
+    cam1.kill();
+    // cam2 alone for a while: the fusion center runs on without cam1.
+    watch.wait_tracks("tracks from cam2 alone", 60);
+    let fused_before = watch.fused("cam1");
+    let _cam1 = Guarded::spawn(
+        &mut cameras(port, "cam1", &["--resume-with-track"]),
+        "cam1 again",
     );
-    let summary = std::fs::read_to_string(dir.join("summary.json")).unwrap();
-    assert!(
-        summary.contains("cam1") && summary.contains("cam2"),
-        "{summary}"
+    watch.wait_fused(
+        &format!("cam1 fused again after its restart (had {fused_before})"),
+        "cam1",
+        fused_before + 150,
     );
+    fc.signal("TERM");
+    let _ = fc.wait_timeout(STEP);
+    let summary = summary(&dir);
+    let cam1 = summary
+        .cameras
+        .iter()
+        .find(|c| c.camera.as_str() == "cam1")
+        .cloned()
+        .unwrap_or_else(|| panic!("no cam1 in {summary:?}"));
+    eprintln!("cam1: {fused_before} fused before the kill; in all {cam1:?}");
+    assert!(cam1.fused >= fused_before + 150, "{summary:?}");
     let _ = std::fs::remove_dir_all(&dir);
 }
 
 #[test]
 fn recording_survives_sigkill() {
+    let _heavy = heavy_lock();
     let dir = tmpdir("sigkill");
     let port = free_port();
-    let mut fc = fusion(port, &dir, &[]);
-    let mut cams = cameras(port, "cam1", 0.0);
-    std::thread::sleep(Duration::from_secs(6));
-    kill(&mut fc); // SIGKILL: no chance to finish the file
-    kill(&mut cams);
+    let mut fc = Guarded::spawn(&mut fusion(port, &dir, &[]), "fusion-center");
+    wait_for_port("the fusion center", port, STEP);
+    let watch = Watch::connect(&format!("tcp/127.0.0.1:{port}"), "fusion");
+    let mut cams = Guarded::spawn(&mut cameras(port, "cam1", &[]), "sim-net cameras");
+    watch.wait_tracks("tracks before the SIGKILL", 600);
+    fc.kill(); // SIGKILL: no chance to finish the file
+    cams.kill();
     let rec = fusion_center::record::read_recording(&dir.join("fusion.mcap")).expect("readable");
     assert!(rec.truncated, "no footer after SIGKILL");
     assert!(
@@ -169,54 +168,71 @@ fn recording_survives_sigkill() {
 
 #[test]
 fn proxy_impairs_real_traffic_on_its_way_to_the_fusion_center() {
+    let _heavy = heavy_lock();
     let dir = tmpdir("proxy");
     let (fc_port, proxy_port) = (free_port(), free_port());
-    let mut fc = fusion(fc_port, &dir, &["--duration", "12"]);
-    let proxy = Command::new(binary("sim-net"))
-        .args([
-            "proxy",
-            "--from",
-            "tiltfuse/raw",
-            "--to",
-            "tiltfuse/default",
-            "--impairment",
-            "demo",
-        ])
-        .args(["--duration", "11", "--no-multicast-scouting"])
-        .args(["--listen", &format!("tcp/127.0.0.1:{proxy_port}")])
-        .args(["--connect", &format!("tcp/127.0.0.1:{fc_port}")])
-        .stdout(Stdio::piped())
-        .stderr(Stdio::null())
-        .spawn()
-        .expect("starting the proxy");
-    std::thread::sleep(Duration::from_secs(2));
-    let mut cams = Command::new(binary("sim-net"))
-        .args([
-            "cameras",
-            "--scenario",
-            &scenario(),
-            "--speed",
-            "4",
-            "--site",
-            "raw",
-            "--no-multicast-scouting",
-        ])
-        .args(["--connect", &format!("tcp/127.0.0.1:{proxy_port}")])
-        .stdout(Stdio::null())
-        .stderr(Stdio::null())
-        .spawn()
-        .expect("starting sim-net cameras");
-    std::thread::sleep(Duration::from_secs(8));
-    kill(&mut cams);
-    let out = proxy.wait_with_output().expect("proxy output");
-    let _ = fc.wait();
-    let report = String::from_utf8_lossy(&out.stdout);
+    let mut fc = Guarded::spawn(&mut fusion(fc_port, &dir, &[]), "fusion-center");
+    wait_for_port("the fusion center", fc_port, STEP);
+    let watch = Watch::connect(&format!("tcp/127.0.0.1:{fc_port}"), "fusion");
+    let mut proxy = Guarded::spawn(
+        Command::new(binary("sim-net"))
+            .args([
+                "proxy",
+                "--from",
+                "tiltfuse/raw",
+                "--to",
+                "tiltfuse/default",
+                "--impairment",
+                "demo",
+            ])
+            .arg("--no-multicast-scouting")
+            .args(["--listen", &format!("tcp/127.0.0.1:{proxy_port}")])
+            .args(["--connect", &format!("tcp/127.0.0.1:{fc_port}")])
+            .stdout(Stdio::piped())
+            .stderr(Stdio::null()),
+        "the proxy",
+    );
+    wait_for_port("the proxy", proxy_port, STEP);
+    let mut cams = Guarded::spawn(
+        Command::new(binary("sim-net"))
+            .args([
+                "cameras",
+                "--scenario",
+                &scenario(),
+                "--speed",
+                "4",
+                "--site",
+                "raw",
+                "--no-multicast-scouting",
+            ])
+            .args(["--connect", &format!("tcp/127.0.0.1:{proxy_port}")])
+            .stdout(Stdio::null())
+            .stderr(Stdio::null()),
+        "sim-net cameras",
+    );
+    // Until the impairment has shown: duplicates reached the fusion center, with traffic.
+    poll_until("duplicated traffic through the proxy", STEP, || {
+        watch.with(|s| {
+            let st = s.status.as_ref().ok_or("no status yet")?;
+            let received: u64 = st.cameras.iter().map(|c| c.received).sum();
+            let duplicate: u64 = st.cameras.iter().map(|c| c.duplicate).sum();
+            (received > 300 && duplicate > 0)
+                .then_some(())
+                .ok_or_else(|| format!("{received} received, {duplicate} duplicates"))
+        })
+    });
+    cams.kill();
+    terminate(&mut proxy);
+    let mut report = String::new();
+    if let Some(mut out) = proxy.0.stdout.take() {
+        let _ = std::io::Read::read_to_string(&mut out, &mut report);
+    }
+    terminate(&mut fc);
     assert!(
         report.contains("forwarded") && report.contains("dropped"),
         "{report}"
     );
-    let summary: protocol::status::FusionStatus =
-        serde_json::from_str(&std::fs::read_to_string(dir.join("summary.json")).unwrap()).unwrap();
+    let summary = summary(&dir);
     let received: u64 = summary.cameras.iter().map(|c| c.received).sum();
     assert!(
         received > 300,
@@ -231,19 +247,26 @@ fn proxy_impairs_real_traffic_on_its_way_to_the_fusion_center() {
 
 #[test]
 fn cameras_reconnect_to_a_restarted_fusion_center() {
+    let _heavy = heavy_lock();
     let dir = tmpdir("fc-restart");
     let port = free_port();
-    let mut fc = fusion(port, &dir, &[]);
-    let mut cams = cameras(port, "cam1", 0.0);
-    std::thread::sleep(Duration::from_secs(4));
-    kill(&mut fc);
-    std::thread::sleep(Duration::from_secs(1));
+    let endpoint = format!("tcp/127.0.0.1:{port}");
+    let mut fc = Guarded::spawn(&mut fusion(port, &dir, &[]), "fusion-center");
+    wait_for_port("the fusion center", port, STEP);
+    let watch = Watch::connect(&endpoint, "fusion");
+    let mut cams = Guarded::spawn(&mut cameras(port, "cam1", &[]), "sim-net cameras");
+    watch.wait_tracks("tracks before the kill", 100);
+    drop(watch);
+    fc.kill();
     let dir2 = dir.join("second");
     std::fs::create_dir_all(&dir2).unwrap();
-    let mut fc2 = fusion(port, &dir2, &["--duration", "8"]);
-    let _ = fc2.wait();
-    kill(&mut cams);
-    // The new process fused what the reconnected camera sent, not only received it.
+    let mut fc2 = Guarded::spawn(&mut fusion(port, &dir2, &[]), "fusion-center");
+    wait_for_port("the restarted fusion center", port, STEP);
+    let watch = Watch::connect(&endpoint, "fusion");
+    // The new process fuses what the reconnected camera sends, not only receives it.
+    watch.wait_fused("cam1 fused by the restarted fusion center", "cam1", 100);
+    terminate(&mut fc2);
+    cams.kill();
     let summary = summary(&dir2);
     let fused: u64 = summary
         .cameras
@@ -259,61 +282,66 @@ fn cameras_reconnect_to_a_restarted_fusion_center() {
     let _ = std::fs::remove_dir_all(&dir);
 }
 
-/// Waits (at most 10 s) until something accepts TCP connections on `port` of loopback.
-fn wait_for_listener(port: u16) {
-    let deadline = Instant::now() + Duration::from_secs(10);
-    while std::net::TcpStream::connect(("127.0.0.1", port)).is_err() {
-        assert!(Instant::now() < deadline, "nothing listens on port {port}");
-        std::thread::sleep(Duration::from_millis(20));
-    }
-}
-
-fn router(port: u16) -> Child {
-    Command::new(binary("zrouter"))
-        .args(["--listen", &format!("tcp/127.0.0.1:{port}")])
-        .arg("--no-multicast-scouting")
-        .stdout(Stdio::null())
-        .stderr(Stdio::null())
-        .spawn()
-        .expect("starting zrouter")
+fn router(port: u16) -> Guarded {
+    Guarded::spawn(
+        Command::new(binary("zrouter"))
+            .args(["--listen", &format!("tcp/127.0.0.1:{port}")])
+            .arg("--no-multicast-scouting")
+            .stdout(Stdio::null())
+            .stderr(Stdio::null()),
+        "zrouter",
+    )
 }
 
 #[test]
 fn fusion_resumes_after_the_router_between_processes_restarts() {
+    let _heavy = heavy_lock();
     let dir = tmpdir("router-restart");
     let port = free_port();
     let mut r = router(port);
-    wait_for_listener(port);
+    wait_for_port("the router", port, STEP);
     let connect = format!("tcp/127.0.0.1:{port}");
-    let mut fc = Command::new(binary("fusion-center"))
-        .args(["run", "--mode", "client", "--connect", &connect])
-        .arg("--no-multicast-scouting")
-        .arg("--observations-out")
-        .arg(dir.join("received.csv"))
-        .arg("--summary-out")
-        .arg(dir.join("summary.json"))
-        .args(["--duration", "16"])
-        .stdout(Stdio::null())
-        .stderr(Stdio::null())
-        .spawn()
-        .expect("starting fusion-center");
-    let mut cams = Command::new(binary("sim-net"))
-        .args(["cameras", "--scenario", &scenario(), "--speed", "4"])
-        .args(["--camera", "cam2", "--wait-for", "fusion"])
-        .args(["--mode", "client", "--connect", &connect])
-        .arg("--no-multicast-scouting")
-        .stdout(Stdio::null())
-        .stderr(Stdio::null())
-        .spawn()
-        .expect("starting sim-net cameras");
-    std::thread::sleep(Duration::from_secs(5));
-    kill(&mut r);
+    let mut fc = Guarded::spawn(
+        Command::new(binary("fusion-center"))
+            .args(["run", "--mode", "client", "--connect", &connect])
+            .arg("--no-multicast-scouting")
+            .arg("--observations-out")
+            .arg(dir.join("received.csv"))
+            .arg("--summary-out")
+            .arg(dir.join("summary.json"))
+            .stdout(Stdio::null())
+            .stderr(Stdio::null()),
+        "fusion-center",
+    );
+    let mut cams = Guarded::spawn(
+        Command::new(binary("sim-net"))
+            .args(["cameras", "--scenario", &scenario(), "--speed", "4"])
+            .args(["--camera", "cam2", "--wait-for", "fusion"])
+            .args(["--mode", "client", "--connect", &connect])
+            .arg("--no-multicast-scouting")
+            .stdout(Stdio::null())
+            .stderr(Stdio::null()),
+        "sim-net cameras",
+    );
+    let watch = Watch::connect(&connect, "fusion");
+    watch.wait_fused("cam2 fused through the router", "cam2", 100);
+    let fused_before = watch.fused("cam2");
+    drop(watch);
+    r.kill();
+    // The fault under test: the router is away for a second.
     std::thread::sleep(Duration::from_secs(1));
     let restarted = wall_ns();
     let mut r = router(port);
-    let _ = fc.wait();
-    kill(&mut cams);
-    kill(&mut r);
+    wait_for_port("the restarted router", port, STEP);
+    let watch = Watch::connect(&connect, "fusion");
+    watch.wait_fused(
+        "cam2 fused again through the restarted router",
+        "cam2",
+        fused_before + 300,
+    );
+    terminate(&mut fc);
+    cams.kill();
+    r.kill();
     let received = protocol::files::read_observations(&dir.join("received.csv")).unwrap();
     let before = received
         .iter()
@@ -336,23 +364,24 @@ fn fusion_resumes_after_the_router_between_processes_restarts() {
 /// restored, converged track rather than a new initialisation.
 const SIGMA_CONVERGED_M: f64 = 1.0;
 
-fn snapshot_fusion(connect: &str, node: &str, cfg: &Path, out: &Path, extra: &[&str]) -> Child {
+fn snapshot_fusion(connect: &str, node: &str, cfg: &Path, out: &Path, extra: &[&str]) -> Guarded {
     std::fs::create_dir_all(out).unwrap();
-    Command::new(binary("fusion-center"))
-        .args(["run", "--node", node, "--connect", connect])
-        .arg("--no-multicast-scouting")
-        .arg("--config")
-        .arg(cfg)
-        .arg("--estimates-out")
-        .arg(out.join("estimates.csv"))
-        .arg("--observations-out")
-        .arg(out.join("received.csv"))
-        .args(extra)
-        .env("RUST_LOG", "info")
-        .stdout(Stdio::null())
-        .stderr(std::fs::File::create(out.join("stderr.txt")).unwrap())
-        .spawn()
-        .expect("starting fusion-center")
+    Guarded::spawn(
+        Command::new(binary("fusion-center"))
+            .args(["run", "--node", node, "--connect", connect])
+            .arg("--no-multicast-scouting")
+            .arg("--config")
+            .arg(cfg)
+            .arg("--estimates-out")
+            .arg(out.join("estimates.csv"))
+            .arg("--observations-out")
+            .arg(out.join("received.csv"))
+            .args(extra)
+            .env("RUST_LOG", "info")
+            .stdout(Stdio::null())
+            .stderr(std::fs::File::create(out.join("stderr.txt")).unwrap()),
+        "fusion-center",
+    )
 }
 
 /// A fusion center killed with SIGKILL and started again restores its last periodic snapshot:
@@ -360,6 +389,7 @@ fn snapshot_fusion(connect: &str, node: &str, cfg: &Path, out: &Path, extra: &[&
 /// fusion center that never stopped.
 #[test]
 fn a_killed_fusion_center_restarts_from_its_snapshot() {
+    let _heavy = heavy_lock();
     let dir = tmpdir("snapshot");
     let port = free_port();
     let endpoint = format!("tcp/127.0.0.1:{port}");
@@ -377,16 +407,29 @@ fn a_killed_fusion_center_restarts_from_its_snapshot() {
     // The cameras listen and the fusion centers connect, so either side can go away.
     let mut reference = snapshot_fusion(&endpoint, "reference", &plain, &dir.join("ref"), &[]);
     let mut victim = snapshot_fusion(&endpoint, "fusion", &with_snapshot, &dir.join("v1"), &[]);
-    let mut cams = Command::new(binary("sim-net"))
-        .args(["cameras", "--scenario", &scenario(), "--speed", "1"])
-        .args(["--wait-for", "fusion", "--wait-for", "reference"])
-        .args(["--listen", &endpoint, "--no-multicast-scouting"])
-        .stdout(Stdio::null())
-        .stderr(Stdio::null())
-        .spawn()
-        .expect("starting sim-net cameras");
-    std::thread::sleep(Duration::from_secs(12));
-    kill(&mut victim); // SIGKILL
+    let mut cams = Guarded::spawn(
+        Command::new(binary("sim-net"))
+            .args(["cameras", "--scenario", &scenario(), "--speed", "1"])
+            .args(["--wait-for", "fusion", "--wait-for", "reference"])
+            .args(["--listen", &endpoint, "--no-multicast-scouting"])
+            .stdout(Stdio::null())
+            .stderr(Stdio::null()),
+        "sim-net cameras",
+    );
+    wait_for_port("the cameras", port, STEP);
+    let watch = Watch::connect(&endpoint, "fusion");
+    // Until the victim's track has converged (10 s of three cameras at speed 1).
+    poll_until("the victim's converged track", STEP, || {
+        watch.with(|s| {
+            let st = s.status.as_ref().ok_or("no status yet")?;
+            let fused: u64 = st.cameras.iter().map(|c| c.fused).sum();
+            (st.has_track && fused >= 900)
+                .then_some(())
+                .ok_or_else(|| format!("track {}, {fused} fused", st.has_track))
+        })
+    });
+    drop(watch);
+    victim.kill(); // SIGKILL
     let killed_ns = wall_ns();
     let mut restarted = snapshot_fusion(
         &endpoint,
@@ -400,9 +443,9 @@ fn a_killed_fusion_center_restarts_from_its_snapshot() {
             dir.join("v2.mcap").to_str().unwrap(),
         ],
     );
-    let _ = restarted.wait();
-    kill(&mut cams);
-    kill(&mut reference);
+    let _ = restarted.wait_timeout(STEP);
+    cams.kill();
+    reference.kill();
     let log = std::fs::read_to_string(dir.join("v2/stderr.txt")).unwrap();
     assert!(log.contains("restored the snapshot"), "{log}");
     // Not only the log: the recording's configuration carries the snapshot the process

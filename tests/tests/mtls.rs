@@ -6,12 +6,20 @@
 //! another camera's key nor on the track key. On top, every camera signs its observations
 //! (`fusion-center keygen`, `sim-net cameras --signing-keys`) and the fusion center verifies
 //! them: defence in depth should the router's access control be misconfigured.
+//!
+//! Because the fusion center refuses unsigned observations anyway, "no forged observation
+//! reached the fusion center" would hold with the router's access control switched off. The
+//! access control is therefore checked at the router boundary itself: an independent,
+//! authorised subscriber on the whole `tiltfuse/**` tree must receive the legitimate traffic
+//! and not one forged sample, and the fusion center must have had nothing to reject (every
+//! `rejected` counter 0). With `access_control.enabled: false` this test fails.
 
-use integration_tests::{binary, free_port, tmpdir};
+use integration_tests::{binary, free_port, heavy_lock, poll_until, tmpdir, wait_for_port};
+use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Stdio};
 use std::sync::atomic::{AtomicU64, Ordering};
-use std::sync::Arc;
+use std::sync::{Arc, Mutex};
 use std::time::Duration;
 use zenoh::Wait;
 
@@ -77,8 +85,46 @@ fn forged_observation(camera: &str, seq: u64) -> Vec<u8> {
     .unwrap()
 }
 
+/// How the router-boundary watcher classifies one sample: `Some(true)` forged (an intruder's
+/// observation, whatever its signature, or the intruders' fake track), `Some(false)` from a
+/// legitimate publisher, `None` a sample that does not decode at all (itself a failure: no
+/// legitimate publisher sends one).
+fn forged(key: &str, payload: &[u8]) -> Option<bool> {
+    if key.contains("/obs/") {
+        let seq = |bytes: &[u8]| {
+            protocol::wire::decode_observation(bytes)
+                .ok()
+                .map(|o| o.seq.0)
+        };
+        // Signed (the cameras' own): the body before the 64-byte signature; else unsigned.
+        let s = payload
+            .len()
+            .checked_sub(64)
+            .and_then(|n| seq(&payload[..n]))
+            .or_else(|| seq(payload))?;
+        Some(s >= FORGED_SEQ)
+    } else {
+        Some(payload == b"FORGED")
+    }
+}
+
+/// Samples an independent subscriber on `tiltfuse/**` received, per key.
+#[derive(Debug, Default)]
+struct Boundary {
+    legit: BTreeMap<String, u64>,
+    forged: BTreeMap<String, u64>,
+    undecodable: BTreeMap<String, u64>,
+}
+
+impl Boundary {
+    fn legit(&self, key: &str) -> u64 {
+        self.legit.get(key).copied().unwrap_or(0)
+    }
+}
+
 #[test]
 fn the_system_runs_over_mutual_tls_and_the_router_refuses_intruders() {
+    let _heavy = heavy_lock();
     let dir = tmpdir("mtls");
     let certs = dir.join("certs");
     gen_certs(
@@ -89,6 +135,11 @@ fn the_system_runs_over_mutual_tls_and_the_router_refuses_intruders() {
     gen_certs(&rogue, &["cam1"]);
     let port = free_port();
     let router_cfg = config(&dir, "mtls-router.json5", &certs, port, "router");
+    let router_text = std::fs::read_to_string(&router_cfg).unwrap();
+    assert!(
+        router_text.contains("access_control: {\n    enabled: true,"),
+        "the router template enables access control: {router_text}"
+    );
     let mut router = Command::new(binary("zrouter"))
         .arg("--zenoh-config")
         .arg(&router_cfg)
@@ -96,7 +147,7 @@ fn the_system_runs_over_mutual_tls_and_the_router_refuses_intruders() {
         .stderr(std::fs::File::create(dir.join("router.log")).unwrap())
         .spawn()
         .expect("starting zrouter");
-    std::thread::sleep(Duration::from_millis(800));
+    wait_for_port("the router", port, Duration::from_secs(15));
 
     let client = |name: &str| config(&dir, "mtls-client.json5", &certs, port, name);
     let keys = dir.join("keys");
@@ -122,6 +173,28 @@ fn the_system_runs_over_mutual_tls_and_the_router_refuses_intruders() {
         format!("cameras = [\"cam1\", \"cam2\", \"cam3\"]\n{public_keys}"),
     )
     .unwrap();
+
+    // The router-boundary watcher: its own session (a session delivers its own publications
+    // locally), an identity the access control lets subscribe, on the whole tree.
+    let boundary = open(&client("fusion")).expect("the watcher (fusion identity) opens a session");
+    let seen = Arc::new(Mutex::new(Boundary::default()));
+    let b = seen.clone();
+    let _boundary_sub = boundary
+        .declare_subscriber("tiltfuse/**")
+        .callback(move |s| {
+            let key = s.key_expr().as_str().to_string();
+            let verdict = forged(&key, &s.payload().to_bytes());
+            let mut g = b.lock().unwrap_or_else(std::sync::PoisonError::into_inner);
+            let map = match verdict {
+                Some(true) => &mut g.forged,
+                Some(false) => &mut g.legit,
+                None => &mut g.undecodable,
+            };
+            *map.entry(key).or_default() += 1;
+        })
+        .wait()
+        .expect("subscribing to tiltfuse/**");
+
     let mut fc = Command::new(binary("fusion-center"))
         .args(["run", "--mode", "client", "--zenoh-config"])
         .arg(client("fusion"))
@@ -155,6 +228,7 @@ fn the_system_runs_over_mutual_tls_and_the_router_refuses_intruders() {
                 .expect("starting sim-net cameras")
         })
         .collect();
+    let log = |name: &str| std::fs::read_to_string(dir.join(name)).unwrap_or_default();
 
     // No certificate, or one of another CA: no session.
     let no_cert = {
@@ -217,24 +291,69 @@ fn the_system_runs_over_mutual_tls_and_the_router_refuses_intruders() {
         })
         .wait()
         .expect("subscribing to the track");
-    std::thread::sleep(Duration::from_secs(3));
+
+    // Forge only once the legitimate traffic on the forged keys flows through the router to
+    // both watchers (every route is in place).
+    const OBS1: &str = "tiltfuse/default/obs/cam1";
+    const OBS2: &str = "tiltfuse/default/obs/cam2";
+    const TRACK: &str = "tiltfuse/default/track";
+    let counts = |keys: &[&str]| -> Vec<u64> {
+        let g = seen
+            .lock()
+            .unwrap_or_else(std::sync::PoisonError::into_inner);
+        keys.iter().map(|k| g.legit(k)).collect()
+    };
+    poll_until(
+        "legitimate observations of cam1 and cam2 and a track at the boundary watcher, and a \
+         track at the track watcher",
+        Duration::from_secs(20),
+        || {
+            let c = counts(&[OBS1, OBS2, TRACK]);
+            let t = real_tracks.load(Ordering::Relaxed);
+            if c.iter().all(|n| *n > 0) && t > 0 {
+                Ok(())
+            } else {
+                Err(format!(
+                    "obs/cam1 {}, obs/cam2 {}, track {} at the boundary, {t} at the track watcher\n{}",
+                    c[0],
+                    c[1],
+                    c[2],
+                    log("fusion.log")
+                ))
+            }
+        },
+    );
     for k in 0..40u64 {
         let _ = stranger
-            .put(
-                "tiltfuse/default/obs/cam1",
-                forged_observation("cam1", FORGED_SEQ + k),
-            )
+            .put(OBS1, forged_observation("cam1", FORGED_SEQ + k))
             .wait();
         let _ = cam3
-            .put(
-                "tiltfuse/default/obs/cam2",
-                forged_observation("cam2", FORGED_SEQ + k),
-            )
+            .put(OBS2, forged_observation("cam2", FORGED_SEQ + k))
             .wait();
-        let _ = stranger.put("tiltfuse/default/track", "FORGED").wait();
-        let _ = cam3.put("tiltfuse/default/track", "FORGED").wait();
+        let _ = stranger.put(TRACK, "FORGED").wait();
+        let _ = cam3.put(TRACK, "FORGED").wait();
         std::thread::sleep(Duration::from_millis(50));
     }
+    // The router still carried legitimate traffic on every forged key after the last forged
+    // put: had it let the forgeries through, they would have been delivered by now.
+    let after_forging = counts(&[OBS1, OBS2, TRACK]);
+    poll_until(
+        "legitimate traffic on every forged key after the forging",
+        Duration::from_secs(10),
+        || {
+            let c = counts(&[OBS1, OBS2, TRACK]);
+            if c.iter().zip(&after_forging).all(|(now, then)| now > then) {
+                Ok(())
+            } else {
+                Err(format!("{c:?} (at the last forged put: {after_forging:?})"))
+            }
+        },
+    );
+    assert!(
+        fc.try_wait().expect("polling the fusion center").is_none(),
+        "the fusion center was still running when the forging ended\n{}",
+        log("fusion.log")
+    );
 
     let fc_status = fc.wait().expect("waiting for the fusion center");
     for c in &mut cams {
@@ -243,11 +362,12 @@ fn the_system_runs_over_mutual_tls_and_the_router_refuses_intruders() {
     drop(stranger);
     drop(cam3);
     drop(watcher);
+    drop(_boundary_sub);
+    drop(boundary);
     // A router that died during the run (e.g. a crash) starves every client at once: say so
     // rather than only counting what arrived.
     let router_exit = router.try_wait().expect("polling the router");
     kill(&mut router);
-    let log = |name: &str| std::fs::read_to_string(dir.join(name)).unwrap_or_default();
     assert!(
         router_exit.is_none(),
         "the router exited during the run ({})\n{}",
@@ -258,6 +378,50 @@ fn the_system_runs_over_mutual_tls_and_the_router_refuses_intruders() {
         fc_status.success(),
         "the fusion center failed ({fc_status})\n{}",
         log("fusion.log")
+    );
+
+    // The router boundary: nothing forged reached an authorised subscriber, which did receive
+    // the legitimate traffic of every camera and of the fusion center.
+    let seen = seen
+        .lock()
+        .unwrap_or_else(std::sync::PoisonError::into_inner);
+    assert!(
+        seen.forged.is_empty(),
+        "forged samples crossed the router to an authorised subscriber of tiltfuse/**: {:?} \
+         (legitimate: {:?})",
+        seen.forged,
+        seen.legit
+    );
+    assert!(
+        seen.undecodable.is_empty(),
+        "samples that are neither forged nor legitimate: {:?}",
+        seen.undecodable
+    );
+    for cam in ["cam1", "cam2", "cam3"] {
+        let n = seen.legit(&format!("tiltfuse/default/obs/{cam}"));
+        assert!(n > 100, "{cam}: the boundary watcher got {n} observations");
+    }
+    assert!(
+        seen.legit(TRACK) > 10,
+        "the boundary watcher got {} tracks",
+        seen.legit(TRACK)
+    );
+    // So the fusion center had nothing to refuse: its signature check never had to act.
+    let summary: protocol::status::FusionStatus =
+        serde_json::from_str(&log("summary.json")).expect("the fusion center's summary");
+    let rejected: Vec<String> = summary
+        .cameras
+        .iter()
+        .flat_map(|c| {
+            c.rejected
+                .iter()
+                .filter(|(_, n)| **n > 0)
+                .map(move |(why, n)| format!("{}: {why} {n}", c.camera))
+        })
+        .collect();
+    assert!(
+        rejected.is_empty(),
+        "the fusion center rejected observations (forgeries got past the router): {rejected:?}"
     );
 
     let received = protocol::files::read_observations(&dir.join("received.csv")).unwrap();

@@ -255,7 +255,9 @@ impl LabelConfig {
         match &mut self.attitude {
             AttitudeSource::Generic { path } | AttitudeSource::Authors { path, .. } => fix(path),
         }
-        if let CameraModelConfig::Calibration { file } = &mut self.model {
+        if let CameraModelConfig::Calibration { file } | CameraModelConfig::CameraInfo { file } =
+            &mut self.model
+        {
             fix(file);
         }
     }

@@ -30,23 +30,17 @@ pub(super) fn keyed_envelope(path: &Path, key: &str, raw: &[u8]) -> Result<Vec<u
 /// Adds every schema and fixed channel; the per-key raw-observation channels come later.
 pub(super) fn add_fixed_channels(writer: &mut Writer<CountingFile>) -> Result<Channels, McapError> {
     let none = BTreeMap::new();
-    let mut json_channel = |topic: &str, schema_name: &str, schema: Value| {
-        let data = schema.to_string();
-        let schema_id = writer.add_schema(schema_name, "jsonschema", data.as_bytes())?;
-        writer.add_channel(schema_id, topic, "json", &none)
-    };
-    let obs = json_channel(TOPIC_OBS, "tiltfuse.Observation", observation_schema())?;
-    let obs_rejected = json_channel(
-        TOPIC_OBS_REJECTED,
-        "tiltfuse.RejectedSample",
-        rejected_schema(),
-    )?;
-    let track = json_channel(TOPIC_TRACK, "tiltfuse.TrackEstimate", track_schema())?;
-    let status = json_channel(TOPIC_STATUS, "tiltfuse.Status", status_schema())?;
-    let gate = json_channel(TOPIC_GATE, "tiltfuse.GateRecord", gate_schema())?;
-    let impairment = json_channel(TOPIC_IMPAIRMENT, "tiltfuse.Impairment", impairment_schema())?;
-    let scene = json_channel(TOPIC_SCENE, "foxglove.SceneUpdate", scene_update_schema())?;
-    let config = json_channel(TOPIC_CONFIG, "tiltfuse.Config", config_schema())?;
+    let mut ids = HashMap::new();
+    for c in json_channels() {
+        let data = c.schema.to_string();
+        let schema_id = writer.add_schema(c.schema_name, SCHEMA_ENCODING, data.as_bytes())?;
+        let id = writer.add_channel(schema_id, c.topic, MESSAGE_ENCODING, &none)?;
+        ids.insert(c.topic, id);
+    }
+    let id = |topic: &str| ids[topic];
+    let (obs, obs_rejected, track) = (id(TOPIC_OBS), id(TOPIC_OBS_REJECTED), id(TOPIC_TRACK));
+    let (status, gate, impairment) = (id(TOPIC_STATUS), id(TOPIC_GATE), id(TOPIC_IMPAIRMENT));
+    let (scene, config) = (id(TOPIC_SCENE), id(TOPIC_CONFIG));
     let raw_meta = BTreeMap::from([("schema_version".to_string(), SCHEMA_VERSION.to_string())]);
     let track_raw = writer.add_channel(0, TOPIC_TRACK_RAW, RAW_ENCODING, &raw_meta)?;
     Ok(Channels {

@@ -417,6 +417,7 @@ impl Fusion {
             }
             Ingest::Applied(r) | Ingest::Replayed { result: r, .. } => {
                 if let Ok(rep) = r {
+                    self.last_gate = gate_record(&obs, &rep.outcome);
                     if let StepOutcome::Fused {
                         decision: GateDecision::Soft,
                         ..
@@ -527,4 +528,42 @@ impl Fusion {
             age_p99_ms: quantile(&self.latency.age_ms, 0.99),
         }
     }
+}
+
+/// The gate decision of a processed observation, as the recording's `/tiltfuse/gate` shows it:
+/// each gated detection (fused, fused softly, or rejected by the hard gate) with its `d²`;
+/// `None` for frames without a gated detection (no detection, initialisation, numeric failure).
+fn gate_record(
+    obs: &protocol::Observation,
+    outcome: &StepOutcome,
+) -> Option<crate::record::GateRecord> {
+    let (decision, d2) = match *outcome {
+        StepOutcome::Fused {
+            d2,
+            decision: GateDecision::Accept,
+            ..
+        } => ("accepted", d2),
+        StepOutcome::Fused {
+            d2,
+            decision: GateDecision::Soft,
+            ..
+        } => ("soft", d2),
+        StepOutcome::Fused {
+            d2,
+            decision: GateDecision::Reject,
+            ..
+        }
+        | StepOutcome::Rejected { d2 } => ("rejected", d2),
+        StepOutcome::NoDetection
+        | StepOutcome::Initialising
+        | StepOutcome::Initialised
+        | StepOutcome::NumericFailure => return None,
+    };
+    Some(crate::record::GateRecord {
+        camera: obs.camera.as_str().to_string(),
+        seq: obs.seq.0,
+        t_capture_ns: obs.t_capture.ns(),
+        outcome: decision.to_string(),
+        d2: Some(d2).filter(|d| d.is_finite()),
+    })
 }

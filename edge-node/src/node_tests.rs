@@ -1,0 +1,60 @@
+//! Tests of the run loop's failure handling.
+
+use super::*;
+
+/// Poisons `m` by panicking on another thread while holding it.
+fn poison<T: Send>(m: &Mutex<T>) {
+    std::thread::scope(|s| {
+        let _ = s
+            .spawn(|| {
+                let _held = m.lock();
+                panic!("poisoning the lock on purpose");
+            })
+            .join();
+    });
+    assert!(m.is_poisoned());
+}
+
+/// Issue 13: a poisoned pose lock read as "no pose" for ever; it is recovered, logged and
+/// counted, and the lock works again.
+#[test]
+fn a_poisoned_pose_lock_is_recovered_and_counted() {
+    let poses = Mutex::new(vec![1, 2, 3]);
+    poison(&poses);
+    let recovered = AtomicU64::new(0);
+    assert_eq!(*lock_recovering(&poses, "test", &recovered), vec![1, 2, 3]);
+    assert_eq!(recovered.load(Ordering::Relaxed), 1);
+    assert!(!poses.is_poisoned(), "the poison is cleared");
+    lock_recovering(&poses, "test", &recovered).push(4);
+    assert_eq!(
+        recovered.load(Ordering::Relaxed),
+        1,
+        "a healthy lock is not counted"
+    );
+    assert_eq!(poses.lock().map(|p| p.len()).ok(), Some(4));
+}
+
+/// Issue 13: a grabber that panicked (holding the mailbox, or not) is an error, not "no
+/// frame" for ever.
+#[test]
+fn a_dead_grabber_is_an_error_not_an_empty_mailbox() {
+    let mut status = EdgeStatus::default();
+    let mailbox = Mutex::new(Mailbox {
+        grabbed: 5,
+        ..Default::default()
+    });
+    assert!(next_frame(&mailbox, false, &mut status).unwrap().is_none());
+    assert_eq!(status.frames_grabbed, 5);
+    let err = next_frame(&mailbox, true, &mut status)
+        .unwrap_err()
+        .to_string();
+    assert!(err.contains("grabber thread stopped"), "{err}");
+    poison(&mailbox);
+    let err = next_frame(&mailbox, false, &mut status)
+        .unwrap_err()
+        .to_string();
+    assert!(
+        err.contains("panicked while holding the frame mailbox"),
+        "{err}"
+    );
+}
