@@ -2,24 +2,9 @@
 //! and the motion detector) → `fusion-center replay`, scored against the render's truth; and
 //! the edge node's handling of bad input.
 
-use integration_tests::{binary, tmpdir};
+use integration_tests::{binary, repo, run_ok as run, tmpdir};
 use std::path::{Path, PathBuf};
-use std::process::{Command, Output};
-
-fn repo(rel: &str) -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR")).join("..").join(rel)
-}
-
-fn run(cmd: &mut Command) -> Output {
-    let out = cmd.output().expect("starting a binary");
-    assert!(
-        out.status.success(),
-        "{cmd:?} failed:\n{}\n{}",
-        String::from_utf8_lossy(&out.stdout),
-        String::from_utf8_lossy(&out.stderr)
-    );
-    out
-}
+use std::process::Command;
 
 /// An edge config for a rendered camera, from its `<ID>-camera.json`.
 fn edge_config(dir: &Path, camera: &str, detector: &str) -> PathBuf {

@@ -4,26 +4,13 @@
 //! (counted) by one holding another; a video file given as a live source (a URL) is grabbed on
 //! its own thread and the frames the slower detector never sees are counted as dropped.
 
-use integration_tests::{binary, free_port, heavy_lock, read_or_empty, tmpdir, wait_for_port};
+use integration_tests::{
+    binary, free_port, heavy_lock, read_or_empty, repo, run_ok as run, tmpdir, wait_for_port,
+};
 use protocol::status::FusionStatus;
 use std::path::{Path, PathBuf};
-use std::process::{Command, Output, Stdio};
+use std::process::{Command, Stdio};
 use std::time::Duration;
-
-fn repo(rel: &str) -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR")).join("..").join(rel)
-}
-
-fn run(cmd: &mut Command) -> Output {
-    let out = cmd.output().expect("starting a binary");
-    assert!(
-        out.status.success(),
-        "{cmd:?} failed:\n{}\n{}",
-        String::from_utf8_lossy(&out.stdout),
-        String::from_utf8_lossy(&out.stderr)
-    );
-    out
-}
 
 /// Renders `seconds` of camera cam1 of the render scenario into `dir`; its description.
 fn render(dir: &Path, seconds: f64) -> edge_node::evaluate::RenderedCamera {

@@ -5,17 +5,13 @@
 //! conventions, and bad inputs are refused without leaving a dataset behind.
 
 use edge_node::obb_tilt::{tilt_from_obb, TiltConfig};
-use integration_tests::{binary, tmpdir};
+use integration_tests::{binary, repo, tmpdir};
 use protocol::angle::wrap_half_pi;
 use std::collections::HashMap;
 use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
 
 const OCCLUSION_FRAMES: std::ops::Range<u64> = 240..300; // --occlude 8:10 at 30 Hz
-
-fn repo(rel: &str) -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR")).join("..").join(rel)
-}
 
 fn output(cmd: &mut Command) -> Output {
     cmd.output().expect("starting a binary")

@@ -14,7 +14,7 @@
 //! and not one forged sample, and the fusion center must have had nothing to reject (every
 //! `rejected` counter 0). With `access_control.enabled: false` this test fails.
 
-use integration_tests::{binary, free_port, heavy_lock, poll_until, tmpdir, wait_for_port};
+use integration_tests::{binary, free_port, heavy_lock, poll_until, repo, tmpdir, wait_for_port};
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Stdio};
@@ -25,10 +25,6 @@ use zenoh::Wait;
 
 /// Observations of the intruders carry sequence numbers from here on.
 const FORGED_SEQ: u64 = 1_000_000_000;
-
-fn repo(rel: &str) -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR")).join("..").join(rel)
-}
 
 fn gen_certs(out: &Path, names: &[&str]) {
     let st = Command::new(repo("deploy/tls/gen-certs.sh"))

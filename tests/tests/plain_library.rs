@@ -3,9 +3,9 @@
 //! without warnings, and its example replays an observations CSV to the very estimates and
 //! score of `sim-net run` and `sim-net score`.
 
-use integration_tests::{binary, heavy_lock, target_dir, tmpdir};
+use integration_tests::{binary, heavy_lock, repo, run_ok as run, target_dir, tmpdir};
 use std::path::Path;
-use std::process::{Command, Output};
+use std::process::Command;
 
 /// Crates a user of the filter alone must not get: transport, recording, signals, vision,
 /// the async runtime, and `protocol`'s transport half (clap, tracing-subscriber).
@@ -22,27 +22,10 @@ const SERVICE_ONLY: [&str; 10] = [
     "indicatif",
 ];
 
-fn repo(rel: &str) -> std::path::PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR")).join("..").join(rel)
-}
-
 fn cargo() -> Command {
     let mut cmd = Command::new(std::env::var_os("CARGO").unwrap_or_else(|| "cargo".into()));
     cmd.current_dir(repo(""));
     cmd
-}
-
-fn run(cmd: &mut Command) -> Output {
-    let out = cmd
-        .output()
-        .unwrap_or_else(|e| panic!("starting {cmd:?}: {e}"));
-    assert!(
-        out.status.success(),
-        "{cmd:?} failed:\n{}\n{}",
-        String::from_utf8_lossy(&out.stdout),
-        String::from_utf8_lossy(&out.stderr)
-    );
-    out
 }
 
 #[test]
