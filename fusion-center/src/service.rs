@@ -449,7 +449,9 @@ pub fn run(opts: ServiceOptions, stop: Arc<AtomicBool>) -> anyhow::Result<Fusion
                 // Input may pause: close the chunk so a killed process loses at most a second.
                 r.send(Item::Flush)?;
             }
-            let status = fusion.status();
+            let mut status = fusion.status();
+            status.snapshot_failures = snapshots.as_ref().map_or(0, snapshot_failures);
+            status.live_dropped = live.as_ref().map_or(0, LiveView::dropped);
             publish(
                 "status",
                 &status,
@@ -472,7 +474,9 @@ pub fn run(opts: ServiceOptions, stop: Arc<AtomicBool>) -> anyhow::Result<Fusion
     drop(pending);
     drop(queue);
     drop(intake_thread);
-    let status = fusion.status();
+    let mut status = fusion.status();
+    status.snapshot_failures = snapshots.as_ref().map_or(0, snapshot_failures);
+    status.live_dropped = live.as_ref().map_or(0, LiveView::dropped);
     if encode_failures.count > 0 {
         tracing::error!(
             count = encode_failures.count,
@@ -494,6 +498,7 @@ pub fn run(opts: ServiceOptions, stop: Arc<AtomicBool>) -> anyhow::Result<Fusion
             );
         }
         if let Err(e) = w.finish(&fusion.snapshot()) {
+            status.snapshot_failures += 1;
             tracing::error!("the final snapshot was not written: {e}");
         }
     }
@@ -508,6 +513,7 @@ pub fn run(opts: ServiceOptions, stop: Arc<AtomicBool>) -> anyhow::Result<Fusion
     }
     if let Some(l) = live {
         let s = l.finish();
+        status.live_dropped = s.dropped;
         tracing::info!(
             sent = s.sent,
             dropped = s.dropped,
@@ -601,4 +607,9 @@ pub fn config_from_recording(value: &serde_json::Value) -> anyhow::Result<(Fusio
         .and_then(serde_json::Value::as_f64)
         .context("the recorded configuration has no `max_future_s`")?;
     Ok((config, max_future_s))
+}
+
+/// Snapshots a writer lost so far: not offered (encoding, thread gone) or not written (disk).
+fn snapshot_failures(w: &SnapshotWriter) -> u64 {
+    w.failed + w.write_failures()
 }

@@ -54,6 +54,14 @@ pub struct FusionStatus {
     pub age_p50_ms: f64,
     /// Capture → track published, 99th percentile (ms).
     pub age_p99_ms: f64,
+    /// Snapshots that could not be written (not encodable, writer gone, or the disk's error;
+    /// each logged). A restart would continue from an older snapshot.
+    #[serde(default)]
+    pub snapshot_failures: u64,
+    /// Items the live Foxglove view dropped because its queue was full (a viewer never holds
+    /// up the filter; what it misses is counted here).
+    #[serde(default)]
+    pub live_dropped: u64,
 }
 
 /// Status of an edge node (`tiltfuse/<site>/status/edge-<camera>`, once a second).

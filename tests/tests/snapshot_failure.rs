@@ -75,5 +75,14 @@ fn a_snapshot_that_cannot_be_written_is_a_counted_logged_error() {
         "every failed snapshot write is an error naming {path} and its cause, with a count; \
          counts logged: {counts:?}; snapshot errors: {errors:#?}\n{log}"
     );
+    // ... and the status counts them: every periodic attempt and the final one.
+    let summary: protocol::status::FusionStatus =
+        serde_json::from_str(&read_or_empty(&dir.join("summary.json"))).unwrap_or_default();
+    assert!(
+        summary.snapshot_failures > counts.len() as u64,
+        "the summary counts {} snapshot failures, the log {} periodic ones and a final one",
+        summary.snapshot_failures,
+        counts.len()
+    );
     let _ = std::fs::remove_dir_all(&dir);
 }
