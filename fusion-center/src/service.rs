@@ -490,7 +490,7 @@ pub fn run(opts: ServiceOptions, stop: Arc<AtomicBool>) -> anyhow::Result<Fusion
                 "snapshots skipped while the disk was busy"
             );
         }
-        if w.failed + w.write_failures() > 0 {
+        if snapshot_failures(&w) > 0 {
             tracing::error!(
                 not_offered = w.failed,
                 write_failures = w.write_failures(),

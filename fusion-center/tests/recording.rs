@@ -9,7 +9,7 @@ use common::observations;
 use fusion_center::config::FusionConfig;
 use fusion_center::record::{read_recording, TOPIC_OBS, TOPIC_OBS_RAW, TOPIC_OBS_REJECTED};
 use fusion_center::recorder_thread::{Item, RecorderThread};
-use fusion_center::service::Fusion;
+use fusion_center::service::{Fusion, SampleOutcome};
 use protocol::keys::obs_key;
 use protocol::signing::CameraSigner;
 use protocol::wire::encode;
@@ -100,7 +100,7 @@ fn signed_samples_are_readable_and_refused_ones_are_recorded_as_refused() {
 }
 
 /// What the service loop does with one sample: the raw payload to the recorder, the intake's
-/// stateless checks, the fusion center, then its verdict to the recorder.
+/// stateless checks, the fusion center, then its verdict to the recorder; the outcome.
 fn record(
     recorder: &RecorderThread,
     fusion: &mut Fusion,
@@ -108,7 +108,7 @@ fn record(
     arrival: i64,
     key: String,
     payload: Vec<u8>,
-) {
+) -> SampleOutcome {
     recorder
         .send(Item::Observation(t, key.clone(), payload.clone()))
         .unwrap();
@@ -118,6 +118,7 @@ fn record(
     recorder
         .outcome(t, &key, &camera, &outcome, obs.as_ref())
         .unwrap();
+    outcome
 }
 
 /// The JSON messages of a recording, by topic.
@@ -141,7 +142,7 @@ fn read_json(path: &std::path::Path) -> std::collections::BTreeMap<String, Vec<s
 #[test]
 fn a_rotated_recording_replays_as_one_and_each_file_alone() {
     use fusion_center::record::{part_path, ChunkPolicy, RotateAt, TOPIC_PART};
-    use fusion_center::service::{recorded_config, SampleOutcome};
+    use fusion_center::service::recorded_config;
     let valid = observations(150, 7);
     let cfg = FusionConfig::default();
     let mut fusion = Fusion::new(&cfg, "fusion", 5.0).unwrap();
@@ -168,16 +169,9 @@ fn a_rotated_recording_replays_as_one_and_each_file_alone() {
             encode(o).unwrap(),
         );
         sent.push(payload.clone());
-        recorder
-            .send(Item::Observation(t, key.clone(), payload.clone()))
-            .unwrap();
-        let prepared = fusion.intake().prepare(&key, &payload);
-        let camera = prepared.camera().to_string();
-        let (outcome, obs) = fusion.handle_prepared(prepared, arrival);
-        recorder
-            .outcome(t, &key, &camera, &outcome, obs.as_ref())
-            .unwrap();
-        if let SampleOutcome::Processed(Some(track)) = outcome {
+        if let SampleOutcome::Processed(Some(track)) =
+            record(&recorder, &mut fusion, t, arrival, key, payload)
+        {
             recorder.send(Item::Track(t, track)).unwrap();
             published += 1;
         }
@@ -281,10 +275,7 @@ fn every_gated_detection_leaves_its_gate_record() {
         let key = obs_key("default", o.camera.as_str());
         let prepared = fusion.intake().prepare(&key, &encode(o).unwrap());
         let (outcome, _) = fusion.handle_prepared(prepared, o.t_capture.ns() + 40_000_000);
-        assert!(matches!(
-            outcome,
-            fusion_center::service::SampleOutcome::Processed(_)
-        ));
+        assert!(matches!(outcome, SampleOutcome::Processed(_)));
         match fusion.last_gate.take() {
             Some(g) => {
                 assert_eq!(

@@ -9,7 +9,7 @@
 
 use fusion_center::live::{live_channels, SUBPROTOCOL};
 use fusion_center::record::{TOPIC_CONFIG, TOPIC_SCENE, TOPIC_TRACK};
-use integration_tests::{binary, free_port, heavy_lock, tmpdir, wait_for_port};
+use integration_tests::{binary, free_port, heavy_lock, tmpdir, wait_for_port, Guarded};
 use protocol::status::FusionStatus;
 use serde_json::{json, Value};
 use std::collections::BTreeMap;
@@ -236,14 +236,13 @@ fn cameras(scenario: &Path, zenoh_port: u16) -> Child {
 }
 
 /// Waits for the fusion center to exit (it does once idle) and reads its final status.
-fn finish(mut fusion: Child, dir: &Path, name: &str) -> FusionStatus {
-    let deadline = Instant::now() + Duration::from_secs(60);
-    while fusion.try_wait().ok().flatten().is_none() && Instant::now() < deadline {
-        std::thread::sleep(Duration::from_millis(100));
-    }
-    let _ = fusion.kill();
-    let status = fusion.wait().unwrap();
-    assert!(status.success(), "{name} fusion center: {status}");
+fn finish(fusion: Child, dir: &Path, name: &str) -> FusionStatus {
+    let mut fusion = Guarded(fusion);
+    let status = fusion.wait_timeout(Duration::from_secs(60));
+    assert!(
+        status.is_some_and(|s| s.success()),
+        "{name} fusion center: {status:?}"
+    );
     let text = std::fs::read_to_string(dir.join(format!("{name}.json"))).unwrap();
     serde_json::from_str(&text).unwrap()
 }

@@ -28,47 +28,42 @@ fn cargo() -> Command {
     cmd
 }
 
-#[test]
-fn the_library_without_the_service_depends_on_no_service_crate() {
-    let out = run(cargo().args([
-        "tree",
-        "-p",
-        "fusion-center",
-        "--no-default-features",
-        "-e",
-        "normal",
-        "--prefix",
-        "none",
-        "--offline",
-        "--locked",
-    ]));
-    let tree = String::from_utf8_lossy(&out.stdout);
-    let names: Vec<&str> = tree
+/// The crate names of `fusion-center`'s normal dependency tree, with `extra` cargo flags.
+fn tree(extra: &[&str]) -> Vec<String> {
+    let out = run(cargo()
+        .args([
+            "tree",
+            "-p",
+            "fusion-center",
+            "-e",
+            "normal",
+            "--prefix",
+            "none",
+        ])
+        .args(["--offline", "--locked"])
+        .args(extra));
+    String::from_utf8_lossy(&out.stdout)
         .lines()
         .filter_map(|l| l.split_whitespace().next())
-        .collect();
+        .map(str::to_string)
+        .collect()
+}
+
+#[test]
+fn the_library_without_the_service_depends_on_no_service_crate() {
+    let names = tree(&["--no-default-features"]);
+    let has = |c: &str| names.iter().any(|n| n == c);
     for wanted in ["fusion-center", "protocol", "nalgebra", "serde"] {
-        assert!(names.contains(&wanted), "{wanted} missing from:\n{tree}");
+        assert!(has(wanted), "{wanted} missing from {names:?}");
     }
-    let found: Vec<&&str> = SERVICE_ONLY.iter().filter(|c| names.contains(c)).collect();
+    let found: Vec<&str> = SERVICE_ONLY.into_iter().filter(|c| has(c)).collect();
     assert!(
         found.is_empty(),
-        "the plain library pulls in {found:?}:\n{tree}"
+        "the plain library pulls in {found:?}: {names:?}"
     );
     // The check itself: the service build has them.
-    let out = run(cargo().args([
-        "tree",
-        "-p",
-        "fusion-center",
-        "-e",
-        "normal",
-        "--prefix",
-        "none",
-        "--offline",
-        "--locked",
-    ]));
-    let full = String::from_utf8_lossy(&out.stdout);
-    assert!(full.lines().any(|l| l.starts_with("zenoh ")), "{full}");
+    let full = tree(&[]);
+    assert!(full.iter().any(|n| n == "zenoh"), "{full:?}");
 }
 
 /// Builds the example without the service (in the workspace's target folder: `cargo test`

@@ -3,14 +3,13 @@
 //! with the fusion center stalled (SIGSTOP) the cameras' Zenoh queues congest and drop, and
 //! that loss is counted in the report (`lost beyond harness`), never silent.
 
-use integration_tests::{binary, heavy_lock, poll_until, read_or_empty, tmpdir, Guarded};
+use integration_tests::{
+    binary, heavy_lock, poll_until, read_or_empty, tmpdir, FusionWatch, Guarded,
+};
 use std::collections::BTreeMap;
 use std::path::Path;
 use std::process::{Command, Stdio};
-use std::sync::atomic::{AtomicU64, Ordering};
-use std::sync::Arc;
 use std::time::{Duration, Instant};
-use zenoh::Wait;
 
 /// The `name   value` lines of a soak report, by name.
 fn report_fields(text: &str) -> BTreeMap<String, String> {
@@ -249,30 +248,10 @@ fn stalled_soak(name: &str, extra: &[&str], stall: Duration, times: u32) -> Stri
         }
         Err(logs())
     });
-    let session = protocol::transport::ZenohArgs::loopback(&[], &[endpoint])
-        .open()
-        .expect("a session with the soak's fusion center");
-    let tracks = Arc::new(AtomicU64::new(0));
-    let t = tracks.clone();
-    let _sub = session
-        .declare_subscriber(protocol::keys::track_key("default"))
-        .callback(move |_| {
-            t.fetch_add(1, Ordering::Relaxed);
-        })
-        .wait()
-        .expect("subscribing to the track");
-    poll_until(
-        "tracks from the soak's fusion center (the cameras publish)",
-        Duration::from_secs(30),
-        || {
-            let n = tracks.load(Ordering::Relaxed);
-            (n >= 50)
-                .then_some(())
-                .ok_or_else(|| format!("{n} tracks\n{}", logs()))
-        },
-    );
-    drop(_sub);
-    drop(session);
+    // Tracks are flowing: the cameras publish through the fusion center.
+    let watch = FusionWatch::connect(&endpoint, "soak");
+    watch.wait_tracks("tracks from the soak's fusion center", 50);
+    drop(watch);
     // The stalls are the fault under test, not a synchronisation.
     for _ in 0..times {
         kill("STOP", fc);
