@@ -117,7 +117,8 @@ enum Command {
         /// Stop after this many seconds.
         #[arg(long)]
         duration: Option<f64>,
-        /// Stop once no sample arrived for this many seconds (after the first one).
+        /// Stop once no sample arrived for this many seconds (after the first one). Time the
+        /// process spent stopped (SIGSTOP, a debugger) does not count as idle.
         #[arg(long)]
         exit_when_idle: Option<f64>,
         /// Also publish the track and the status as JSON (`application/json`, one object per

@@ -51,7 +51,8 @@ pub struct ServiceOptions {
     pub max_future_s: f64,
     /// Stop after this long (s).
     pub duration_s: Option<f64>,
-    /// Stop once nothing arrived for this long, after the first sample (s).
+    /// Stop once nothing arrived for this long, after the first sample (s); only the time
+    /// spent waiting counts, not time the process was stopped.
     pub exit_when_idle_s: Option<f64>,
     /// Also publish the track and the status as JSON on `<track key>/json` and
     /// `<status key>/json` (encoding `application/json`).
@@ -77,6 +78,9 @@ struct Received {
 const OUTPUT_COALESCE_MAX: usize = 64;
 /// Longest time without a published track while samples queue up.
 const OUTPUT_COALESCE_AGE: Duration = Duration::from_millis(10);
+/// Longest wait for the next sample before the loop looks at its timers (status, snapshot,
+/// scene, duration, idleness).
+const RECV_WAIT: Duration = Duration::from_millis(50);
 
 fn now_ns() -> i64 {
     protocol::CaptureTime::now().ns()
@@ -151,7 +155,9 @@ fn emit(
 }
 
 mod fusion;
+mod idle;
 pub use fusion::{Fusion, Intake, Prepared, RejectReason, Rejection, RestoreError, SampleOutcome};
+use idle::IdleTime;
 
 /// Runs the service until `stop` is set (SIGINT/SIGTERM) or the duration has passed.
 pub fn run(opts: ServiceOptions, stop: Arc<AtomicBool>) -> anyhow::Result<FusionStatus> {
@@ -292,7 +298,7 @@ pub fn run(opts: ServiceOptions, stop: Arc<AtomicBool>) -> anyhow::Result<Fusion
     let mut last_status = Instant::now();
     let mut rejected_logged = 0u64;
     let mut encode_failures = EncodeFailures::default();
-    let mut last_sample: Option<Instant> = None;
+    let mut idle = IdleTime::default();
     let mut last_scene = Instant::now();
     let mut last_snapshot = Instant::now();
     let snapshot_every = Duration::from_secs_f64(opts.config.snapshot.every_s);
@@ -304,14 +310,19 @@ pub fn run(opts: ServiceOptions, stop: Arc<AtomicBool>) -> anyhow::Result<Fusion
         {
             break;
         }
-        if let (Some(idle), Some(last)) = (opts.exit_when_idle_s, last_sample) {
-            if last.elapsed().as_secs_f64() >= idle {
-                break;
-            }
+        if opts
+            .exit_when_idle_s
+            .is_some_and(|limit| idle.seconds().is_some_and(|s| s >= limit))
+        {
+            break;
         }
-        let sample = match queue.recv_timeout(Duration::from_millis(50)) {
+        let waited = Instant::now();
+        let sample = match queue.recv_timeout(RECV_WAIT) {
             Ok(s) => Some(s),
-            Err(flume::RecvTimeoutError::Timeout) => None,
+            Err(flume::RecvTimeoutError::Timeout) => {
+                idle.waited(waited.elapsed(), RECV_WAIT);
+                None
+            }
             Err(flume::RecvTimeoutError::Disconnected) => anyhow::bail!("subscriber closed"),
         };
         if let Some(Received {
@@ -321,7 +332,7 @@ pub fn run(opts: ServiceOptions, stop: Arc<AtomicBool>) -> anyhow::Result<Fusion
             prepared,
         }) = sample
         {
-            last_sample = Some(Instant::now());
+            idle.sample();
             // The raw payload first, before anything can lose it; the verdict after the checks
             // (the payload is decoded once, by the intake, after its signature is verified).
             let live_verdict = live

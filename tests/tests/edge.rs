@@ -340,6 +340,7 @@ fn a_mobile_camera_takes_its_pose_from_the_pose_topic_and_counts_malformed_sampl
 /// running and fuses the restarted node's observations (new capture times, sequence from 0).
 #[test]
 fn a_killed_edge_node_restarts_and_is_fused_again() {
+    use integration_tests::Guarded;
     use std::process::Stdio;
     use std::time::Duration;
     let dir = tmpdir("edge-restart");
@@ -360,21 +361,23 @@ fn a_killed_edge_node_restarts_and_is_fused_again() {
     std::fs::write(&cfg, live).unwrap();
     let port = integration_tests::free_port();
     let endpoint = format!("tcp/127.0.0.1:{port}");
-    let mut fc = Command::new(binary("fusion-center"))
-        .args(["run", "--listen", &endpoint, "--no-multicast-scouting"])
-        .args(["--duration", "90", "--exit-when-idle", "6"])
-        .arg("--observations-out")
-        .arg(dir.join("received.csv"))
-        .arg("--summary-out")
-        .arg(dir.join("summary.json"))
-        .stdout(Stdio::null())
-        .stderr(Stdio::null())
-        .spawn()
-        .unwrap();
-    std::thread::sleep(Duration::from_millis(800));
+    let mut fc = Guarded::spawn(
+        Command::new(binary("fusion-center"))
+            .args(["run", "--listen", &endpoint, "--no-multicast-scouting"])
+            .args(["--duration", "150", "--exit-when-idle", "15"])
+            .arg("--observations-out")
+            .arg(dir.join("received.csv"))
+            .arg("--summary-out")
+            .arg(dir.join("summary.json"))
+            .stdout(Stdio::null())
+            .stderr(Stdio::null()),
+        "fusion-center run",
+    );
+    integration_tests::wait_for_port("the fusion center", port, integration_tests::STEP);
+    let watch = integration_tests::FusionWatch::connect(&endpoint, "fusion");
     let edge = || {
-        Command::new(binary("edge-node"))
-            .args(["run", "--connect", &endpoint, "--no-multicast-scouting"])
+        let mut cmd = Command::new(binary("edge-node"));
+        cmd.args(["run", "--connect", &endpoint, "--no-multicast-scouting"])
             .arg("--config")
             .arg(&cfg)
             .env(
@@ -382,32 +385,37 @@ fn a_killed_edge_node_restarts_and_is_fused_again() {
                 std::env::var("ORT_DYLIB_PATH").unwrap_or_default(),
             )
             .stdout(Stdio::null())
-            .stderr(Stdio::null())
-            .spawn()
-            .unwrap()
+            .stderr(Stdio::null());
+        Guarded::spawn(&mut cmd, "edge-node run")
     };
     let mut first = edge();
-    std::thread::sleep(Duration::from_secs(4));
-    let _ = first.kill(); // SIGKILL, mid-video
-    let _ = first.wait();
+    // Killed once the fusion center has taken 30 of its frames (about 1 s of the 8 s video;
+    // a fixed 4 s wait saw only 10 when the node's start-up took longer on a loaded machine).
+    watch.wait_fused("cam1 fused before the kill", "cam1", 30);
+    first.kill(); // SIGKILL, mid-video
     let restarted_ns = std::time::SystemTime::now()
         .duration_since(std::time::UNIX_EPOCH)
         .unwrap()
         .as_nanos() as i64;
     let mut second = edge();
-    let status = second.wait().unwrap();
+    let status = second.wait_timeout(Duration::from_secs(120));
     assert!(
-        status.success(),
-        "the restarted edge node ran the video to its end"
+        status.is_some_and(|s| s.success()),
+        "the restarted edge node ran the video to its end: {status:?}"
     );
-    let _ = fc.wait();
+    drop(watch);
+    let status = fc.wait_timeout(Duration::from_secs(60));
+    assert!(
+        status.is_some_and(|s| s.success()),
+        "the fusion center stopped when idle: {status:?}"
+    );
     let received = protocol::files::read_observations(&dir.join("received.csv")).unwrap();
     let before = received
         .iter()
         .filter(|r| r.observation.t_capture.ns() < restarted_ns)
         .count();
     let after = received.len() - before;
-    assert!(before > 10, "fused before the kill: {before}");
+    assert!(before >= 30, "fused before the kill: {before}");
     // The whole video again (240 frames), give or take the first ones before routes settle.
     assert!(after > 200, "fused after the restart: {after}");
     let summary: protocol::status::FusionStatus =

@@ -213,7 +213,7 @@ fn kill(signal: &str, pid: u32) {
 /// One soak run (8 cameras × 500 Hz for 16 s) whose fusion center, once tracks flow, is stopped
 /// (SIGSTOP) for `stall` and continued for 0.1 s, `times` times: it then drains less than the
 /// cameras offer, so the loopback link's buffers fill and the cameras' queues congest. (Each
-/// stop is shorter than the soak's `--exit-when-idle 3`, which a longer stop would trip.) The
+/// stop may be longer than the soak's `--exit-when-idle 3`: a stopped process is not idle.) The
 /// report.
 fn stalled_soak(name: &str, extra: &[&str], stall: Duration, times: u32) -> String {
     let dir = tmpdir(name);
@@ -306,4 +306,26 @@ fn a_congested_camera_that_drops_is_counted_as_lost_in_the_soak_report() {
         "{report}"
     );
     println!("drop when congested: {:?}\n{report}", started.elapsed());
+}
+
+/// A fusion center stopped (SIGSTOP) for longer than its `--exit-when-idle` limit is not idle:
+/// once continued it reads what waited in the socket and runs to the end, and the blocking
+/// cameras lose nothing. (Before, the wall time since the last sample tripped the limit at
+/// once and it exited with the samples unread.)
+#[test]
+fn a_stopped_fusion_center_is_not_idle_and_loses_nothing() {
+    let _heavy = heavy_lock();
+    let report = stalled_soak("soak-stopped", &[], Duration::from_secs(5), 1);
+    let f = report_fields(&report);
+    let (sent, delivered, received) = (
+        number(&f, "sent", &report),
+        number(&f, "delivered", &report),
+        number(&f, "received", &report),
+    );
+    assert_eq!(delivered, sent, "{report}");
+    assert_eq!(
+        received, delivered,
+        "a 5 s stop (limit 3 s) lost observations: {report}"
+    );
+    assert_eq!(number(&f, "lost beyond harness", &report), 0, "{report}");
 }
