@@ -51,6 +51,42 @@ pub enum TransportError {
     /// The session could not be opened.
     #[error("zenoh session: {0}")]
     Open(String),
+    /// No TCP port of the local range was free on 127.0.0.1.
+    #[error("no free TCP port in {LOCAL_PORTS:?} on 127.0.0.1")]
+    NoFreePort,
+}
+
+/// The ports [`free_loopback_port`] hands out: below Linux's ephemeral range (32768–60999),
+/// from which the kernel picks the local port of every outgoing connection.
+pub const LOCAL_PORTS: std::ops::Range<u16> = 20_000..32_768;
+
+/// A free TCP port on 127.0.0.1 for a listener that a process about to be started binds (the
+/// demo's routers and fusion center, the harness's tools, the cross-process tests).
+///
+/// Binding port 0 and releasing it (the first version) races: the kernel may hand the same
+/// ephemeral port to a connection opened before the listener binds it. These ports are never
+/// ephemeral; they come from a counter of this process started at a spread given by its
+/// process id, so two calls of one process never return the same port and two processes
+/// rarely try the same one; each candidate is checked by binding it once, and one still held
+/// (a listener, TIME_WAIT) is skipped.
+pub fn free_loopback_port() -> Result<u16, TransportError> {
+    use std::sync::atomic::{AtomicU32, Ordering};
+    static NEXT: AtomicU32 = AtomicU32::new(0);
+    let (first, count) = (
+        u32::from(LOCAL_PORTS.start),
+        u32::from(LOCAL_PORTS.end - LOCAL_PORTS.start),
+    );
+    let start = (std::process::id() % 64) * (count / 64);
+    for _ in 0..count {
+        let k = NEXT.fetch_add(1, Ordering::Relaxed);
+        let Ok(port) = u16::try_from(first + (start + k) % count) else {
+            continue;
+        };
+        if std::net::TcpListener::bind(("127.0.0.1", port)).is_ok() {
+            return Ok(port);
+        }
+    }
+    Err(TransportError::NoFreePort)
 }
 
 fn json_list(items: &[String]) -> String {
@@ -211,6 +247,23 @@ pub fn init_logging(format: LogFormat) {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// Ports are outside the ephemeral range, distinct within a process, and free: each can
+    /// be bound (and is held while the next ones are taken).
+    #[test]
+    fn loopback_ports_are_distinct_free_and_not_ephemeral() {
+        let mut held = Vec::new();
+        let mut ports = Vec::new();
+        for _ in 0..50 {
+            let p = free_loopback_port().unwrap();
+            assert!(LOCAL_PORTS.contains(&p), "{p}");
+            held.push(std::net::TcpListener::bind(("127.0.0.1", p)).unwrap());
+            ports.push(p);
+        }
+        ports.sort_unstable();
+        ports.dedup();
+        assert_eq!(ports.len(), 50);
+    }
 
     /// A writer into a shared buffer, to read what a subscriber wrote.
     #[derive(Clone, Default)]

@@ -60,10 +60,9 @@ pub struct DemoReport {
     pub links: Vec<LinkReport>,
 }
 
-/// A free TCP port on loopback.
+/// A free TCP port on loopback ([`protocol::transport::free_loopback_port`]).
 pub fn free_port() -> anyhow::Result<u16> {
-    let l = std::net::TcpListener::bind("127.0.0.1:0").context("finding a free port")?;
-    Ok(l.local_addr()?.port())
+    protocol::transport::free_loopback_port().context("finding a free port")
 }
 
 /// The `fusion-center` executable next to the running one.

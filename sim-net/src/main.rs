@@ -232,6 +232,10 @@ enum Command {
         /// Run the fusion center without its MCAP recording.
         #[arg(long)]
         no_record: bool,
+        /// Rotate the fusion center's recording (its `--record-rotate`: `1m`, `256MiB`, …);
+        /// without it the soak records one file, whose in-memory indexes grow with the run.
+        #[arg(long, conflicts_with = "no_record", value_name = "TIME|SIZE")]
+        record_rotate: Option<fusion_center::record::RotateAt>,
         /// Let the virtual cameras drop when their Zenoh queue is congested, as deployed
         /// cameras do (by default they block, so that only the fusion center's losses count).
         #[arg(long)]
@@ -511,6 +515,7 @@ fn main() -> Result<()> {
             duration,
             loss,
             no_record,
+            record_rotate,
             drop_when_congested,
             out,
         } => {
@@ -525,6 +530,7 @@ fn main() -> Result<()> {
                 duration_s: duration,
                 loss,
                 record: !no_record,
+                record_rotate,
                 drop_when_congested,
                 out: out.clone(),
                 fusion_center: sim_net::demo::sibling_fusion_center()?,

@@ -39,6 +39,8 @@ pub struct SoakOptions {
     pub loss: f64,
     /// Record the fusion center's MCAP (as deployed).
     pub record: bool,
+    /// Rotate that recording (`fusion-center run --record-rotate`).
+    pub record_rotate: Option<fusion_center::record::RotateAt>,
     /// Cameras drop when their Zenoh queue is congested (deployed behaviour) instead of
     /// blocking.
     pub drop_when_congested: bool,
@@ -173,6 +175,9 @@ pub fn run_soak(opts: &SoakOptions) -> anyhow::Result<SoakReport> {
         .stderr(Stdio::inherit());
     if opts.record {
         cmd.arg("--record").arg(opts.out.join("fusion.mcap"));
+        if let Some(at) = &opts.record_rotate {
+            cmd.arg("--record-rotate").arg(at.to_string());
+        }
     }
     let mut child = cmd
         .spawn()

@@ -55,32 +55,11 @@ pub fn tmpdir(name: &str) -> PathBuf {
     d
 }
 
-/// A free TCP port on 127.0.0.1 for a process the test starts to listen on.
-///
-/// The first version bound port 0 and released it: the kernel then handed the same ephemeral
-/// port to any connection opened before the listener bound it (a race), and it returned 0 on
-/// failure. Ports now come from a counter of this test binary in 20000–32767, below Linux's
-/// ephemeral range (32768–60999), so no connection's local port can take one, and no two
-/// tests of the binary get the same (cargo runs test binaries one at a time; the start is
-/// spread by process id). Each candidate is checked by binding it once; one still held (a
-/// listener, TIME_WAIT) is skipped.
+/// A free TCP port on 127.0.0.1 for a process the test starts to listen on
+/// ([`protocol::transport::free_loopback_port`]: never an ephemeral port, never the same
+/// twice in one test binary).
 pub fn free_port() -> u16 {
-    use std::sync::atomic::{AtomicU32, Ordering};
-    const FIRST: u32 = 20_000;
-    const COUNT: u32 = 12_768;
-    static NEXT: AtomicU32 = AtomicU32::new(0);
-    let start = (std::process::id() % 64) * (COUNT / 64);
-    for _ in 0..COUNT {
-        let k = NEXT.fetch_add(1, Ordering::Relaxed);
-        let port = (FIRST + (start + k) % COUNT) as u16;
-        if std::net::TcpListener::bind(("127.0.0.1", port)).is_ok() {
-            return port;
-        }
-    }
-    panic!(
-        "no free TCP port in {FIRST}..{} on 127.0.0.1",
-        FIRST + COUNT
-    );
+    protocol::transport::free_loopback_port().unwrap_or_else(|e| panic!("{e}"))
 }
 
 // ---------------------------------------------------------------------------------------------
