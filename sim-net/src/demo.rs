@@ -144,7 +144,13 @@ pub fn run_demo(opts: &DemoOptions) -> anyhow::Result<DemoReport> {
         skip_s: 0.0,
         resume_with_track: false,
         signing_keys: None,
-        block_when_congested: false,
+        // The demo's claim is exact accounting (on the wire = received, per camera). Its
+        // cameras share this machine's cores with two fusion centers, and a publisher that
+        // drops when its queue congests (the deployed behaviour) lost 2 of 1176 of cam1's
+        // observations to a busy tilt fusion center in one of five full test runs, a loss no
+        // one counts; like the soak's, they block, so every loss is the harness's, counted.
+        // Dropping when congested is measured by `sim-net soak --drop-when-congested`.
+        block_when_congested: true,
     };
     let links = run_cameras(&opts.scenario, &cam_opts, Arc::new(AtomicBool::new(false)));
     for c in &mut children {
