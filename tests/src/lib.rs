@@ -47,6 +47,21 @@ pub fn run_ok(cmd: &mut std::process::Command) -> std::process::Output {
     out
 }
 
+/// `fusion-center run` writing what it received to `dir/received.csv` and its summary to
+/// `dir/summary.json`, with its output silenced: the fusion center of most cross-process
+/// tests. Callers add where it listens or connects and anything else.
+pub fn fusion_center_run(dir: &std::path::Path) -> std::process::Command {
+    let mut cmd = std::process::Command::new(binary("fusion-center"));
+    cmd.arg("run")
+        .arg("--observations-out")
+        .arg(dir.join("received.csv"))
+        .arg("--summary-out")
+        .arg(dir.join("summary.json"))
+        .stdout(std::process::Stdio::null())
+        .stderr(std::process::Stdio::null());
+    cmd
+}
+
 /// A fresh folder under the system temp folder.
 pub fn tmpdir(name: &str) -> PathBuf {
     let d = std::env::temp_dir().join(format!("tiltfuse-it-{name}-{}", std::process::id()));

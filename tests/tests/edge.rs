@@ -362,15 +362,9 @@ fn a_killed_edge_node_restarts_and_is_fused_again() {
     let port = integration_tests::free_port();
     let endpoint = format!("tcp/127.0.0.1:{port}");
     let mut fc = Guarded::spawn(
-        Command::new(binary("fusion-center"))
-            .args(["run", "--listen", &endpoint, "--no-multicast-scouting"])
-            .args(["--duration", "150", "--exit-when-idle", "15"])
-            .arg("--observations-out")
-            .arg(dir.join("received.csv"))
-            .arg("--summary-out")
-            .arg(dir.join("summary.json"))
-            .stdout(Stdio::null())
-            .stderr(Stdio::null()),
+        integration_tests::fusion_center_run(&dir)
+            .args(["--listen", &endpoint, "--no-multicast-scouting"])
+            .args(["--duration", "150", "--exit-when-idle", "15"]),
         "fusion-center run",
     );
     integration_tests::wait_for_port("the fusion center", port, integration_tests::STEP);

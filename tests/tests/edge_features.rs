@@ -237,16 +237,11 @@ fn signed_edge_observations_are_accepted_with_the_right_key_and_rejected_with_a_
     let port = free_port();
     let endpoint = format!("tcp/127.0.0.1:{port}");
     let mut fc = integration_tests::Guarded::spawn(
-        Command::new(binary("fusion-center"))
-            .args(["run", "--listen", &endpoint, "--no-multicast-scouting"])
+        integration_tests::fusion_center_run(&dir)
+            .args(["--listen", &endpoint, "--no-multicast-scouting"])
             .arg("--config")
             .arg(&fusion_toml)
             .args(["--duration", "60", "--exit-when-idle", "3"])
-            .arg("--summary-out")
-            .arg(dir.join("summary.json"))
-            .arg("--observations-out")
-            .arg(dir.join("received.csv"))
-            .stdout(Stdio::null())
             .stderr(std::fs::File::create(dir.join("fusion.log")).unwrap()),
         "fusion-center",
     );

@@ -6,8 +6,8 @@
 //! themselves (a router down for 1 s) are timed.
 
 use integration_tests::{
-    binary, free_port, heavy_lock, poll_until, tmpdir, wait_for_port, FusionWatch as Watch,
-    Guarded, STEP,
+    binary, free_port, fusion_center_run, heavy_lock, poll_until, tmpdir, wait_for_port,
+    FusionWatch as Watch, Guarded, STEP,
 };
 use std::path::Path;
 use std::process::{Command, Stdio};
@@ -30,22 +30,15 @@ fn scenario() -> String {
 }
 
 fn fusion(port: u16, dir: &Path, extra: &[&str]) -> Command {
-    let mut cmd = Command::new(binary("fusion-center"));
+    let mut cmd = fusion_center_run(dir);
     cmd.args([
-        "run",
         "--listen",
         &format!("tcp/127.0.0.1:{port}"),
         "--no-multicast-scouting",
         "--record",
     ])
     .arg(dir.join("fusion.mcap"))
-    .arg("--observations-out")
-    .arg(dir.join("received.csv"))
-    .arg("--summary-out")
-    .arg(dir.join("summary.json"))
-    .args(extra)
-    .stdout(Stdio::null())
-    .stderr(Stdio::null());
+    .args(extra);
     cmd
 }
 
@@ -302,15 +295,9 @@ fn fusion_resumes_after_the_router_between_processes_restarts() {
     wait_for_port("the router", port, STEP);
     let connect = format!("tcp/127.0.0.1:{port}");
     let mut fc = Guarded::spawn(
-        Command::new(binary("fusion-center"))
-            .args(["run", "--mode", "client", "--connect", &connect])
-            .arg("--no-multicast-scouting")
-            .arg("--observations-out")
-            .arg(dir.join("received.csv"))
-            .arg("--summary-out")
-            .arg(dir.join("summary.json"))
-            .stdout(Stdio::null())
-            .stderr(Stdio::null()),
+        fusion_center_run(&dir)
+            .args(["--mode", "client", "--connect", &connect])
+            .arg("--no-multicast-scouting"),
         "fusion-center",
     );
     let mut cams = Guarded::spawn(
