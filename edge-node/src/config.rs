@@ -63,6 +63,10 @@ pub struct EdgeConfig {
     pub extrinsics: ExtrinsicsConfig,
     /// How targets are found in a frame.
     pub detector: DetectorConfig,
+    /// Detect on a crop around the fusion center's predicted track (closed-loop ROI); absent:
+    /// every frame is scanned whole.
+    #[serde(default)]
+    pub roi: Option<crate::roi::RoiConfig>,
     /// Tilt extraction from the oriented box.
     #[serde(default)]
     pub tilt: TiltSettings,

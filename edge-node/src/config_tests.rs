@@ -108,3 +108,26 @@ fn latency_and_pose_extrapolation_are_range_checked_and_printed() {
         .to_string()
         .contains("extrinsics.extrapolate_max_s"));
 }
+
+#[test]
+fn an_roi_needs_the_yolo_detector_and_values_in_range() {
+    let yolo = FILE_CONFIG.replace(
+        "kind = \"motion\"",
+        "kind = \"yolo\"\nmodel = \"m.onnx\"\n[roi]\nmodel = \"r.onnx\"",
+    );
+    let cfg: EdgeConfig = toml::from_str(&yolo).unwrap();
+    cfg.validate().unwrap();
+    let roi = cfg.roi.as_ref().expect("an roi");
+    assert_eq!((roi.full_scan_every, roi.miss_limit), (30, 5));
+    let motion = format!("{FILE_CONFIG}[roi]\nmodel = \"r.onnx\"\n");
+    let cfg: EdgeConfig = toml::from_str(&motion).unwrap();
+    assert_eq!(cfg.validate(), Err(InvalidEdgeConfig::RoiNeedsYolo));
+    let zero: EdgeConfig = toml::from_str(&format!("{yolo}\nmiss_limit = 0\n")).unwrap();
+    assert!(zero
+        .validate()
+        .unwrap_err()
+        .to_string()
+        .contains("roi.miss_limit must be >= 1, got 0"));
+    let typo = format!("{yolo}\nmiss_limt = 2\n");
+    assert!(toml::from_str::<EdgeConfig>(&typo).is_err());
+}

@@ -48,6 +48,21 @@ pub enum InvalidEdgeConfig {
     /// A fixed attitude that is not a unit quaternion.
     #[error("extrinsics.world_from_cam_wxyz must be a unit quaternion (norm {0})")]
     NotUnit(f64),
+    /// A `[roi]` value out of range.
+    #[error("{field} must be {must}, got {value}")]
+    Roi {
+        /// The field.
+        field: &'static str,
+        /// The value.
+        value: f64,
+        /// What it must be.
+        must: &'static str,
+    },
+    /// `[roi]` with a detector that does not take crops.
+    #[error(
+        "[roi] needs the yolo detector (the motion detector models the whole frame's background)"
+    )]
+    RoiNeedsYolo,
 }
 
 impl EdgeConfig {
@@ -186,6 +201,14 @@ impl EdgeConfig {
         if let DetectorConfig::Motion(m) = &self.detector {
             positive("detector.min_area", m.min_area)?;
             positive("detector.max_area_fraction", m.max_area_fraction)?;
+        }
+        if let Some(roi) = &self.roi {
+            if let Some((field, value, must)) = roi.invalid() {
+                return Err(InvalidEdgeConfig::Roi { field, value, must });
+            }
+            if !matches!(self.detector, DetectorConfig::Yolo { .. }) {
+                return Err(InvalidEdgeConfig::RoiNeedsYolo);
+            }
         }
         Ok(())
     }

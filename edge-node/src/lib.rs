@@ -20,6 +20,7 @@ pub mod node;
 pub mod obb;
 pub mod obb_tilt;
 pub mod pose;
+pub mod roi;
 pub mod yolo;
 pub mod yolo_check;
 

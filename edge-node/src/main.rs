@@ -38,6 +38,13 @@ enum Command {
         /// Stop after this many processed frames.
         #[arg(long)]
         max_frames: Option<u64>,
+        /// With `[roi]`: take the track from this estimates CSV (`fusion-center replay
+        /// --estimates-out`, `sim-net run`) instead of subscribing to the site's track.
+        #[arg(long)]
+        track_csv: Option<PathBuf>,
+        /// With `--track-csv`: a row becomes known this long after its time (the loop's latency).
+        #[arg(long, default_value_t = 0.1)]
+        track_delay: f64,
         #[command(flatten)]
         zenoh: protocol::transport::ZenohArgs,
     },
@@ -81,6 +88,10 @@ enum Command {
         /// Where to write the TOML.
         #[arg(long)]
         out: PathBuf,
+        /// Add a closed-loop `[roi]` with this YOLO-OBB model for the crops (defaults for the
+        /// rest).
+        #[arg(long)]
+        roi_model: Option<PathBuf>,
     },
     /// Weak-prior auto-labeling (paper section 3): a recorded video with its gimbal and UAV
     /// attitude log becomes a YOLO-OBB dataset (images, labels, data.yaml, labels.csv,
@@ -186,9 +197,10 @@ fn main() -> Result<()> {
             detector,
             model,
             out,
+            roi_model,
         } => {
             let cam = edge_node::evaluate::RenderedCamera::load(&camera_json)?;
-            let detector = match detector.as_str() {
+            let mut detector = match detector.as_str() {
                 "yolo" => {
                     let model = std::path::absolute(&model)
                         .with_context(|| format!("resolving {}", model.display()))?;
@@ -200,6 +212,11 @@ fn main() -> Result<()> {
                 "motion" => "[detector]\nkind = \"motion\"\n".to_string(),
                 other => anyhow::bail!("--detector must be yolo or motion, not `{other}`"),
             };
+            if let Some(m) = roi_model {
+                let m = std::path::absolute(&m)
+                    .with_context(|| format!("resolving {}", m.display()))?;
+                detector.push_str(&format!("[roi]\nmodel = {:?}\n", m.display().to_string()));
+            }
             let video = camera_json.with_file_name(format!("{}.avi", cam.camera));
             let video = std::path::absolute(&video)
                 .with_context(|| format!("resolving {}", video.display()))?;
@@ -220,8 +237,21 @@ fn main() -> Result<()> {
             annotate,
             observations_out,
             max_frames,
+            track_csv,
+            track_delay,
             mut zenoh,
         } => {
+            anyhow::ensure!(
+                track_delay.is_finite() && track_delay >= 0.0,
+                "--track-delay must be finite and >= 0, got {track_delay}"
+            );
+            let track = track_csv
+                .map(|path| {
+                    protocol::files::read_estimates(&path)
+                        .with_context(|| format!("reading the track {}", path.display()))
+                        .map(|rows| edge_node::roi::TrackFeed::from_rows(rows, track_delay))
+                })
+                .transpose()?;
             let cfg = EdgeConfig::load(&config)?;
             // The command line wins over the config file's Zenoh section.
             if zenoh.zenoh_config.is_none() {
@@ -248,10 +278,18 @@ fn main() -> Result<()> {
                     annotate,
                     observations_out,
                     max_frames,
+                    track,
                 },
                 stop,
             )?;
             let status = &summary.status;
+            if let Some((crop_ms, full_ms)) = summary.roi_detect_ms {
+                eprintln!(
+                    "{}: roi: {} frames cropped, full scans {:?}, track refuted {} times; \
+                     detector {crop_ms:.1} ms per crop, {full_ms:.1} ms per full scan",
+                    status.camera, status.frames_roi, status.full_scans, status.roi_refutations
+                );
+            }
             eprintln!(
                 "{}: processed {} frames ({} dropped, {} without pose of which {} pose_stale, {} with an extrapolated pose, {} read errors), {} detections, {} pose samples rejected",
                 status.camera,

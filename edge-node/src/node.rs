@@ -7,17 +7,17 @@ use crate::camera::CameraGeometry;
 use crate::capture_time::{now_ns, LiveClock, RecordedClock};
 use crate::config::{DetectorConfig, EdgeConfig, ExtrinsicsConfig, SourceConfig};
 use crate::measure::Measurer;
-use crate::motion::MotionDetector;
 use crate::obb::{corners, Obb};
 use crate::pose::{PoseCounts, PoseLookup, PoseSource};
-use crate::yolo::{StageTimes, YoloDetector};
+use crate::roi::{RoiPlanner, Scan, TrackFeed};
+use crate::yolo::YoloDetector;
 use anyhow::Context as _;
 use opencv::core::{Mat, Point, Scalar, Size};
 use opencv::imgproc;
 use opencv::prelude::*;
 use opencv::videoio::{self, VideoCapture, VideoWriter};
 use protocol::files::{CsvWriter, ObservationRecord};
-use protocol::keys::{edge_node_name, obs_key, pose_key, status_key};
+use protocol::keys::{edge_node_name, obs_key, pose_key, status_key, track_key};
 use protocol::observation::MAX_DETECTIONS;
 use protocol::pose::PoseSample;
 use protocol::status::EdgeStatus;
@@ -46,56 +46,21 @@ pub struct NodeOptions {
     pub observations_out: Option<PathBuf>,
     /// Stop after this many frames.
     pub max_frames: Option<u64>,
+    /// With `[roi]`: the track from a file instead of the site's track topic.
+    pub track: Option<TrackFeed>,
 }
 
+#[path = "node_detector.rs"]
+mod detector;
 #[path = "node_live.rs"]
 mod live;
+#[path = "node_recorded.rs"]
+mod recorded;
+use detector::Detector;
 use live::{lock_recovering, next_frame, spawn_grabber, Mailbox, StatusPeriod};
 
 /// How long a recorded source waits for a mobile camera's pose stream to reach a frame.
 const POSE_WAIT: Duration = Duration::from_secs(2);
-
-enum Detector {
-    Yolo(Box<YoloDetector>),
-    Motion(Box<MotionDetector>),
-}
-
-impl Detector {
-    fn from_config(cfg: &DetectorConfig) -> anyhow::Result<Self> {
-        Ok(match cfg {
-            DetectorConfig::Yolo {
-                model,
-                onnxruntime,
-                score_threshold,
-                iou_threshold,
-                max_detections,
-                threads,
-            } => Detector::Yolo(Box::new(YoloDetector::new(
-                model,
-                onnxruntime.as_deref(),
-                *threads,
-                *score_threshold,
-                *iou_threshold,
-                (*max_detections).min(MAX_DETECTIONS),
-            )?)),
-            DetectorConfig::Motion(m) => Detector::Motion(Box::new(MotionDetector::new(m)?)),
-        })
-    }
-
-    fn detect(&mut self, frame: &Mat) -> anyhow::Result<Vec<Obb>> {
-        match self {
-            Detector::Yolo(y) => y.detect(frame),
-            Detector::Motion(m) => Ok(m.detect(frame)?.into_iter().map(|b| b.obb).collect()),
-        }
-    }
-
-    fn times(&self) -> Option<StageTimes> {
-        match self {
-            Detector::Yolo(y) => Some(y.times),
-            Detector::Motion(_) => None,
-        }
-    }
-}
 
 /// Opens the configured source.
 pub fn open_source(src: &SourceConfig) -> anyhow::Result<VideoCapture> {
@@ -230,6 +195,8 @@ pub struct RunSummary {
     /// Frames given an extrapolated pose, and frames without a pose by reason (the status
     /// has their sum in `frames_without_pose`).
     pub poses: PoseCounts,
+    /// With `[roi]`: the mean detector time (ms) of a crop and of a full scan.
+    pub roi_detect_ms: Option<(f64, f64)>,
 }
 
 /// Runs until the source ends (recorded), `max_frames`, or `stop`; returns the last status.
@@ -239,6 +206,38 @@ pub fn run(opts: &NodeOptions, stop: Arc<AtomicBool>) -> anyhow::Result<RunSumma
     let measurer = Measurer::new(geometry, &cfg.tilt, &cfg.range, &cfg.measurement);
     let poses = Arc::new(Mutex::new(PoseSource::from_config(&cfg.extrinsics)?));
     let mut detector = Detector::from_config(&cfg.detector)?;
+    // The closed-loop ROI: a second model for the crops, with the detector's settings.
+    let mut roi = match (&cfg.roi, &cfg.detector) {
+        (
+            Some(r),
+            DetectorConfig::Yolo {
+                onnxruntime,
+                score_threshold,
+                iou_threshold,
+                max_detections,
+                threads,
+                ..
+            },
+        ) => {
+            let d = YoloDetector::new(
+                &r.model,
+                onnxruntime.as_deref(),
+                *threads,
+                *score_threshold,
+                *iou_threshold,
+                (*max_detections).min(MAX_DETECTIONS),
+            )
+            .context("loading the [roi] model")?;
+            Some((RoiPlanner::new(r.clone(), d.input_size()), d))
+        }
+        (Some(_), _) => anyhow::bail!(crate::config::InvalidEdgeConfig::RoiNeedsYolo),
+        (None, _) => None,
+    };
+    let track_from_topic = roi.is_some() && opts.track.is_none();
+    let track_feed = Arc::new(Mutex::new(opts.track.clone().unwrap_or_default()));
+    let track_recovered = Arc::new(AtomicU64::new(0));
+    // Detector time (ms) and frames of crops and of full scans.
+    let mut roi_ms = [(0.0_f64, 0u32); 2];
     let signer = cfg
         .signing_key
         .as_deref()
@@ -246,7 +245,7 @@ pub fn run(opts: &NodeOptions, stop: Arc<AtomicBool>) -> anyhow::Result<RunSumma
         .transpose()?;
     let cap = open_source(&cfg.source)?;
     let mobile = matches!(cfg.extrinsics, ExtrinsicsConfig::Mobile { .. });
-    let session = if !opts.dry_run || mobile {
+    let session = if !opts.dry_run || mobile || track_from_topic {
         Some(opts.zenoh.open()?)
     } else {
         None
@@ -282,6 +281,34 @@ pub fn run(opts: &NodeOptions, stop: Arc<AtomicBool>) -> anyhow::Result<RunSumma
                     })
                     .wait()
                     .map_err(|e| anyhow::anyhow!("subscribing to poses: {e}"))?,
+            )
+        }
+        _ => None,
+    };
+    let _track_sub = match &session {
+        Some(s) if track_from_topic => {
+            let (feed, recovered) = (track_feed.clone(), track_recovered.clone());
+            Some(
+                s.declare_subscriber(track_key(&cfg.site))
+                    .callback(move |sample| {
+                        // A track that does not decode or is not finite is not used (the
+                        // frames are then scanned whole, counted as `no_track` or `stale`).
+                        let bytes = sample.payload().to_bytes();
+                        if let Ok(t) = decode::<protocol::TrackEstimate>(&bytes) {
+                            let row = protocol::files::EstimateRow::from(&t);
+                            if row
+                                .p
+                                .iter()
+                                .chain(&row.v)
+                                .chain(&row.a)
+                                .all(|x| x.is_finite())
+                            {
+                                lock_recovering(&feed, "the track feed", &recovered).push(row);
+                            }
+                        }
+                    })
+                    .wait()
+                    .map_err(|e| anyhow::anyhow!("subscribing to the track: {e}"))?,
             )
         }
         _ => None,
@@ -324,6 +351,12 @@ pub fn run(opts: &NodeOptions, stop: Arc<AtomicBool>) -> anyhow::Result<RunSumma
     } else {
         None
     };
+    // A recorded source is decoded one frame ahead of the detector, on its own thread.
+    let reader_stop = Arc::new(AtomicBool::new(false));
+    let mut prefetch = cap
+        .take()
+        .map(|c| recorded::Prefetch::start(c, reader_stop.clone()))
+        .transpose()?;
     let mut writer: Option<VideoWriter> = None;
     let mut status = EdgeStatus {
         camera: cfg.camera.clone(),
@@ -332,22 +365,23 @@ pub fn run(opts: &NodeOptions, stop: Arc<AtomicBool>) -> anyhow::Result<RunSumma
     };
     let mut period = StatusPeriod::new();
     let mut pose_counts = PoseCounts::default();
-    let mut frame = Mat::default();
+    let mut frame;
     let mut seq = 0u64;
     let mut index = 0u64;
     while !stop.load(Ordering::Relaxed)
         && opts.max_frames.is_none_or(|m| status.frames_processed < m)
     {
         // Grab.
-        let t_ns = if let (Some(clock), Some(c)) = (recorded.as_mut(), cap.as_mut()) {
-            match c.read(&mut frame) {
-                Ok(true) if !frame.empty() => {
+        let t_ns = if let (Some(clock), Some(reader)) = (recorded.as_mut(), prefetch.as_mut()) {
+            match reader.next() {
+                Some(Ok((f, pos_ms))) => {
+                    frame = f;
                     status.frames_grabbed += 1;
                     index += 1;
-                    clock.at(index - 1, c.get(videoio::CAP_PROP_POS_MSEC).ok())
+                    clock.at(index - 1, pos_ms)
                 }
-                Ok(_) => break, // end of the recording (or a truncated file's last frame)
-                Err(e) => {
+                None => break, // the end of the recording (or a truncated file's last frame)
+                Some(Err(e)) => {
                     status.read_errors += 1;
                     status.last_error = Some(format!("reading a frame: {e}"));
                     tracing::warn!("reading a frame: {e}");
@@ -411,7 +445,28 @@ pub fn run(opts: &NodeOptions, stop: Arc<AtomicBool>) -> anyhow::Result<RunSumma
         };
         // Detect and measure.
         let t0 = Instant::now();
-        let boxes = match detector.detect(&frame) {
+        let scan = roi.as_ref().map(|(planner, _)| {
+            let track = lock_recovering(&track_feed, "the track feed", &track_recovered).at(t_ns);
+            planner.plan(t_ns, track.as_ref(), &pose, &measurer.camera)
+        });
+        let found = detector.detect_scan(&frame, scan.as_ref(), roi.as_mut().map(|r| &mut r.1));
+        if let (Some(scan), Some((planner, _))) = (scan.as_ref(), roi.as_mut()) {
+            let boxes: &[Obb] = found.as_deref().unwrap_or_default();
+            let ms = t0.elapsed().as_secs_f64() * 1e3;
+            let slot = usize::from(!matches!(scan, Scan::Crop { .. }));
+            roi_ms[slot].0 += ms;
+            roi_ms[slot].1 += 1;
+            tracing::debug!(t_ns, ?scan, found = boxes.len(), detect_ms = ms, "roi");
+            planner.record(scan, boxes);
+            status.frames_roi = planner.crops;
+            status.roi_refutations = planner.refutations;
+            status.full_scans = planner
+                .full
+                .iter()
+                .map(|(k, v)| ((*k).to_string(), *v))
+                .collect();
+        }
+        let boxes = match found {
             Ok(b) => b,
             Err(e) => {
                 status.last_error = Some(format!("detector: {e:#}"));
@@ -497,6 +552,8 @@ pub fn run(opts: &NodeOptions, stop: Arc<AtomicBool>) -> anyhow::Result<RunSumma
         );
     }
     stop.store(true, Ordering::Relaxed);
+    reader_stop.store(true, Ordering::Relaxed);
+    drop(prefetch);
     if let Some(g) = grabber {
         let _ = g.join();
     }
@@ -508,10 +565,23 @@ pub fn run(opts: &NodeOptions, stop: Arc<AtomicBool>) -> anyhow::Result<RunSumma
     }
     status.poses_rejected = poses_rejected.load(Ordering::Relaxed);
     status.t_ns = now_ns();
+    // The final counters, so that what a finished recording did is on the topic too.
+    if let Some((_, status_pub)) = publishers.as_ref() {
+        match encode(&status) {
+            Ok(bytes) => {
+                if let Err(e) = status_pub.put(bytes).wait() {
+                    tracing::warn!("publishing the final status: {e}");
+                }
+            }
+            Err(e) => tracing::error!("final status not published: {e}"),
+        }
+    }
     pose_counts.log_summary(&cfg.camera);
+    let mean = |(sum, n): (f64, u32)| if n > 0 { sum / f64::from(n) } else { f64::NAN };
     Ok(RunSummary {
         status,
         poses: pose_counts,
+        roi_detect_ms: roi.is_some().then(|| (mean(roi_ms[0]), mean(roi_ms[1]))),
     })
 }
 

@@ -99,4 +99,16 @@ pub struct EdgeStatus {
     /// Frames dropped because the pose stream lagged their capture time by more than
     /// `extrinsics.extrapolate_max_s` (also counted in `frames_without_pose`).
     pub frames_pose_stale: u64,
+    /// Frames detected on a crop around the track's prediction (closed-loop ROI).
+    #[serde(default)]
+    pub frames_roi: u64,
+    /// With the ROI on: frames scanned whole, by reason (`periodic`, `no_track`, `stale`,
+    /// `uncertain`, `outside`, `small_frame`; `verify`: a check of the track after crops that
+    /// found nothing; `refuted`: while a check has found the target away from the track).
+    #[serde(default)]
+    pub full_scans: std::collections::BTreeMap<String, u64>,
+    /// Times a full scan found the target away from the track's crop (the track taken for
+    /// wrong; frames are scanned whole until one finds it in the crop again).
+    #[serde(default)]
+    pub roi_refutations: u64,
 }
