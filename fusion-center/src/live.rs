@@ -115,6 +115,7 @@ impl LiveView {
         name: &str,
         config: &serde_json::Value,
         log_time_ns: u64,
+        runtime: Option<&tokio::runtime::Handle>,
     ) -> anyhow::Result<Self> {
         let ctx = Context::new();
         let mut served = Vec::new();
@@ -149,7 +150,11 @@ impl LiveView {
             SocketAddr::V4(a) => a.ip().to_string(),
             SocketAddr::V6(a) => format!("[{}]", a.ip()),
         };
-        let server = WebSocketServer::new()
+        let mut server = WebSocketServer::new();
+        if let Some(handle) = runtime {
+            server = server.tokio_runtime(handle);
+        }
+        let server = server
             .name(name)
             .bind(host, addr.port())
             .context(&ctx)
@@ -325,7 +330,7 @@ mod tests {
     fn a_port_in_use_is_an_error_at_start() {
         let taken = std::net::TcpListener::bind("127.0.0.1:0").unwrap();
         let addr = taken.local_addr().unwrap();
-        let err = LiveView::start(addr, "test", &serde_json::json!({}), 0).unwrap_err();
+        let err = LiveView::start(addr, "test", &serde_json::json!({}), 0, None).unwrap_err();
         let msg = format!("{err:#}");
         assert!(msg.contains(&addr.to_string()), "{msg}");
     }
@@ -339,6 +344,7 @@ mod tests {
             "test",
             &serde_json::json!({"node": "t"}),
             0,
+            None,
         )
         .unwrap();
         assert_ne!(live.local_addr().port(), 0);

@@ -8,8 +8,6 @@ use fusion_center::config::FusionConfig;
 use fusion_center::replay::{replay, ReplayOptions, ReplayOutput};
 use protocol::files::{read_observations, CsvWriter};
 use std::path::{Path, PathBuf};
-use std::sync::atomic::{AtomicBool, Ordering};
-use std::sync::Arc;
 
 /// Where a fusion center listens when no endpoint is configured.
 const DEFAULT_LISTEN: &str = "tcp/127.0.0.1:7447";
@@ -275,30 +273,23 @@ fn main() -> Result<()> {
             if zenoh.listen.is_empty() && zenoh.connect.is_empty() && zenoh.zenoh_config.is_none() {
                 zenoh.listen.push(DEFAULT_LISTEN.to_string());
             }
-            let stop = Arc::new(AtomicBool::new(false));
-            let flag = stop.clone();
-            ctrlc::set_handler(move || flag.store(true, Ordering::Relaxed))
-                .context("installing the signal handler")?;
-            let status = fusion_center::service::run(
-                fusion_center::service::ServiceOptions {
-                    config: cfg,
-                    zenoh,
-                    node,
-                    track_key,
-                    record,
-                    record_rotate,
-                    estimates_out,
-                    corrected_out,
-                    observations_out,
-                    summary_out,
-                    max_future_s,
-                    duration_s: duration,
-                    exit_when_idle_s: exit_when_idle,
-                    json,
-                    foxglove,
-                },
-                stop,
-            )?;
+            let status = fusion_center::service::run(fusion_center::service::ServiceOptions {
+                config: cfg,
+                zenoh,
+                node,
+                track_key,
+                record,
+                record_rotate,
+                estimates_out,
+                corrected_out,
+                observations_out,
+                summary_out,
+                max_future_s,
+                duration_s: duration,
+                exit_when_idle_s: exit_when_idle,
+                json,
+                foxglove,
+            })?;
             for c in &status.cameras {
                 println!(
                     "{}: received {} fused {} (soft {}) gated {} too-late {} duplicate {} invalid {}",

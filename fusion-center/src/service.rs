@@ -14,13 +14,11 @@ use protocol::files::{CsvWriter, EstimateRow, ObservationRecord};
 use protocol::keys::{obs_subscription, status_key, track_key};
 use protocol::status::FusionStatus;
 use protocol::transport::ZenohArgs;
-use protocol::wire::encode;
 use std::path::PathBuf;
-use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::atomic::{AtomicUsize, Ordering};
 use std::sync::Arc;
 use std::time::{Duration, Instant};
 use zenoh::qos::{CongestionControl, Priority};
-use zenoh::Wait;
 
 /// How to run the service.
 #[derive(Debug, Clone)]
@@ -62,11 +60,12 @@ pub struct ServiceOptions {
     pub foxglove: Option<std::net::SocketAddr>,
 }
 
-/// Samples queued between the receive threads and the service loop.
+/// Samples queued between Zenoh's receive threads and the receive task, and again between the
+/// receive task and the filter thread.
 const RECEIVE_QUEUE: usize = 65_536;
 
-/// One received sample: arrival time (the fusion center's clock, on the receive thread), key,
-/// payload (recorded as is) and its stateless checks.
+/// One received sample: arrival time (the fusion center's clock, on Zenoh's receive thread),
+/// key, payload (recorded as is) and its stateless checks.
 struct Received {
     arrival: i64,
     key: String,
@@ -78,9 +77,6 @@ struct Received {
 const OUTPUT_COALESCE_MAX: usize = 64;
 /// Longest time without a published track while samples queue up.
 const OUTPUT_COALESCE_AGE: Duration = Duration::from_millis(10);
-/// Longest wait for the next sample before the loop looks at its timers (status, snapshot,
-/// scene, duration, idleness).
-const RECV_WAIT: Duration = Duration::from_millis(50);
 
 fn now_ns() -> i64 {
     protocol::CaptureTime::now().ns()
@@ -103,7 +99,7 @@ impl EncodeFailures {
 
 /// Publishes `value` in its wire encoding on `wire` and, with `--json`, as JSON on `json`. A
 /// value that cannot be encoded is counted and logged (nothing truncated is sent); a failed
-/// put stops the service.
+/// put stops the service. The puts never wait for the network (`CongestionControl::Drop`).
 fn publish<T: serde::Serialize>(
     what: &str,
     value: &T,
@@ -111,7 +107,8 @@ fn publish<T: serde::Serialize>(
     json: Option<&zenoh::pubsub::Publisher<'_>>,
     failures: &mut EncodeFailures,
 ) -> anyhow::Result<()> {
-    match encode(value) {
+    use zenoh::Wait;
+    match protocol::wire::encode(value) {
         Ok(bytes) => wire
             .put(bytes)
             .wait()
@@ -156,12 +153,36 @@ fn emit(
 
 mod fusion;
 mod idle;
-pub use fusion::{Fusion, Intake, Prepared, RejectReason, Rejection, RestoreError, SampleOutcome};
+mod io;
+pub use fusion::{
+    Fusion, Intake, LatencyLog, Prepared, RejectReason, Rejection, RestoreError, SampleOutcome,
+};
 use idle::IdleTime;
+use io::{Control, Input, Notify};
 
-/// Runs the service until `stop` is set (SIGINT/SIGTERM) or the duration has passed.
-pub fn run(opts: ServiceOptions, stop: Arc<AtomicBool>) -> anyhow::Result<FusionStatus> {
+/// Runs the service until SIGINT, SIGTERM or SIGHUP, the configured duration or idleness.
+/// Zenoh, the timers and the signals run on a tokio runtime ([`io`]); the filter runs on the
+/// calling thread.
+pub fn run(opts: ServiceOptions) -> anyhow::Result<FusionStatus> {
     use anyhow::Context;
+    let runtime = tokio::runtime::Builder::new_multi_thread()
+        .worker_threads(io::IO_THREADS)
+        .thread_name("fusion-io")
+        .enable_all()
+        .build()
+        .context("starting the tokio runtime")?;
+    let (control_tx, control) = flume::unbounded::<Control>();
+    let (input_tx, input) = flume::bounded::<Input>(RECEIVE_QUEUE);
+    let notify = Notify {
+        control: control_tx,
+        input: input_tx.clone(),
+    };
+    // First, so that a signal that comes while the service starts stops it once it runs.
+    let signals = {
+        let _inside = runtime.enter();
+        io::signals().context("installing the signal handlers")?
+    };
+    runtime.spawn(io::stop_on_signal(signals, notify.clone()));
     let site = opts.config.site.clone();
     let mut fusion = Fusion::new(&opts.config, &opts.node, opts.max_future_s)?;
     let snapshot_path = &opts.config.snapshot.path;
@@ -186,84 +207,63 @@ pub fn run(opts: ServiceOptions, stop: Arc<AtomicBool>) -> anyhow::Result<Fusion
             &format!("tiltfuse fusion center {}", opts.node),
             config,
             now_ns().max(0) as u64,
+            Some(runtime.handle()),
         )?),
         _ => None,
     };
-    let session = opts.zenoh.open()?;
-    // Zenoh's receive threads only stamp the arrival time and queue the sample; an intake
-    // thread runs the stateless checks (signature, decoding) in arrival order, in parallel with
-    // this thread. Full queues block (back-pressure, as zenoh's own FIFO handler does) rather
-    // than lose samples.
-    let (raw_tx, raw) = flume::bounded::<(i64, String, Vec<u8>)>(RECEIVE_QUEUE);
-    let (queue_tx, queue) = flume::bounded::<Received>(RECEIVE_QUEUE);
-    let intake = fusion.intake();
-    let intake_thread = std::thread::Builder::new()
-        .name("intake".into())
-        .spawn(move || {
-            for (arrival, key, payload) in raw.iter() {
-                let prepared = intake.prepare(&key, &payload);
-                let received = Received {
-                    arrival,
-                    key,
-                    payload,
-                    prepared,
-                };
-                if queue_tx.send(received).is_err() {
-                    break; // the service loop has ended
-                }
+    let session = runtime.block_on(opts.zenoh.open_async())?;
+    let track_topic = opts.track_key.clone().unwrap_or_else(|| track_key(&site));
+    let status_topic = status_key(&site, &opts.node);
+    // Zenoh's receive threads stamp the arrival and queue the sample (a full queue blocks
+    // them: back-pressure rather than loss); the receive task checks it.
+    let (raw_tx, raw) = flume::bounded(RECEIVE_QUEUE);
+    let in_flight = Arc::new(AtomicUsize::new(0));
+    let (subscriber, track_pub, status_pub, json_pubs) = runtime.block_on(async {
+        let subscriber = session
+            .declare_subscriber(obs_subscription(&site))
+            .callback(io::stamp(raw_tx, in_flight.clone()))
+            .await
+            .map_err(|e| anyhow::anyhow!("subscribing to {}: {e}", obs_subscription(&site)))?;
+        let track = session
+            .declare_publisher(track_topic.clone())
+            .encoding(protocol::wire::Payload::Track.encoding())
+            .congestion_control(CongestionControl::Drop)
+            .priority(Priority::InteractiveHigh)
+            .express(true)
+            .await
+            .map_err(|e| anyhow::anyhow!("declaring the track publisher: {e}"))?;
+        let status = session
+            .declare_publisher(status_topic.clone())
+            .encoding(protocol::wire::Payload::FusionStatus.encoding())
+            .congestion_control(CongestionControl::Drop)
+            .priority(Priority::DataLow)
+            .await
+            .map_err(|e| anyhow::anyhow!("declaring the status publisher: {e}"))?;
+        // The same values as JSON for clients that are not Rust (`--json`).
+        let json = if opts.json {
+            let mut declared = Vec::new();
+            for (key, priority) in [
+                (format!("{track_topic}/json"), Priority::InteractiveHigh),
+                (format!("{status_topic}/json"), Priority::DataLow),
+            ] {
+                declared.push(
+                    session
+                        .declare_publisher(key.clone())
+                        .encoding(zenoh::bytes::Encoding::APPLICATION_JSON)
+                        .congestion_control(CongestionControl::Drop)
+                        .priority(priority)
+                        .await
+                        .map_err(|e| anyhow::anyhow!("declaring the JSON publisher {key}: {e}"))?,
+                );
             }
-        })
-        .context("starting the intake thread")?;
-    let pending = raw_tx.clone();
-    let subscriber = session
-        .declare_subscriber(obs_subscription(&site))
-        .callback(move |sample| {
-            let arrival = now_ns();
-            let key = sample.key_expr().as_str().to_string();
-            let payload = sample.payload().to_bytes().to_vec();
-            // Fails only once the service has ended.
-            let _ = raw_tx.send((arrival, key, payload));
-        })
-        .wait()
-        .map_err(|e| anyhow::anyhow!("subscribing to {}: {e}", obs_subscription(&site)))?;
-    let queued = || !queue.is_empty() || !pending.is_empty();
-    let track_pub = session
-        .declare_publisher(opts.track_key.clone().unwrap_or_else(|| track_key(&site)))
-        .encoding(protocol::wire::Payload::Track.encoding())
-        .congestion_control(CongestionControl::Drop)
-        .priority(Priority::InteractiveHigh)
-        .express(true)
-        .wait()
-        .map_err(|e| anyhow::anyhow!("declaring the track publisher: {e}"))?;
-    let status_pub = session
-        .declare_publisher(status_key(&site, &opts.node))
-        .encoding(protocol::wire::Payload::FusionStatus.encoding())
-        .congestion_control(CongestionControl::Drop)
-        .priority(Priority::DataLow)
-        .wait()
-        .map_err(|e| anyhow::anyhow!("declaring the status publisher: {e}"))?;
-    // The same values as JSON for clients that are not Rust (`--json`).
-    let json_pubs = if opts.json {
-        let declare = |key: String, priority| {
-            session
-                .declare_publisher(key.clone())
-                .encoding(zenoh::bytes::Encoding::APPLICATION_JSON)
-                .congestion_control(CongestionControl::Drop)
-                .priority(priority)
-                .wait()
-                .map_err(|e| anyhow::anyhow!("declaring the JSON publisher {key}: {e}"))
+            let status = declared.pop().context("no JSON status publisher")?;
+            let track = declared.pop().context("no JSON track publisher")?;
+            Some((track, status))
+        } else {
+            None
         };
-        let track = opts.track_key.clone().unwrap_or_else(|| track_key(&site));
-        Some((
-            declare(format!("{track}/json"), Priority::InteractiveHigh)?,
-            declare(
-                format!("{}/json", status_key(&site, &opts.node)),
-                Priority::DataLow,
-            )?,
-        ))
-    } else {
-        None
-    };
+        anyhow::Ok((subscriber, track, status, json))
+    })?;
     let recorder = match &opts.record {
         Some(p) => Some(
             crate::recorder_thread::RecorderThread::start_with(
@@ -293,197 +293,230 @@ pub fn run(opts: ServiceOptions, stop: Arc<AtomicBool>) -> anyhow::Result<Fusion
         .as_deref()
         .map(CsvWriter::observations)
         .transpose()?;
+    // The tasks: the checks, the timers.
+    let intake = fusion.intake();
+    let intake_thread = std::thread::Builder::new()
+        .name("intake".into())
+        .spawn(move || io::intake(raw, intake, input_tx))
+        .context("starting the intake thread")?;
+    runtime.spawn(io::every(Duration::from_secs(1), notify.clone(), |_| {
+        Control::Status
+    }));
+    if snapshots.is_some() {
+        runtime.spawn(io::every(
+            Duration::from_secs_f64(opts.config.snapshot.every_s),
+            notify.clone(),
+            |_| Control::Snapshot,
+        ));
+    }
+    if opts.exit_when_idle_s.is_some() {
+        runtime.spawn(io::every(io::IDLE_TICK, notify.clone(), Control::IdleTick));
+    }
+    if let Some(d) = opts.duration_s {
+        runtime.spawn(io::stop_after(
+            Duration::from_secs_f64(d.max(0.0)),
+            notify.clone(),
+        ));
+    }
+    // Samples received but not yet taken by this thread (stamped, being checked or queued
+    // here): their updates supersede the current one's track.
+    let queued = || in_flight.load(Ordering::SeqCst) > 0;
     tracing::info!(site = %site, node = %opts.node, "fusion center running");
-    let started = Instant::now();
-    let mut last_status = Instant::now();
     let mut rejected_logged = 0u64;
     let mut encode_failures = EncodeFailures::default();
     let mut idle = IdleTime::default();
+    let mut last_idle_tick: Option<Instant> = None;
     let mut last_scene = Instant::now();
-    let mut last_snapshot = Instant::now();
-    let snapshot_every = Duration::from_secs_f64(opts.config.snapshot.every_s);
     let (mut deferred, mut last_publish) = (0usize, Instant::now());
-    while !stop.load(Ordering::Relaxed) {
-        if opts
-            .duration_s
-            .is_some_and(|d| started.elapsed().as_secs_f64() >= d)
-        {
-            break;
-        }
-        if opts
-            .exit_when_idle_s
-            .is_some_and(|limit| idle.seconds().is_some_and(|s| s >= limit))
-        {
-            break;
-        }
-        let waited = Instant::now();
-        let sample = match queue.recv_timeout(RECV_WAIT) {
-            Ok(s) => Some(s),
-            Err(flume::RecvTimeoutError::Timeout) => {
-                idle.waited(waited.elapsed(), RECV_WAIT);
-                None
-            }
-            Err(flume::RecvTimeoutError::Disconnected) => anyhow::bail!("subscriber closed"),
+    loop {
+        // Control events first: a stop or a status is not held up by a backlog of samples.
+        let received = match control.try_recv() {
+            Err(_) => match input.recv() {
+                Ok(Input::Sample(r)) => r,
+                Ok(Input::Wake) => continue,
+                Ok(Input::Closed) | Err(_) => anyhow::bail!("subscriber closed"),
+            },
+            Ok(event) => match event {
+                Control::Stop(why) => {
+                    tracing::info!("stopping ({why})");
+                    break;
+                }
+                Control::IdleTick(t) => {
+                    let elapsed =
+                        last_idle_tick.map_or(Duration::ZERO, |t0| t.saturating_duration_since(t0));
+                    last_idle_tick = Some(t);
+                    idle.waited(elapsed, io::IDLE_TICK);
+                    if let (Some(limit), Some(s)) = (opts.exit_when_idle_s, idle.seconds()) {
+                        if s >= limit {
+                            tracing::info!("stopping (nothing arrived for {s:.2} s)");
+                            break;
+                        }
+                    }
+                    continue;
+                }
+                Control::Snapshot => {
+                    if let Some(w) = snapshots.as_mut() {
+                        w.offer(&fusion.snapshot());
+                    }
+                    continue;
+                }
+                Control::Status => {
+                    if let Some(r) = recorder.as_ref() {
+                        // Input may pause: close the chunk so a killed process loses at most a second.
+                        r.send(Item::Flush)?;
+                    }
+                    let mut status = fusion.status();
+                    status.snapshot_failures = snapshots.as_ref().map_or(0, snapshot_failures);
+                    status.live_dropped = live.as_ref().map_or(0, LiveView::dropped);
+                    if recorder.is_some() || live.as_ref().is_some_and(|l| l.wants(TOPIC_STATUS)) {
+                        let value = serde_json::to_value(&status)?;
+                        let t = now_ns().max(0) as u64;
+                        emit(recorder.as_ref(), live.as_ref(), TOPIC_STATUS, || {
+                            Item::Status(t, value)
+                        })?;
+                    }
+                    publish(
+                        "status",
+                        &status,
+                        &status_pub,
+                        json_pubs.as_ref().map(|j| &j.1),
+                        &mut encode_failures,
+                    )?;
+                    continue;
+                }
+            },
         };
-        if let Some(Received {
+        in_flight.fetch_sub(1, Ordering::SeqCst);
+        let Received {
             arrival,
             key,
             payload,
             prepared,
-        }) = sample
-        {
-            idle.sample();
-            // The raw payload first, before anything can lose it; the verdict after the checks
-            // (the payload is decoded once, by the intake, after its signature is verified).
-            let live_verdict = live
-                .as_ref()
-                .is_some_and(|l| l.wants(TOPIC_OBS) || l.wants(TOPIC_OBS_REJECTED));
-            let verdict_of = (recorder.is_some() || live_verdict)
-                .then(|| (key.clone(), prepared.camera().to_string()));
-            if let Some(r) = recorder.as_ref() {
-                r.send(Item::Observation(arrival.max(0) as u64, key, payload))?;
+        } = received;
+        idle.sample();
+        // The raw payload first, before anything can lose it; the verdict after the checks
+        // (the payload is decoded once, by the receive task, after its signature is verified).
+        let live_verdict = live
+            .as_ref()
+            .is_some_and(|l| l.wants(TOPIC_OBS) || l.wants(TOPIC_OBS_REJECTED));
+        let verdict_of = (recorder.is_some() || live_verdict)
+            .then(|| (key.clone(), prepared.camera().to_string()));
+        if let Some(r) = recorder.as_ref() {
+            r.send(Item::Observation(arrival.max(0) as u64, key, payload))?;
+        }
+        // Samples queued behind this one: their updates supersede its track, so publish
+        // only the newest (at least every OUTPUT_COALESCE_MAX updates or 10 ms).
+        fusion.defer_track = queued()
+            && deferred < OUTPUT_COALESCE_MAX
+            && last_publish.elapsed() < OUTPUT_COALESCE_AGE;
+        let (outcome, obs) = fusion.handle_prepared(prepared, arrival);
+        if let Some((key, camera)) = verdict_of {
+            let t = arrival.max(0) as u64;
+            if let Some(item) = verdict(t, &key, &camera, &outcome, obs.as_ref()) {
+                let topic = match item {
+                    Item::Rejected(..) => TOPIC_OBS_REJECTED,
+                    _ => TOPIC_OBS,
+                };
+                emit(recorder.as_ref(), live.as_ref(), topic, || item)?;
             }
-            // Samples queued behind this one: their updates supersede its track, so publish
-            // only the newest (at least every OUTPUT_COALESCE_MAX updates or 10 ms).
-            fusion.defer_track = queued()
-                && deferred < OUTPUT_COALESCE_MAX
-                && last_publish.elapsed() < OUTPUT_COALESCE_AGE;
-            let (outcome, obs) = fusion.handle_prepared(prepared, arrival);
-            if let Some((key, camera)) = verdict_of {
+        }
+        let gates = recorder.is_some() || live.is_some();
+        if fusion.defer_track && outcome == SampleOutcome::Processed(None) {
+            deferred += 1;
+            if let Some(g) = fusion.last_gate.take().filter(|_| gates) {
                 let t = arrival.max(0) as u64;
-                if let Some(item) = verdict(t, &key, &camera, &outcome, obs.as_ref()) {
-                    let topic = match item {
-                        Item::Rejected(..) => TOPIC_OBS_REJECTED,
-                        _ => TOPIC_OBS,
-                    };
-                    emit(recorder.as_ref(), live.as_ref(), topic, || item)?;
+                emit(recorder.as_ref(), live.as_ref(), TOPIC_GATE, || {
+                    Item::Gate(t, g)
+                })?;
+            }
+        }
+        let duplicate = outcome == SampleOutcome::Duplicate;
+        let mut to_publish = None;
+        match outcome {
+            SampleOutcome::Invalid(msg) => {
+                rejected_logged += 1;
+                if rejected_logged <= 10 || rejected_logged.is_power_of_two() {
+                    tracing::warn!(count = rejected_logged, "rejected sample: {msg}");
                 }
             }
-            let gates = recorder.is_some() || live.is_some();
-            if fusion.defer_track && outcome == SampleOutcome::Processed(None) {
-                deferred += 1;
-                if let Some(g) = fusion.last_gate.take().filter(|_| gates) {
+            SampleOutcome::Processed(Some(track)) => to_publish = Some(track),
+            _ => {}
+        }
+        let flush = deferred > 0
+            && (!queued()
+                || deferred >= OUTPUT_COALESCE_MAX
+                || last_publish.elapsed() >= OUTPUT_COALESCE_AGE);
+        if to_publish.is_none() && flush {
+            // The queue drained (or a coalescing bound was reached) after deferred updates.
+            to_publish = fusion.track();
+        }
+        if let Some(track) = to_publish {
+            deferred = 0;
+            last_publish = Instant::now();
+            publish(
+                "track",
+                &track,
+                &track_pub,
+                json_pubs.as_ref().map(|j| &j.0),
+                &mut encode_failures,
+            )?;
+            if let Some(o) = obs.as_ref() {
+                fusion.record_latency(arrival, o.t_capture.ns());
+            }
+            if let (true, Some(o)) = (gates, obs.as_ref()) {
+                if let Some(g) = fusion.last_gate.take() {
                     let t = arrival.max(0) as u64;
                     emit(recorder.as_ref(), live.as_ref(), TOPIC_GATE, || {
                         Item::Gate(t, g)
                     })?;
                 }
-            }
-            let duplicate = outcome == SampleOutcome::Duplicate;
-            let mut to_publish = None;
-            match outcome {
-                SampleOutcome::Invalid(msg) => {
-                    rejected_logged += 1;
-                    if rejected_logged <= 10 || rejected_logged.is_power_of_two() {
-                        tracing::warn!(count = rejected_logged, "rejected sample: {msg}");
-                    }
-                }
-                SampleOutcome::Processed(Some(track)) => to_publish = Some(track),
-                _ => {}
-            }
-            let flush = deferred > 0
-                && (!queued()
-                    || deferred >= OUTPUT_COALESCE_MAX
-                    || last_publish.elapsed() >= OUTPUT_COALESCE_AGE);
-            if to_publish.is_none() && flush {
-                // The queue drained (or a coalescing bound was reached) after deferred updates.
-                to_publish = fusion.track();
-            }
-            if let Some(track) = to_publish {
-                deferred = 0;
-                last_publish = Instant::now();
-                publish(
-                    "track",
-                    &track,
-                    &track_pub,
-                    json_pubs.as_ref().map(|j| &j.0),
-                    &mut encode_failures,
-                )?;
-                if let Some(o) = obs.as_ref() {
-                    fusion.record_latency(arrival, o.t_capture.ns());
-                }
-                if let (true, Some(o)) = (gates, obs.as_ref()) {
-                    if let Some(g) = fusion.last_gate.take() {
-                        let t = arrival.max(0) as u64;
-                        emit(recorder.as_ref(), live.as_ref(), TOPIC_GATE, || {
-                            Item::Gate(t, g)
-                        })?;
-                    }
-                    if last_scene.elapsed() >= Duration::from_millis(100) {
-                        last_scene = Instant::now();
-                        let t = o.t_capture.ns().max(0) as u64;
-                        let cameras = &fusion.camera_positions;
-                        emit(recorder.as_ref(), live.as_ref(), TOPIC_SCENE, || {
-                            Item::Scene(
-                                t,
-                                [track.state[0], track.state[1], track.state[2]],
-                                track.pred_position,
-                                cameras.iter().map(|(k, v)| (k.clone(), *v)).collect(),
-                            )
-                        })?;
-                    }
-                }
-                if let Some(w) = estimates.as_mut() {
-                    w.write_estimate(&EstimateRow::from(&track))?;
-                }
-                let t = arrival.max(0) as u64;
-                emit(recorder.as_ref(), live.as_ref(), TOPIC_TRACK, || {
-                    Item::Track(t, track)
-                })?;
-            }
-            // Duplicates are left out: the CSV format cannot tell a repeated frame from the
-            // rows of one frame (they are counted in the status).
-            if let (Some(w), Some(o), false) = (observations.as_mut(), obs.as_ref(), duplicate) {
-                w.write_observation(&ObservationRecord {
-                    t_arrival_ns: arrival,
-                    observation: o.clone(),
-                })?;
-            }
-            // Taken whether or not they are written: the history keeps every final estimate
-            // until taken (a 100-camera soak grew by 3 MB/s before this).
-            let finalized = fusion.history.take_finalized();
-            if let Some(w) = corrected.as_mut() {
-                for t in finalized {
-                    w.write_estimate(&EstimateRow::from(&t))?;
+                if last_scene.elapsed() >= Duration::from_millis(100) {
+                    last_scene = Instant::now();
+                    let t = o.t_capture.ns().max(0) as u64;
+                    let cameras = &fusion.camera_positions;
+                    emit(recorder.as_ref(), live.as_ref(), TOPIC_SCENE, || {
+                        Item::Scene(
+                            t,
+                            [track.state[0], track.state[1], track.state[2]],
+                            track.pred_position,
+                            cameras.iter().map(|(k, v)| (k.clone(), *v)).collect(),
+                        )
+                    })?;
                 }
             }
+            if let Some(w) = estimates.as_mut() {
+                w.write_estimate(&EstimateRow::from(&track))?;
+            }
+            let t = arrival.max(0) as u64;
+            emit(recorder.as_ref(), live.as_ref(), TOPIC_TRACK, || {
+                Item::Track(t, track)
+            })?;
         }
-        if let Some(w) = snapshots.as_mut() {
-            if last_snapshot.elapsed() >= snapshot_every {
-                last_snapshot = Instant::now();
-                w.offer(&fusion.snapshot());
-            }
+        // Duplicates are left out: the CSV format cannot tell a repeated frame from the
+        // rows of one frame (they are counted in the status).
+        if let (Some(w), Some(o), false) = (observations.as_mut(), obs.as_ref(), duplicate) {
+            w.write_observation(&ObservationRecord {
+                t_arrival_ns: arrival,
+                observation: o.clone(),
+            })?;
         }
-        if last_status.elapsed() >= Duration::from_secs(1) {
-            last_status = Instant::now();
-            if let Some(r) = recorder.as_ref() {
-                // Input may pause: close the chunk so a killed process loses at most a second.
-                r.send(Item::Flush)?;
-            }
-            let mut status = fusion.status();
-            status.snapshot_failures = snapshots.as_ref().map_or(0, snapshot_failures);
-            status.live_dropped = live.as_ref().map_or(0, LiveView::dropped);
-            publish(
-                "status",
-                &status,
-                &status_pub,
-                json_pubs.as_ref().map(|j| &j.1),
-                &mut encode_failures,
-            )?;
-            if recorder.is_some() || live.as_ref().is_some_and(|l| l.wants(TOPIC_STATUS)) {
-                let value = serde_json::to_value(&status)?;
-                let t = now_ns().max(0) as u64;
-                emit(recorder.as_ref(), live.as_ref(), TOPIC_STATUS, || {
-                    Item::Status(t, value)
-                })?;
+        // Taken whether or not they are written: the history keeps every final estimate
+        // until taken (a 100-camera soak grew by 3 MB/s before this).
+        let finalized = fusion.history.take_finalized();
+        if let Some(w) = corrected.as_mut() {
+            for t in finalized {
+                w.write_estimate(&EstimateRow::from(&t))?;
             }
         }
     }
-    // The intake thread ends at its next sample or once the subscriber's callback is gone; it
-    // holds nothing that needs finishing, so it is not waited for.
+    // Stop receiving and close the session. The intake thread ends once the subscriber's
+    // callback is gone; it holds nothing that needs finishing, so it is not waited for.
+    drop(input);
     drop(subscriber);
-    drop(pending);
-    drop(queue);
+    if let Err(e) = runtime.block_on(async { session.close().await }) {
+        tracing::warn!("closing the Zenoh session: {e}");
+    }
+    drop(control);
     drop(intake_thread);
     let mut status = fusion.status();
     status.snapshot_failures = snapshots.as_ref().map_or(0, snapshot_failures);
@@ -542,6 +575,8 @@ pub fn run(opts: ServiceOptions, stop: Arc<AtomicBool>) -> anyhow::Result<Fusion
         std::fs::write(p, serde_json::to_string_pretty(&status)?)
             .with_context(|| format!("writing {}", p.display()))?;
     }
+    // The live view's server runs on the runtime: it is stopped above, before the runtime.
+    runtime.shutdown_timeout(Duration::from_secs(2));
     tracing::info!("fusion center stopped");
     Ok(status)
 }

@@ -196,6 +196,13 @@ impl ZenohArgs {
             .wait()
             .map_err(|e| TransportError::Open(e.to_string()))
     }
+
+    /// Opens a session with these settings, from async code (a tokio runtime).
+    pub async fn open_async(&self) -> Result<zenoh::Session, TransportError> {
+        zenoh::open(self.to_config()?)
+            .await
+            .map_err(|e| TransportError::Open(e.to_string()))
+    }
 }
 
 /// How a binary writes its log lines (`--log-format`).

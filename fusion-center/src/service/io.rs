@@ -1,0 +1,165 @@
+//! The service's I/O on a tokio runtime: the Zenoh session, subscriber and publishers
+//! (declared with the async API), the timers (status, snapshot, idleness, duration), the
+//! signals and the live view's server. The filter keeps a thread of its own (the caller's, in
+//! [`super::run`]), and the stateless checks of every sample one beside it ([`intake`]); the
+//! filter thread blocks until a sample or a [`Control`] event arrives ([`Input`]), so nothing
+//! sleeps to pace itself.
+//!
+//! The filter thread puts the track itself, right after the update. Zenoh's async put is the
+//! same call (`IntoFuture` for a put is `std::future::ready(self.wait())`), and with
+//! `CongestionControl::Drop` it never waits for the network; handing the track to a publisher
+//! task instead only adds a thread wake to every track (measured: arrival → track p50 363 µs,
+//! p99 1.9 ms against 257 µs, 1.1 ms; see the README's Performance section).
+
+use super::{Prepared, Received};
+use crate::service::fusion::Intake;
+use std::sync::atomic::{AtomicUsize, Ordering};
+use std::sync::Arc;
+use std::time::{Duration, Instant};
+use tokio::time::MissedTickBehavior;
+use zenoh::sample::Sample;
+
+/// Worker threads of the service's runtime: the timers, the signals and the live view's
+/// sockets share it (Zenoh runs its own).
+pub(super) const IO_THREADS: usize = 1;
+
+/// Period of the idleness check for `--exit-when-idle`: each tick with no sample since the
+/// previous one counts as at most this much idle time (see [`super::idle::IdleTime`]).
+pub(super) const IDLE_TICK: Duration = Duration::from_millis(50);
+
+/// What wakes the filter thread: it blocks on one queue of these.
+// Moved once per sample, never stored: boxing the sample would cost an allocation per sample.
+#[allow(clippy::large_enum_variant)]
+pub(super) enum Input {
+    /// A received sample, checked.
+    Sample(Received),
+    /// A [`Control`] event is waiting.
+    Wake,
+    /// The intake thread ended: the subscriber is gone.
+    Closed,
+}
+
+/// How the tasks tell the filter thread something: the event goes on the control queue,
+/// which the filter thread looks at before every sample, and a [`Input::Wake`] on its input
+/// queue wakes it when it waits. A full input queue means that it is busy and sees the event
+/// at its next sample, so the wake is then left out (never waited for).
+#[derive(Clone)]
+pub(super) struct Notify {
+    pub control: flume::Sender<Control>,
+    pub input: flume::Sender<Input>,
+}
+
+impl Notify {
+    /// Sends `event`; false once the filter thread has ended.
+    fn send(&self, event: Control) -> bool {
+        if self.control.send(event).is_err() {
+            return false;
+        }
+        !matches!(
+            self.input.try_send(Input::Wake),
+            Err(flume::TrySendError::Disconnected(_))
+        )
+    }
+}
+
+/// What the timers and the signals tell the filter thread.
+#[derive(Debug)]
+pub(super) enum Control {
+    /// Publish the status (once a second).
+    Status,
+    /// Offer a snapshot to its writer (every `snapshot.every_s`).
+    Snapshot,
+    /// A tick of the idleness clock, at this instant.
+    IdleTick(Instant),
+    /// Stop: a signal (its name) or the configured duration ran out.
+    Stop(&'static str),
+}
+
+/// The intake thread: runs the stateless checks (signature, decoding: [`Intake`]) of every
+/// sample in arrival order, beside the filter thread, and queues it for the filter thread.
+/// Zenoh's receive threads only stamp the arrival (the fusion center's clock) and queue the
+/// sample in `raw` ([`stamp`]). A full queue holds this thread, and a full `raw` Zenoh's
+/// receive thread (back-pressure, as zenoh's own FIFO handler does) rather than lose a
+/// sample. The checks are CPU work, so they run on a thread, not on the runtime's workers
+/// (a tokio task here added ~30 µs to every sample's latency: a task wake per sample).
+pub(super) fn intake(
+    raw: flume::Receiver<(i64, Sample)>,
+    intake: Arc<Intake>,
+    queue: flume::Sender<Input>,
+) {
+    for (arrival, sample) in raw.iter() {
+        let key = sample.key_expr().as_str().to_string();
+        let payload = sample.payload().to_bytes().to_vec();
+        let prepared: Prepared = intake.prepare(&key, &payload);
+        let received = Received {
+            arrival,
+            key,
+            payload,
+            prepared,
+        };
+        if queue.send(Input::Sample(received)).is_err() {
+            return; // the filter thread has ended
+        }
+    }
+    let _ = queue.send(Input::Closed);
+}
+
+/// The subscriber's callback, on Zenoh's receive thread: stamps the arrival, counts the
+/// sample in `in_flight` (received, not yet taken by the filter thread, which takes it off)
+/// and queues it for [`intake`].
+pub(super) fn stamp(
+    raw: flume::Sender<(i64, Sample)>,
+    in_flight: Arc<AtomicUsize>,
+) -> impl Fn(Sample) + Send + Sync + 'static {
+    move |sample| {
+        let arrival = super::now_ns();
+        in_flight.fetch_add(1, Ordering::SeqCst);
+        // Fails only once the service has ended.
+        let _ = raw.send((arrival, sample));
+    }
+}
+
+/// Sends `event` to the filter thread every `period` (the first after one period) until the
+/// filter thread has ended. A tick missed while the process was stopped is not made up.
+pub(super) async fn every(period: Duration, notify: Notify, event: impl Fn(Instant) -> Control) {
+    let mut interval = tokio::time::interval_at(tokio::time::Instant::now() + period, period);
+    interval.set_missed_tick_behavior(MissedTickBehavior::Delay);
+    loop {
+        let t = interval.tick().await;
+        if !notify.send(event(t.into_std())) {
+            break;
+        }
+    }
+}
+
+/// Tells the filter thread to stop after `duration`.
+pub(super) async fn stop_after(duration: Duration, notify: Notify) {
+    tokio::time::sleep(duration).await;
+    notify.send(Control::Stop("duration"));
+}
+
+/// Signal streams for SIGINT, SIGTERM and SIGHUP, installed at once (so that a signal right
+/// after the start is not lost); call inside the runtime.
+pub(super) fn signals() -> std::io::Result<[(tokio::signal::unix::Signal, &'static str); 3]> {
+    use tokio::signal::unix::{signal, SignalKind};
+    Ok([
+        (signal(SignalKind::interrupt())?, "SIGINT"),
+        (signal(SignalKind::terminate())?, "SIGTERM"),
+        (signal(SignalKind::hangup())?, "SIGHUP"),
+    ])
+}
+
+/// Waits for the first of the signals and tells the filter thread to stop.
+pub(super) async fn stop_on_signal(
+    signals: [(tokio::signal::unix::Signal, &'static str); 3],
+    notify: Notify,
+) {
+    let [(mut int, a), (mut term, b), (mut hup, c)] = signals;
+    let name = tokio::select! {
+        _ = int.recv() => a,
+        _ = term.recv() => b,
+        _ = hup.recv() => c,
+    };
+    tracing::info!("{name}: stopping");
+    notify.send(Control::Stop(name));
+}
