@@ -82,14 +82,8 @@ pub(super) enum Control {
 /// receive thread (back-pressure, as zenoh's own FIFO handler does) rather than lose a
 /// sample. The checks are CPU work, so they run on a thread, not on the runtime's workers
 /// (a tokio task here added ~30 µs to every sample's latency: a task wake per sample).
-pub(super) fn intake(
-    raw: flume::Receiver<(i64, Sample)>,
-    intake: Arc<Intake>,
-    queue: flume::Sender<Input>,
-) {
-    for (arrival, sample) in raw.iter() {
-        let key = sample.key_expr().as_str().to_string();
-        let payload = sample.payload().to_bytes().to_vec();
+pub(super) fn intake(raw: flume::Receiver<Raw>, intake: Arc<Intake>, queue: flume::Sender<Input>) {
+    for (arrival, key, payload) in raw.iter() {
         let prepared: Prepared = intake.prepare(&key, &payload);
         let received = Received {
             arrival,
@@ -104,18 +98,24 @@ pub(super) fn intake(
     let _ = queue.send(Input::Closed);
 }
 
-/// The subscriber's callback, on Zenoh's receive thread: stamps the arrival, counts the
-/// sample in `in_flight` (received, not yet taken by the filter thread, which takes it off)
+/// A received sample as queued by [`stamp`]: arrival (ns), key, payload.
+pub(super) type Raw = (i64, String, Vec<u8>);
+
+/// The subscriber's callback, on Zenoh's receive thread: stamps the arrival, copies key and
+/// payload out of Zenoh's receive buffer (a queued `Sample` would keep its buffer for as long
+/// as it waits), counts the sample in `in_flight` (received, not yet taken by the filter thread, which takes it off)
 /// and queues it for [`intake`].
 pub(super) fn stamp(
-    raw: flume::Sender<(i64, Sample)>,
+    raw: flume::Sender<Raw>,
     in_flight: Arc<AtomicUsize>,
 ) -> impl Fn(Sample) + Send + Sync + 'static {
     move |sample| {
         let arrival = super::now_ns();
         in_flight.fetch_add(1, Ordering::SeqCst);
+        let key = sample.key_expr().as_str().to_string();
+        let payload = sample.payload().to_bytes().to_vec();
         // Fails only once the service has ended.
-        let _ = raw.send((arrival, sample));
+        let _ = raw.send((arrival, key, payload));
     }
 }
 
