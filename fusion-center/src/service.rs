@@ -154,9 +154,7 @@ fn emit(
 mod fusion;
 mod idle;
 mod io;
-pub use fusion::{
-    Fusion, Intake, LatencyLog, Prepared, RejectReason, Rejection, RestoreError, SampleOutcome,
-};
+pub use fusion::{Fusion, Intake, Prepared, RejectReason, Rejection, RestoreError, SampleOutcome};
 use idle::IdleTime;
 use io::{Control, Input, Notify};
 

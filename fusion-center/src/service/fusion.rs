@@ -92,46 +92,9 @@ impl Counters {
 
 /// The newest [`LATENCY_SAMPLES`] latencies (a ring: dropping the oldest of a `Vec` moved
 /// 160 kB per published track once it was full).
-#[derive(Default)]
 struct Latency {
     processing_us: VecDeque<f64>,
     age_ms: VecDeque<f64>,
-}
-
-/// The latency window of published tracks, shared by the thread that publishes (it records
-/// each track once its put returned) and the filter thread (it reads the quantiles into the
-/// status).
-#[derive(Clone, Default)]
-pub struct LatencyLog(Arc<std::sync::Mutex<Latency>>);
-
-impl LatencyLog {
-    fn lock(&self) -> std::sync::MutexGuard<'_, Latency> {
-        // A panic while the lock was held cannot leave the window inconsistent (each change
-        // is one push or pop of a plain value), so a poisoned lock is used as it is.
-        self.0
-            .lock()
-            .unwrap_or_else(std::sync::PoisonError::into_inner)
-    }
-
-    /// Records a track published now for the observation captured at `capture_ns` that
-    /// arrived at `arrival_ns`.
-    pub fn record(&self, arrival_ns: i64, capture_ns: i64) {
-        let t = now_ns();
-        let mut l = self.lock();
-        push_bounded(&mut l.processing_us, (t - arrival_ns) as f64 * 1e-3);
-        push_bounded(&mut l.age_ms, (t - capture_ns) as f64 * 1e-6);
-    }
-
-    /// Arrival → published p50, p99 (µs) and capture → published p50, p99 (ms).
-    fn quantiles(&self) -> [f64; 4] {
-        let l = self.lock();
-        [
-            quantile(&l.processing_us, 0.5),
-            quantile(&l.processing_us, 0.99),
-            quantile(&l.age_ms, 0.5),
-            quantile(&l.age_ms, 0.99),
-        ]
-    }
 }
 
 /// Nearest-rank quantile ([`protocol::stats::quantile`]) of unsorted values; 0 when empty.
@@ -253,7 +216,7 @@ pub struct Fusion {
     clocks: BTreeMap<String, ClockMonitor>,
     pub(super) history: History,
     counters: BTreeMap<String, Counters>,
-    latency: LatencyLog,
+    latency: Latency,
     /// Gate decision of the last processed observation, for the recording.
     pub last_gate: Option<crate::record::GateRecord>,
     /// Latest nominal position of every camera, for the 3-D scene.
@@ -329,7 +292,10 @@ impl Fusion {
             max_future_ns: (max_future_s * 1e9) as i64,
             history: History::new(tracker, cfg.reorder_horizon_s, CHECKPOINT_EVERY),
             counters: BTreeMap::new(),
-            latency: LatencyLog::default(),
+            latency: Latency {
+                processing_us: VecDeque::new(),
+                age_ms: VecDeque::new(),
+            },
             last_gate: None,
             camera_positions: BTreeMap::new(),
             defer_track: false,
@@ -501,14 +467,14 @@ impl Fusion {
         self.history.tracker().estimate()
     }
 
-    /// Records the latency of a track published now.
-    pub fn record_latency(&self, arrival_ns: i64, capture_ns: i64) {
-        self.latency.record(arrival_ns, capture_ns);
-    }
-
-    /// The latency window the status reports, for the thread that publishes the tracks.
-    pub fn latency_log(&self) -> LatencyLog {
-        self.latency.clone()
+    /// Records the latency of a published track.
+    pub fn record_latency(&mut self, arrival_ns: i64, capture_ns: i64) {
+        let t = now_ns();
+        push_bounded(
+            &mut self.latency.processing_us,
+            (t - arrival_ns) as f64 * 1e-3,
+        );
+        push_bounded(&mut self.latency.age_ms, (t - capture_ns) as f64 * 1e-6);
     }
 
     /// The current status.
@@ -549,7 +515,6 @@ impl Fusion {
                 }
             })
             .collect();
-        let latency = self.latency.quantiles();
         FusionStatus {
             node: self.node.clone(),
             t_ns: now_ns(),
@@ -557,10 +522,10 @@ impl Fusion {
             cameras,
             rollbacks: hc.rollbacks,
             replayed: hc.replayed,
-            latency_p50_us: latency[0],
-            latency_p99_us: latency[1],
-            age_p50_ms: latency[2],
-            age_p99_ms: latency[3],
+            latency_p50_us: quantile(&self.latency.processing_us, 0.5),
+            latency_p99_us: quantile(&self.latency.processing_us, 0.99),
+            age_p50_ms: quantile(&self.latency.age_ms, 0.5),
+            age_p99_ms: quantile(&self.latency.age_ms, 0.99),
             // The service loop fills these in: it owns the snapshot writer and the live view.
             snapshot_failures: 0,
             live_dropped: 0,

@@ -8,8 +8,8 @@
 //! The filter thread puts the track itself, right after the update. Zenoh's async put is the
 //! same call (`IntoFuture` for a put is `std::future::ready(self.wait())`), and with
 //! `CongestionControl::Drop` it never waits for the network; handing the track to a publisher
-//! task instead only adds a thread wake to every track (measured: arrival → track p50 363 µs,
-//! p99 1.9 ms against 257 µs, 1.1 ms; see the README's Performance section).
+//! task instead would only add a thread wake to every track (in the demo it read p50 363 µs
+//! against 341–366 µs without it: no gain to pay for).
 
 use super::{Prepared, Received};
 use crate::service::fusion::Intake;
@@ -81,7 +81,8 @@ pub(super) enum Control {
 /// sample in `raw` ([`stamp`]). A full queue holds this thread, and a full `raw` Zenoh's
 /// receive thread (back-pressure, as zenoh's own FIFO handler does) rather than lose a
 /// sample. The checks are CPU work, so they run on a thread, not on the runtime's workers
-/// (a tokio task here added ~30 µs to every sample's latency: a task wake per sample).
+/// (as a tokio task, the demo's arrival → track p50 read 341–366 µs against 309–319 µs with
+/// this thread: a task wake per sample).
 pub(super) fn intake(raw: flume::Receiver<Raw>, intake: Arc<Intake>, queue: flume::Sender<Input>) {
     for (arrival, key, payload) in raw.iter() {
         let prepared: Prepared = intake.prepare(&key, &payload);
