@@ -289,10 +289,18 @@ pub struct GateConfig {
     /// Gain κ of the time-since-last-valid position widening (paper eq. Ppos). The time is
     /// that since the track's last accepted update from any camera, not since this camera's:
     /// `R_eff` already holds the filter's predicted covariance (defect 4), and one camera's gap
-    /// while the others keep the track says nothing about the target.
+    /// while the others keep the track says nothing about the target — unless the camera is
+    /// locked out (`lockout_frames`).
     pub kappa: f64,
     /// The time since the camera's last valid detection is capped at this value (s) in eq. Ppos.
     pub widen_cap_s: f64,
+    /// A camera whose best detection failed the hard gate on this many consecutive frames
+    /// while other cameras kept the track is *locked out*: the filter, not the camera, is then
+    /// the likely culprit (a maneuver only this camera's geometry sees, or its drifted
+    /// attitude), so its gate widens with the time since its own last accepted update, as in
+    /// the paper's eq. Ppos. A camera that merely saw nothing keeps the track's time. 0 turns
+    /// it off.
+    pub lockout_frames: u32,
 }
 
 impl Default for GateConfig {
@@ -305,6 +313,7 @@ impl Default for GateConfig {
             epsilon_r: 1e-12,
             kappa: 1.0,
             widen_cap_s: 0.5,
+            lockout_frames: 3,
         }
     }
 }

@@ -63,6 +63,9 @@ struct CameraSlot {
     last_pose: Option<([f64; 3], [f64; 4])>,
     /// Its nominal pose has changed between observations: a gimbal or a vehicle camera.
     moving: bool,
+    /// Consecutive frames whose best detection failed the hard gate (reset by an accepted
+    /// one); see [`crate::config::GateConfig::lockout_frames`].
+    rejection_streak: u32,
 }
 
 /// The augmented UKF. Cheap to clone, so callers can checkpoint it for roll-back and replay.
@@ -233,6 +236,7 @@ impl Tracker {
             counters: CameraCounters::default(),
             last_pose: None,
             moving: false,
+            rejection_streak: 0,
         });
         Ok(c)
     }
@@ -394,6 +398,9 @@ impl Tracker {
         }
         self.t = Some(fix.t);
         self.adaptation.reset(fix.t);
+        for cam in &mut self.cameras {
+            cam.rejection_streak = 0;
+        }
         self.target_valid = true;
         self.last_accepted = Some(fix.t);
         self.counters.initialisations += 1;
@@ -467,8 +474,16 @@ impl Tracker {
         // target, and widening by it let false detections metres off through; when the whole
         // track went unconfirmed, the white-jerk covariance understates how far a maneuvering
         // target may be, and the widening re-acquires it.
-        let widen_dt = self
-            .last_accepted
+        // A locked-out camera (`lockout_frames` hard rejections in a row while the track went
+        // on) widens with its own gap instead: the paper's eq. (Ppos) proper.
+        let lockout = self.cfg.gate.lockout_frames;
+        let locked_out = lockout > 0 && self.cameras[c].rejection_streak >= lockout;
+        let widen_from = if locked_out {
+            self.cameras[c].last_valid.or(self.last_accepted)
+        } else {
+            self.last_accepted
+        };
+        let widen_dt = widen_from
             .map_or(self.cfg.gate.widen_cap_s, |t| {
                 obs.t_capture.seconds_since(t)
             })
@@ -524,6 +539,7 @@ impl Tracker {
                     .rejected(&self.cfg.process.adaptive, obs.t_capture, last);
             }
             self.cameras[c].counters.rejected += 1;
+            self.cameras[c].rejection_streak = self.cameras[c].rejection_streak.saturating_add(1);
             report.outcome = StepOutcome::Rejected { d2 };
             return report;
         }
@@ -585,6 +601,7 @@ impl Tracker {
             _ => counters.accepted += 1,
         }
         self.cameras[c].last_valid = Some(obs.t_capture);
+        self.cameras[c].rejection_streak = 0;
         self.last_accepted = Some(obs.t_capture);
         report.outcome = StepOutcome::Fused {
             detection: best,

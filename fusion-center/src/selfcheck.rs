@@ -8,6 +8,13 @@ use nalgebra::DVector;
 use protocol::{CaptureTime, Observation};
 use std::collections::VecDeque;
 
+/// Squared residuals above this multiple of their median are outliers of the tuning score
+/// (about 10 times the median residual: far outside what a prediction of the bulk's quality
+/// misses by). A fixed fraction alone did not do: at the suite's 15 % false-alarm rate the
+/// frames whose only detection was false outweighed every difference between candidates
+/// (129 m² for all of them, the choice left to noise).
+pub const OUTLIER_FACTOR: f64 = 100.0;
+
 /// Accumulates `e(t)` over a replay.
 #[derive(Debug, Clone)]
 pub struct SelfConsistency {
@@ -30,9 +37,10 @@ pub struct SelfConsistency {
 }
 
 impl SelfConsistency {
-    /// Mean of the squared cross-range residuals after dropping the largest `trim` fraction
-    /// (false detections and re-acquisitions, which no process noise explains); `None`
-    /// without samples.
+    /// Mean of the squared cross-range residuals after dropping outliers (false detections
+    /// and re-acquisitions, which no process noise explains): first every residual above
+    /// [`OUTLIER_FACTOR`] times the median, then the largest `trim` fraction of the rest;
+    /// `None` without samples.
     pub fn trimmed_cross_range_ms(&self, trim: f64) -> Option<f64> {
         let mut v: Vec<f64> = self
             .cross_range_sq
@@ -44,6 +52,10 @@ impl SelfConsistency {
             return None;
         }
         v.sort_by(f64::total_cmp);
+        let limit = OUTLIER_FACTOR * v[v.len() / 2];
+        if limit > 0.0 {
+            v.truncate(v.partition_point(|x| *x <= limit));
+        }
         let keep = ((v.len() as f64) * (1.0 - trim.clamp(0.0, 0.5))).ceil() as usize;
         let kept = &v[..keep.clamp(1, v.len())];
         Some(kept.iter().sum::<f64>() / kept.len() as f64)
@@ -140,5 +152,34 @@ impl SelfConsistency {
         self.last_e = e;
         self.last_e_norm = e_norm;
         self.samples += 1;
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The tuning score at a 15 % rate of far outliers (frames whose only detection was
+    /// false): the bulk's mean square, where the fixed 2 % trim alone left the outliers in
+    /// charge (about 15 m² against 0.1 m²).
+    #[test]
+    fn far_outliers_leave_the_score_to_the_bulk() {
+        let mut sc = SelfConsistency::new(0.5);
+        for k in 0..1000 {
+            sc.cross_range_sq.push(0.05 + 0.1 * (k % 11) as f64 / 10.0);
+        }
+        let bulk = sc.trimmed_cross_range_ms(0.02).unwrap();
+        for k in 0..150 {
+            sc.cross_range_sq.push(50.0 + k as f64);
+        }
+        let score = sc.trimmed_cross_range_ms(0.02).unwrap();
+        assert!((score - bulk).abs() < 0.01 * bulk, "{score} vs {bulk}");
+        // A maneuver's residuals, ten times the bulk, still count.
+        for _ in 0..50 {
+            sc.cross_range_sq.push(1.0);
+        }
+        assert!(sc.trimmed_cross_range_ms(0.02).unwrap() > 1.15 * bulk);
+        // Nothing to score.
+        assert_eq!(SelfConsistency::new(0.5).trimmed_cross_range_ms(0.02), None);
     }
 }

@@ -550,6 +550,61 @@ fn a_detection_4m_off_after_a_camera_gap_is_rejected_after_a_track_gap_accepted(
     }
 }
 
+/// Lock-out: a camera whose best detection fails the hard gate on `lockout_frames`
+/// consecutive frames while the other cameras keep the track widens its gate with its own
+/// time since its last accepted update (paper eq. Ppos), so it is heard again within the
+/// widening cap. (With two cameras a maneuver along the ranging camera's line of sight is seen
+/// by the other one alone; its bearings were rejected for 1.5 s at a time in the suite's
+/// two-camera flight.) Turned off (`lockout_frames = 0`), every frame is rejected.
+#[test]
+fn a_camera_rejected_frame_after_frame_is_heard_again_after_the_lockout() {
+    let cams = cameras();
+    for lockout in [3u32, 0] {
+        let mut cfg = FilterConfig::default();
+        cfg.gate.lockout_frames = lockout;
+        let mut tr = Tracker::new(cfg).unwrap();
+        let v = Vector3::new(10.0, 0.0, 0.0);
+        let p0 = Vector3::new(-20.0, 0.0, -30.0);
+        let at = |t: f64| p0 + v * t;
+        let mut seq = 0;
+        let mut t = 0.0;
+        let mut cam2: Vec<bool> = Vec::new();
+        // 3 s of all three cameras; then 0.6 s in which camera 2 sees the target 4 m off.
+        while t < 3.6 {
+            for (cam, pose) in cams.iter().enumerate() {
+                let tc = t + cam as f64 * 0.003;
+                let mut seen = at(tc);
+                if cam == 2 && t > 3.0 {
+                    seen += Vector3::new(4.0, 0.0, 0.0);
+                }
+                let rep = tr
+                    .process(&observation(
+                        cam,
+                        seq,
+                        T0 + (tc * 1e9) as i64,
+                        vec![detection(pose, &seen, &Vector3::zeros())],
+                    ))
+                    .unwrap();
+                if cam == 2 && t > 3.0 {
+                    cam2.push(matches!(rep.outcome, StepOutcome::Fused { .. }));
+                }
+            }
+            seq += 1;
+            t += 1.0 / 30.0;
+        }
+        assert!(cam2.len() >= 17, "{}", cam2.len());
+        assert!(
+            cam2[..3].iter().all(|fused| !fused),
+            "lockout {lockout}: {cam2:?}"
+        );
+        assert_eq!(
+            cam2.iter().any(|fused| *fused),
+            lockout > 0,
+            "lockout {lockout}: {cam2:?}"
+        );
+    }
+}
+
 /// Review item: a camera whose nominal pose changes (gimbal, vehicle) gets the moving
 /// camera's attitude random walk; a fixed one keeps the small default.
 #[test]

@@ -22,6 +22,8 @@ pub struct CameraState {
     pub last_pose: Option<([f64; 3], [f64; 4])>,
     /// Recognised as a moving camera.
     pub moving: bool,
+    /// Consecutive hard rejections of its best detection.
+    pub rejection_streak: u32,
 }
 
 /// Everything a [`Tracker`] estimates, as plain data. Pending initialisation candidates are
@@ -64,6 +66,7 @@ impl Tracker {
                     counters: c.counters,
                     last_pose: c.last_pose,
                     moving: c.moving,
+                    rejection_streak: c.rejection_streak,
                 })
                 .collect(),
             x: self.x.as_slice().to_vec(),
@@ -123,6 +126,7 @@ impl Tracker {
                 counters: c.counters,
                 last_pose: c.last_pose,
                 moving: c.moving,
+                rejection_streak: c.rejection_streak,
             })
             .collect();
         tracker.t = state.t;
