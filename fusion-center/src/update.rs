@@ -341,17 +341,21 @@ pub(crate) fn kalman_update<const NS: usize>(
     let pzz_inv = Cholesky::new(pzz)?.inverse();
     let gain = &p_xz * pzz_inv;
     let dx = &gain * nu;
+    // Over plain slices: nalgebra's element iterators cost more than the test itself (5 % of
+    // an update in callgrind).
     if gain
+        .as_slice()
         .iter()
-        .chain(p_xz.iter())
-        .chain(dx.iter())
+        .chain(p_xz.as_slice())
+        .chain(dx.as_slice())
         .any(|v| !v.is_finite())
     {
         return None;
     }
     let mut acc_correction_var = [0.0; 3];
+    let (g_data, c_data) = (gain.as_slice(), p_xz.as_slice());
     for i in 0..n {
-        let reduction: f64 = (0..5).map(|k| gain[(i, k)] * p_xz[(i, k)]).sum();
+        let reduction: f64 = (0..5).map(|k| g_data[k * n + i] * c_data[k * n + i]).sum();
         if p[(i, i)] - reduction <= 0.0 {
             return None;
         }

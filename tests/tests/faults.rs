@@ -258,7 +258,14 @@ fn cameras_reconnect_to_a_restarted_fusion_center() {
     let watch = Watch::connect(&endpoint, "fusion");
     // The new process fuses what the reconnected camera sends, not only receives it.
     watch.wait_fused("cam1 fused by the restarted fusion center", "cam1", 100);
-    terminate(&mut fc2);
+    // A hang-up (the terminal or SSH session of a hand-started fusion center closing) stops it
+    // as SIGTERM does: a clean exit with its files finished (the summary read below).
+    fc2.signal("HUP");
+    let status = fc2.wait_timeout(STEP);
+    assert!(
+        status.is_some_and(|s| s.success()),
+        "SIGHUP: a clean exit, got {status:?}"
+    );
     cams.kill();
     let summary = summary(&dir2);
     let fused: u64 = summary
