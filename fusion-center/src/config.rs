@@ -299,7 +299,9 @@ pub struct GateConfig {
     /// the likely culprit (a maneuver only this camera's geometry sees, or its drifted
     /// attitude), so its gate widens with the time since its own last accepted update, as in
     /// the paper's eq. Ppos. A camera that merely saw nothing keeps the track's time. 0 turns
-    /// it off.
+    /// it off. 8 frames, not 3: with 3, persistent false boxes of the real detector in the
+    /// rendered pinhole chain (`tests/tests/edge.rs`) got through (tilt E_cum 13.3 → 15.7 m·s),
+    /// while the suite's lock-outs last 15–20 frames.
     pub lockout_frames: u32,
 }
 
@@ -313,7 +315,7 @@ impl Default for GateConfig {
             epsilon_r: 1e-12,
             kappa: 1.0,
             widen_cap_s: 0.5,
-            lockout_frames: 3,
+            lockout_frames: 8,
         }
     }
 }

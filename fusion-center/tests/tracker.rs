@@ -559,7 +559,9 @@ fn a_detection_4m_off_after_a_camera_gap_is_rejected_after_a_track_gap_accepted(
 #[test]
 fn a_camera_rejected_frame_after_frame_is_heard_again_after_the_lockout() {
     let cams = cameras();
-    for lockout in [3u32, 0] {
+    let default = FilterConfig::default().gate.lockout_frames;
+    assert!(default > 0);
+    for lockout in [default, 0] {
         let mut cfg = FilterConfig::default();
         cfg.gate.lockout_frames = lockout;
         let mut tr = Tracker::new(cfg).unwrap();
@@ -593,8 +595,9 @@ fn a_camera_rejected_frame_after_frame_is_heard_again_after_the_lockout() {
             t += 1.0 / 30.0;
         }
         assert!(cam2.len() >= 17, "{}", cam2.len());
+        let streak = default as usize;
         assert!(
-            cam2[..3].iter().all(|fused| !fused),
+            cam2[..streak].iter().all(|fused| !fused),
             "lockout {lockout}: {cam2:?}"
         );
         assert_eq!(
