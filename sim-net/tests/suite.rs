@@ -142,3 +142,27 @@ fn tuning_without_truth_finds_what_truth_would() {
     // The written configuration is a complete, valid fusion.toml filter table.
     report.config.validate().unwrap();
 }
+
+/// README and ARCHITECTURE.md (lock-out): on the suite's two-camera flight (the whole 300 s,
+/// as the suite table measures it) the default filter's mean 0.5 s-prediction error is
+/// 0.591 m, and 0.643 m with the lock-out switched off (`gate.lockout_frames = 0`).
+#[test]
+fn the_lockout_keeps_the_two_camera_flight_on_track() {
+    let sc = Scenario::load(&suite_dir().join("two-cameras-mixed.toml")).unwrap();
+    let sim = simulate(&sc, |_| {});
+    let obs: Vec<_> = sim.records.iter().map(|r| r.observation.clone()).collect();
+    let from_ns = sim.truth.span().unwrap().0 + (sc.warmup_s * 1e9) as i64;
+    let mean = |lockout: u32| {
+        let mut cfg = FilterConfig::default();
+        cfg.gate.lockout_frames = lockout;
+        let out = fusion_center::replay::replay(&obs, &cfg, Default::default()).expect("replay");
+        let rows: Vec<_> = out.steps.iter().map(|s| s.row).collect();
+        score(&sim.truth, &rows, from_ns).mean
+    };
+    let (with, without) = (mean(FilterConfig::default().gate.lockout_frames), mean(0));
+    assert!(
+        (with - 0.591).abs() < 0.0015,
+        "with the lock-out: {with:.4} m"
+    );
+    assert!((without - 0.643).abs() < 0.0015, "without: {without:.4} m");
+}
