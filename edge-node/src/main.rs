@@ -5,9 +5,8 @@ use anyhow::{Context, Result};
 use clap::{Parser, Subcommand};
 use edge_node::config::EdgeConfig;
 use edge_node::node::{run, NodeOptions};
+use protocol::pacing::{Pacer, Stop};
 use std::path::PathBuf;
-use std::sync::atomic::{AtomicBool, Ordering};
-use std::sync::Arc;
 
 #[derive(Parser)]
 #[command(name = "edge-node", version, about = "tiltfuse camera-side node")]
@@ -266,10 +265,9 @@ fn main() -> Result<()> {
             if zenoh.listen.is_empty() && zenoh.connect.is_empty() && zenoh.zenoh_config.is_none() {
                 zenoh.connect.push("tcp/127.0.0.1:7447".to_string());
             }
-            let stop = Arc::new(AtomicBool::new(false));
-            let flag = stop.clone();
-            ctrlc::set_handler(move || flag.store(true, Ordering::Relaxed))
-                .context("installing the signal handler")?;
+            // SIGINT, SIGTERM and SIGHUP stop the node, through a tokio signal task.
+            let stop = Stop::new();
+            let _signals = Pacer::with_signals(stop.clone())?;
             let summary = run(
                 &NodeOptions {
                     config: cfg,

@@ -19,6 +19,7 @@ use opencv::videoio::{self, VideoCapture, VideoWriter};
 use protocol::files::{CsvWriter, ObservationRecord};
 use protocol::keys::{edge_node_name, obs_key, pose_key, status_key, track_key};
 use protocol::observation::MAX_DETECTIONS;
+use protocol::pacing::Stop;
 use protocol::pose::PoseSample;
 use protocol::status::EdgeStatus;
 use protocol::transport::ZenohArgs;
@@ -57,7 +58,7 @@ mod live;
 #[path = "node_recorded.rs"]
 mod recorded;
 use detector::Detector;
-use live::{lock_recovering, next_frame, spawn_grabber, Mailbox, StatusPeriod};
+use live::{lock_recovering, next_frame, spawn_grabber, FrameSlot, StatusPeriod, FRAME_WAIT};
 
 /// How long a recorded source waits for a mobile camera's pose stream to reach a frame.
 const POSE_WAIT: Duration = Duration::from_secs(2);
@@ -200,7 +201,7 @@ pub struct RunSummary {
 }
 
 /// Runs until the source ends (recorded), `max_frames`, or `stop`; returns the last status.
-pub fn run(opts: &NodeOptions, stop: Arc<AtomicBool>) -> anyhow::Result<RunSummary> {
+pub fn run(opts: &NodeOptions, stop: Arc<Stop>) -> anyhow::Result<RunSummary> {
     let cfg = &opts.config;
     let geometry = CameraGeometry::from_config(&cfg.model)?;
     let measurer = Measurer::new(geometry, &cfg.tilt, &cfg.range, &cfg.measurement);
@@ -341,7 +342,7 @@ pub fn run(opts: &NodeOptions, stop: Arc<AtomicBool>) -> anyhow::Result<RunSumma
         .map(CsvWriter::observations)
         .transpose()?;
     let mut recorded = RecordedClock::new(&cfg.source, &cap);
-    let mailbox = Arc::new(Mutex::new(Mailbox::default()));
+    let mailbox = Arc::new(FrameSlot::default());
     let mut cap = Some(cap);
     let grabber = if recorded.is_none() {
         cap.take().map(|c| {
@@ -368,9 +369,7 @@ pub fn run(opts: &NodeOptions, stop: Arc<AtomicBool>) -> anyhow::Result<RunSumma
     let mut frame;
     let mut seq = 0u64;
     let mut index = 0u64;
-    while !stop.load(Ordering::Relaxed)
-        && opts.max_frames.is_none_or(|m| status.frames_processed < m)
-    {
+    while !stop.is_requested() && opts.max_frames.is_none_or(|m| status.frames_processed < m) {
         // Grab.
         let t_ns = if let (Some(clock), Some(reader)) = (recorded.as_mut(), prefetch.as_mut()) {
             match reader.next() {
@@ -392,18 +391,16 @@ pub fn run(opts: &NodeOptions, stop: Arc<AtomicBool>) -> anyhow::Result<RunSumma
             let finished = grabber
                 .as_ref()
                 .is_some_and(std::thread::JoinHandle::is_finished);
-            let next = next_frame(
-                &mailbox,
-                finished && !stop.load(Ordering::Relaxed),
-                &mut status,
-            )?;
+            let next = next_frame(&mailbox, finished && !stop.is_requested(), &mut status)?;
             match next {
                 Some((f, t)) => {
                     frame = f;
                     t
                 }
                 None => {
-                    std::thread::sleep(Duration::from_millis(2));
+                    // Woken by the grabber's next frame; the timeout bounds how late the
+                    // status and the stop are seen while the source delivers nothing.
+                    mailbox.wait(FRAME_WAIT);
                     period.publish(
                         &mut status,
                         &poses_rejected,
@@ -426,7 +423,7 @@ pub fn run(opts: &NodeOptions, stop: Arc<AtomicBool>) -> anyhow::Result<RunSumma
             let deadline = Instant::now() + POSE_WAIT;
             while !matches!(lookup, PoseLookup::Interpolated(_))
                 && Instant::now() < deadline
-                && !stop.load(Ordering::Relaxed)
+                && !stop.is_requested()
                 && pose_lock().pending_at(t_ns)
             {
                 std::thread::sleep(Duration::from_millis(5));
@@ -488,6 +485,9 @@ pub fn run(opts: &NodeOptions, stop: Arc<AtomicBool>) -> anyhow::Result<RunSumma
         }
         status.detections += obs.detections.len() as u64;
         status.frames_processed += 1;
+        if status.frames_processed == 1 {
+            tracing::info!(camera = %cfg.camera, "first frame processed");
+        }
         period.frames += 1;
         if opts.dry_run {
             println!("{}", serde_json::to_string(&obs)?);
@@ -551,7 +551,7 @@ pub fn run(opts: &NodeOptions, stop: Arc<AtomicBool>) -> anyhow::Result<RunSumma
             publishers.as_ref().map(|p| &p.1),
         );
     }
-    stop.store(true, Ordering::Relaxed);
+    stop.request();
     reader_stop.store(true, Ordering::Relaxed);
     drop(prefetch);
     if let Some(g) = grabber {

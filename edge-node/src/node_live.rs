@@ -8,12 +8,43 @@ use crate::pose::PoseCounts;
 use opencv::core::Mat;
 use opencv::prelude::*;
 use opencv::videoio::{self, VideoCapture};
+use protocol::pacing::Stop;
 use protocol::status::EdgeStatus;
 use protocol::wire::encode;
-use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
-use std::sync::{Arc, Mutex, MutexGuard};
+use std::sync::atomic::{AtomicU64, Ordering};
+use std::sync::{Arc, Condvar, Mutex, MutexGuard};
 use std::time::{Duration, Instant};
 use zenoh::Wait;
+
+/// Longest wait of the detector loop for a live frame before it looks at its status period
+/// and the stop again.
+pub(crate) const FRAME_WAIT: Duration = Duration::from_millis(50);
+
+/// The mailbox of a live source and the signal of its grabber's next frame or event: the
+/// detector loop sleeps on it instead of polling, so a frame is taken microseconds after it
+/// was grabbed.
+#[derive(Default)]
+pub(crate) struct FrameSlot {
+    pub(super) mailbox: Mutex<Mailbox>,
+    arrived: Condvar,
+}
+
+impl FrameSlot {
+    /// Waits until the mailbox holds a frame, the grabber notified an event, or `timeout`
+    /// passed; at once if a frame is waiting.
+    pub(super) fn wait(&self, timeout: Duration) {
+        if let Ok(m) = self.mailbox.lock() {
+            if m.frame.is_none() {
+                let _ = self.arrived.wait_timeout(m, timeout);
+            }
+        }
+    }
+
+    /// Wakes the detector loop (after the mailbox was changed).
+    pub(super) fn notify(&self) {
+        self.arrived.notify_one();
+    }
+}
 
 /// The newest grabbed frame of a live source.
 #[derive(Default)]
@@ -54,11 +85,11 @@ pub(super) fn lock_recovering<'a, T>(
 /// grabber thread panicking (with or without the mailbox locked) is an error, not "no frame"
 /// for ever.
 pub(super) fn next_frame(
-    mailbox: &Mutex<Mailbox>,
+    slot: &FrameSlot,
     grabber_finished: bool,
     status: &mut EdgeStatus,
 ) -> anyhow::Result<Option<(Mat, i64)>> {
-    let mut m = mailbox.lock().map_err(|_| {
+    let mut m = slot.mailbox.lock().map_err(|_| {
         anyhow::anyhow!("the frame grabber thread panicked while holding the frame mailbox")
     })?;
     status.frames_grabbed = m.grabbed;
@@ -76,33 +107,43 @@ pub(super) fn next_frame(
     Ok(frame)
 }
 
+/// Starts the grabber thread: it reads the live source as fast as it delivers (a blocking
+/// OpenCV read, so a thread of its own), keeps only the newest frame in the mailbox and wakes
+/// the detector loop; a source that stops delivering is reopened once a second.
 pub(super) fn spawn_grabber(
     mut cap: VideoCapture,
     src: SourceConfig,
     mut clock: LiveClock,
-    mailbox: Arc<Mutex<Mailbox>>,
-    stop: Arc<AtomicBool>,
+    slot: Arc<FrameSlot>,
+    stop: Arc<Stop>,
 ) -> std::thread::JoinHandle<()> {
     std::thread::spawn(move || {
         let mut frame = Mat::default();
-        while !stop.load(Ordering::Relaxed) {
+        while !stop.is_requested() {
             let ok = cap.read(&mut frame).unwrap_or(false) && !frame.empty();
             let (host, mono) = (now_ns(), monotonic_ns());
             let pos_msec = cap.get(videoio::CAP_PROP_POS_MSEC).ok();
             let t = clock.stamp(pos_msec, host, mono);
-            let Ok(mut m) = mailbox.lock() else { return };
-            if ok {
-                m.grabbed += 1;
-                m.alive = true;
-                if m.frame.replace((frame.clone(), t)).is_some() {
-                    m.dropped += 1;
+            {
+                let Ok(mut m) = slot.mailbox.lock() else {
+                    return;
+                };
+                if ok {
+                    m.grabbed += 1;
+                    m.alive = true;
+                    if m.frame.replace((frame.clone(), t)).is_some() {
+                        m.dropped += 1;
+                    }
+                } else {
+                    m.read_errors += 1;
+                    m.alive = false;
+                    m.last_error = Some("the source stopped delivering frames; reopening".into());
                 }
+            }
+            slot.notify();
+            if ok {
                 continue;
             }
-            m.read_errors += 1;
-            m.alive = false;
-            m.last_error = Some("the source stopped delivering frames; reopening".into());
-            drop(m);
             std::thread::sleep(Duration::from_secs(1));
             if let Ok(c) = open_source(&src) {
                 cap = c;

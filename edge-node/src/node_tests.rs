@@ -39,17 +39,15 @@ fn a_poisoned_pose_lock_is_recovered_and_counted() {
 #[test]
 fn a_dead_grabber_is_an_error_not_an_empty_mailbox() {
     let mut status = EdgeStatus::default();
-    let mailbox = Mutex::new(Mailbox {
-        grabbed: 5,
-        ..Default::default()
-    });
+    let mailbox = FrameSlot::default();
+    mailbox.mailbox.lock().unwrap().grabbed = 5;
     assert!(next_frame(&mailbox, false, &mut status).unwrap().is_none());
     assert_eq!(status.frames_grabbed, 5);
     let err = next_frame(&mailbox, true, &mut status)
         .unwrap_err()
         .to_string();
     assert!(err.contains("grabber thread stopped"), "{err}");
-    poison(&mailbox);
+    poison(&mailbox.mailbox);
     let err = next_frame(&mailbox, false, &mut status)
         .unwrap_err()
         .to_string();
@@ -57,4 +55,37 @@ fn a_dead_grabber_is_an_error_not_an_empty_mailbox() {
         err.contains("panicked while holding the frame mailbox"),
         "{err}"
     );
+}
+
+/// Issue 14: the detector loop sleeps on the mailbox, not in a polling loop: a frame put by
+/// the grabber wakes a wait that would otherwise last 30 s, and a waiting frame makes the
+/// wait return at once.
+#[test]
+fn a_grabbed_frame_wakes_the_waiting_detector_loop() {
+    let slot = Arc::new(FrameSlot::default());
+    let grabber = {
+        let slot = slot.clone();
+        std::thread::spawn(move || {
+            std::thread::sleep(Duration::from_millis(50));
+            slot.mailbox.lock().unwrap().frame = Some((opencv::core::Mat::default(), 7));
+            slot.notify();
+        })
+    };
+    let start = Instant::now();
+    slot.wait(Duration::from_secs(30));
+    assert!(
+        start.elapsed() < Duration::from_secs(10),
+        "{:?}",
+        start.elapsed()
+    );
+    grabber.join().unwrap();
+    let mut status = EdgeStatus::default();
+    let again = Instant::now();
+    slot.wait(Duration::from_secs(30));
+    assert!(
+        again.elapsed() < Duration::from_secs(1),
+        "a waiting frame: no wait"
+    );
+    let frame = next_frame(&slot, false, &mut status).unwrap();
+    assert_eq!(frame.map(|(_, t)| t), Some(7));
 }

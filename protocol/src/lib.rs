@@ -9,6 +9,8 @@ pub mod hex;
 pub mod ids;
 pub mod keys;
 pub mod observation;
+#[cfg(feature = "transport")]
+pub mod pacing;
 pub mod pose;
 pub mod signing;
 pub mod stats;

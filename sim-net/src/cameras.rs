@@ -8,13 +8,12 @@ use crate::simulate::{derive_seed, simulate};
 use anyhow::Context as _;
 use fusion_center::record::Recorder;
 use protocol::keys::{obs_key, status_key};
+use protocol::pacing::{Pacer, Ran};
 use protocol::transport::ZenohArgs;
 use protocol::wire::encode;
 use protocol::CaptureTime;
 use std::collections::BTreeMap;
 use std::path::PathBuf;
-use std::sync::atomic::{AtomicBool, Ordering};
-use std::sync::Arc;
 use std::time::{Duration, Instant};
 use zenoh::qos::{CongestionControl, Priority};
 use zenoh::Wait;
@@ -97,12 +96,13 @@ pub struct CamerasRun {
     pub last_put: Option<Instant>,
 }
 
-/// Publishes the scenario's observations until done or `stop`; returns one report per camera
-/// and when publishing began and ended.
+/// Publishes the scenario's observations until done or the pacer's stop; returns one report
+/// per camera and when publishing began and ended. Every message waits on the pacer's (tokio)
+/// timer for its absolute due time, so a late put never shifts the ones after it.
 pub fn run_cameras(
     sc: &Scenario,
     opts: &CameraOptions,
-    stop: Arc<AtomicBool>,
+    pacer: &Pacer,
 ) -> anyhow::Result<CamerasRun> {
     let sim = simulate(sc, |_| {});
     let session = opts.zenoh.open()?;
@@ -160,7 +160,7 @@ pub fn run_cameras(
             },
         );
     }
-    wait_for_nodes(&session, &opts.site, &opts.wait_for, &stop)?;
+    wait_for_nodes(&session, &opts.site, &opts.wait_for, pacer)?;
     // Decide every message's fate (the links' random processes run in capture order), then
     // carry the plan out in time order; what is counted and logged is what was carried out.
     let t0 = CaptureTime(sc.start_time_ns);
@@ -199,7 +199,7 @@ pub fn run_cameras(
         });
     }
     let skip_s = if opts.resume_with_track {
-        let reached = track_time(&session, &opts.site, &stop)?;
+        let reached = track_time(&session, &opts.site, pacer)?;
         let skip_s = reached.seconds_since(t0) + RESUME_MARGIN_S;
         plan.retain(|m| m.t_send >= skip_s);
         tracing::info!(
@@ -213,15 +213,8 @@ pub fn run_cameras(
     let speed = opts.speed.max(1e-3);
     let (mut first_put, mut last_put) = (None, None);
     let wait = |t: f64| {
-        let due = Duration::from_secs_f64(((t - skip_s) / speed).max(0.0));
-        // In slices, so that a stop is seen during a long wait too.
-        while let Some(left) = due.checked_sub(start.elapsed()) {
-            if stop.load(Ordering::Relaxed) || left.is_zero() {
-                break;
-            }
-            std::thread::sleep(left.min(Duration::from_millis(50)));
-        }
-        !stop.load(Ordering::Relaxed)
+        let due = start + Duration::from_secs_f64(((t - skip_s) / speed).max(0.0));
+        pacer.sleep_until(due)
     };
     let put = |camera: &str, payload: Vec<u8>| -> anyhow::Result<()> {
         if let Some(p) = publishers.get(camera) {
@@ -261,31 +254,32 @@ const RESUME_MARGIN_S: f64 = 0.2;
 const RESUME_WAIT: Duration = Duration::from_secs(30);
 
 /// The capture time of the next track published on `site`'s track topic.
-fn track_time(
-    session: &zenoh::Session,
-    site: &str,
-    stop: &AtomicBool,
-) -> anyhow::Result<CaptureTime> {
+fn track_time(session: &zenoh::Session, site: &str, pacer: &Pacer) -> anyhow::Result<CaptureTime> {
     let subscriber = session
         .declare_subscriber(protocol::keys::track_key(site))
         .wait()
         .map_err(|e| anyhow::anyhow!("subscribing to the track of site {site}: {e}"))?;
-    let deadline = Instant::now() + RESUME_WAIT;
-    while Instant::now() < deadline && !stop.load(Ordering::Relaxed) {
-        match subscriber.recv_timeout(Duration::from_millis(100)) {
-            Ok(Some(sample)) => match protocol::wire::decode_track(&sample.payload().to_bytes()) {
+    let first_track = async {
+        loop {
+            let sample = subscriber
+                .recv_async()
+                .await
+                .map_err(|e| anyhow::anyhow!("receiving the track of site {site}: {e}"))?;
+            match protocol::wire::decode_track(&sample.payload().to_bytes()) {
                 Ok(track) => return Ok(CaptureTime(track.t_ns)),
                 Err(e) => tracing::warn!("a track sample that does not decode: {e}"),
-            },
-            Ok(None) => {}
-            Err(e) => anyhow::bail!("receiving the track of site {site}: {e}"),
+            }
         }
+    };
+    match pacer.run_for(RESUME_WAIT, first_track) {
+        Ran::Stopped => anyhow::bail!("stopped while waiting for a track to resume from"),
+        Ran::Done(reached) => reached,
+        Ran::TimedOut => anyhow::bail!(
+            "no track on {} within {} s to resume from",
+            protocol::keys::track_key(site),
+            RESUME_WAIT.as_secs()
+        ),
     }
-    anyhow::bail!(
-        "no track on {} within {} s to resume from",
-        protocol::keys::track_key(site),
-        RESUME_WAIT.as_secs()
-    )
 }
 
 /// What the impairment decided for one observation.
@@ -381,7 +375,7 @@ fn wait_for_nodes(
     session: &zenoh::Session,
     site: &str,
     nodes: &[String],
-    stop: &AtomicBool,
+    pacer: &Pacer,
 ) -> anyhow::Result<()> {
     if nodes.is_empty() {
         return Ok(());
@@ -391,14 +385,12 @@ fn wait_for_nodes(
         .wait()
         .map_err(|e| anyhow::anyhow!("subscribing to status: {e}"))?;
     let mut seen: Vec<String> = Vec::new();
-    let deadline = Instant::now() + Duration::from_secs(20);
-    while seen.len() < nodes.len() {
-        anyhow::ensure!(!stop.load(Ordering::Relaxed), "stopped");
-        anyhow::ensure!(
-            Instant::now() < deadline,
-            "no status from fusion nodes {nodes:?} within 20 s (seen {seen:?})"
-        );
-        if let Ok(Some(s)) = sub.recv_timeout(Duration::from_millis(100)) {
+    let all_seen = async {
+        while seen.len() < nodes.len() {
+            let s = sub
+                .recv_async()
+                .await
+                .map_err(|e| anyhow::anyhow!("receiving status: {e}"))?;
             let key = s.key_expr().as_str().to_string();
             for n in nodes {
                 if key == status_key(site, n) && !seen.contains(n) {
@@ -406,11 +398,27 @@ fn wait_for_nodes(
                 }
             }
         }
+        anyhow::Ok(())
+    };
+    match pacer.run_for(NODE_WAIT, all_seen) {
+        Ran::Stopped => anyhow::bail!("stopped"),
+        Ran::Done(seen) => seen?,
+        Ran::TimedOut => anyhow::bail!(
+            "no status from fusion nodes {nodes:?} within {} s (seen {seen:?})",
+            NODE_WAIT.as_secs()
+        ),
     }
     // Routes of the subscriptions settle shortly after the first status.
-    std::thread::sleep(Duration::from_millis(300));
+    anyhow::ensure!(pacer.sleep(ROUTE_SETTLING), "stopped");
     Ok(())
 }
+
+/// Longest wait for the fusion-center nodes' first status.
+const NODE_WAIT: Duration = Duration::from_secs(20);
+
+/// How long after the nodes' first status the cameras wait for the routes of the nodes'
+/// subscriptions to reach them.
+const ROUTE_SETTLING: Duration = Duration::from_millis(300);
 
 #[cfg(test)]
 mod tests {
@@ -538,7 +546,8 @@ mod tests {
             signing_keys: None,
             block_when_congested: false,
         };
-        let run = run_cameras(&sc, &opts, Arc::new(AtomicBool::new(true))).unwrap();
+        let pacer = Pacer::new(protocol::pacing::Stop::requested_now()).unwrap();
+        let run = run_cameras(&sc, &opts, &pacer).unwrap();
         assert_eq!(run.links.len(), sc.cameras.len());
         for l in &run.links {
             assert_eq!((l.sent, l.delivered, l.duplicated), (0, 0, 0), "{l:?}");

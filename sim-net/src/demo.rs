@@ -10,13 +10,12 @@ use crate::simulate::simulate;
 use anyhow::Context;
 use fusion_center::replay::{replay, ReplayOptions};
 use protocol::files::{read_estimates, read_observations, CsvWriter};
+use protocol::pacing::{Pacer, Stop};
 use protocol::status::FusionStatus;
 use protocol::transport::ZenohArgs;
 use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Stdio};
-use std::sync::atomic::AtomicBool;
-use std::sync::Arc;
 
 /// Options of the demo.
 #[derive(Debug, Clone)]
@@ -152,7 +151,9 @@ pub fn run_demo(opts: &DemoOptions) -> anyhow::Result<DemoReport> {
         // Dropping when congested is measured by `sim-net soak --drop-when-congested`.
         block_when_congested: true,
     };
-    let links = run_cameras(&opts.scenario, &cam_opts, Arc::new(AtomicBool::new(false)));
+    let links = Pacer::new(Stop::new())
+        .map_err(anyhow::Error::from)
+        .and_then(|pacer| run_cameras(&opts.scenario, &cam_opts, &pacer));
     for c in &mut children {
         if links.is_err() {
             let _ = c.kill();

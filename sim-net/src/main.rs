@@ -4,6 +4,7 @@
 use anyhow::{Context, Result};
 use clap::{Parser, Subcommand};
 use protocol::files::{read_estimates, read_truth};
+use protocol::pacing::{Pacer, Stop};
 use sim_net::cameras::{run_cameras, CameraOptions};
 use sim_net::impair::ImpairmentConfig;
 use sim_net::run::{format_table, run_scenario};
@@ -12,8 +13,6 @@ use sim_net::score::score;
 use sim_net::truth::TruthSeries;
 use std::io::IsTerminal;
 use std::path::PathBuf;
-use std::sync::atomic::{AtomicBool, Ordering};
-use std::sync::Arc;
 
 /// `none`, `demo` or a TOML file of an impairment configuration.
 fn load_impairment(spec: &str) -> Result<ImpairmentConfig> {
@@ -387,10 +386,7 @@ fn main() -> Result<()> {
             if zenoh.listen.is_empty() && zenoh.connect.is_empty() && zenoh.zenoh_config.is_none() {
                 zenoh.connect.push("tcp/127.0.0.1:7447".to_string());
             }
-            let stop = Arc::new(AtomicBool::new(false));
-            let flag = stop.clone();
-            ctrlc::set_handler(move || flag.store(true, Ordering::Relaxed))
-                .context("installing the signal handler")?;
+            let pacer = Pacer::with_signals(Stop::new())?;
             let opts = CameraOptions {
                 site,
                 speed,
@@ -404,7 +400,7 @@ fn main() -> Result<()> {
                 signing_keys,
                 block_when_congested: false,
             };
-            for r in run_cameras(&sc, &opts, stop)?.links {
+            for r in run_cameras(&sc, &opts, &pacer)?.links {
                 println!(
                     "{}: sent {} on wire {} duplicated {} dropped {:?}",
                     r.camera, r.sent, r.delivered, r.duplicated, r.dropped
@@ -419,10 +415,7 @@ fn main() -> Result<()> {
             duration,
             zenoh,
         } => {
-            let stop = Arc::new(AtomicBool::new(false));
-            let flag = stop.clone();
-            ctrlc::set_handler(move || flag.store(true, Ordering::Relaxed))
-                .context("installing the signal handler")?;
+            let pacer = Pacer::with_signals(Stop::new())?;
             let opts = sim_net::proxy::ProxyOptions {
                 from,
                 to,
@@ -431,7 +424,7 @@ fn main() -> Result<()> {
                 zenoh,
                 duration_s: duration,
             };
-            for r in sim_net::proxy::run_proxy(&opts, stop)? {
+            for r in sim_net::proxy::run_proxy(&opts, &pacer)? {
                 println!(
                     "{}: received {} forwarded {} duplicated {} dropped {:?}",
                     r.camera, r.sent, r.delivered, r.duplicated, r.dropped

@@ -6,12 +6,11 @@
 use crate::cameras::LinkReport;
 use crate::impair::{DropReason, Fate, ImpairmentConfig, Link};
 use crate::simulate::derive_seed;
+use protocol::pacing::Pacer;
 use protocol::transport::ZenohArgs;
 use protocol::wire::{decode_observation, encode};
 use std::cmp::Reverse;
 use std::collections::{BTreeMap, BinaryHeap};
-use std::sync::atomic::{AtomicBool, Ordering};
-use std::sync::Arc;
 use std::time::{Duration, Instant};
 use zenoh::Wait;
 
@@ -42,8 +41,18 @@ fn stable_hash(s: &str) -> u64 {
     })
 }
 
-/// Runs until `stop` or the duration; returns one report per source key.
-pub fn run_proxy(opts: &ProxyOptions, stop: Arc<AtomicBool>) -> anyhow::Result<Vec<LinkReport>> {
+/// What ended one wait of the proxy.
+enum Woken {
+    /// A sample arrived.
+    Sample(zenoh::sample::Sample),
+    /// The next delivery (or the end of the duration) is due.
+    Due,
+}
+
+/// Runs until the pacer's stop or the duration; returns one report per source key. Between
+/// events the proxy waits on the pacer's runtime for whichever comes first: a sample, the
+/// next delayed delivery's due time, the end of the duration, or the stop.
+pub fn run_proxy(opts: &ProxyOptions, pacer: &Pacer) -> anyhow::Result<Vec<LinkReport>> {
     anyhow::ensure!(
         opts.from != opts.to,
         "--from and --to must differ (the proxy would feed itself)"
@@ -55,15 +64,14 @@ pub fn run_proxy(opts: &ProxyOptions, stop: Arc<AtomicBool>) -> anyhow::Result<V
         .wait()
         .map_err(|e| anyhow::anyhow!("subscribing to {}/**: {e}", opts.from))?;
     let start = Instant::now();
+    let end = opts
+        .duration_s
+        .map(|d| start + Duration::from_secs_f64(d.max(0.0)));
     let mut links: BTreeMap<String, (Link, LinkReport)> = BTreeMap::new();
     let mut queue: BinaryHeap<Pending> = BinaryHeap::new();
     let mut order = 0u64;
     loop {
-        if stop.load(Ordering::Relaxed)
-            || opts
-                .duration_s
-                .is_some_and(|d| start.elapsed().as_secs_f64() >= d)
-        {
+        if pacer.stopped() || end.is_some_and(|end| Instant::now() >= end) {
             break;
         }
         while let Some(Reverse((due, ..))) = queue.peek() {
@@ -79,17 +87,28 @@ pub fn run_proxy(opts: &ProxyOptions, stop: Arc<AtomicBool>) -> anyhow::Result<V
                     .map_err(|e| anyhow::anyhow!("publishing on {key}: {e}"))?;
             }
         }
-        let wait = queue
-            .peek()
-            .map_or(Duration::from_millis(20), |Reverse((due, ..))| {
-                due.saturating_sub(start.elapsed())
-            })
-            .min(Duration::from_millis(20));
-        let Some(sample) = sub
-            .recv_timeout(wait)
-            .map_err(|e| anyhow::anyhow!("subscriber closed: {e}"))?
-        else {
-            continue;
+        let next_due = queue.peek().map(|Reverse((due, ..))| start + *due);
+        let wake_at = match (next_due, end) {
+            (Some(a), Some(b)) => Some(a.min(b)),
+            (a, b) => a.or(b),
+        };
+        let woken = pacer.run_until_stopped(async {
+            let due = async {
+                match wake_at {
+                    Some(t) => tokio::time::sleep_until(t.into()).await,
+                    None => std::future::pending().await,
+                }
+            };
+            tokio::select! {
+                received = sub.recv_async() => received.map(Woken::Sample),
+                _ = due => Ok(Woken::Due),
+            }
+        });
+        let sample = match woken {
+            None => break,
+            Some(Ok(Woken::Due)) => continue,
+            Some(Ok(Woken::Sample(sample))) => sample,
+            Some(Err(e)) => anyhow::bail!("subscriber closed: {e}"),
         };
         let key = sample.key_expr().as_str().to_string();
         let Some(suffix) = key.strip_prefix(&opts.from) else {

@@ -8,13 +8,13 @@ use crate::impair::{ImpairmentConfig, LossModel};
 use crate::scenario::{CameraConfig, Pointing, Scenario};
 use anyhow::Context;
 use protocol::keys::track_key;
+use protocol::pacing::{Pacer, Stop};
 use protocol::status::FusionStatus;
 use protocol::transport::ZenohArgs;
 use std::collections::BTreeMap;
 use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
 use std::process::{Command, Stdio};
-use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 use zenoh::Wait;
@@ -256,20 +256,26 @@ fn drive(
         })
         .wait()
         .map_err(|e| anyhow::anyhow!("subscribing to the status: {e}"))?;
-    // Memory, sampled once a second from another thread while the cameras publish.
-    let done = Arc::new(AtomicBool::new(false));
-    let (d, started) = (done.clone(), Instant::now());
-    let sampler = std::thread::spawn(move || {
+    // Memory, sampled once a second by a task on the pacer's runtime while the cameras publish.
+    let pacer = Pacer::new(Stop::new())?;
+    let (done, started) = (Stop::new(), Instant::now());
+    let d = done.clone();
+    let sampler = pacer.handle().spawn(async move {
         let mut v = Vec::new();
-        while !d.load(Ordering::Relaxed) {
-            if let Some((rss, peak)) = memory_of(pid) {
-                v.push(MemorySample {
-                    t_s: started.elapsed().as_secs_f64(),
-                    rss_mib: rss,
-                    peak_mib: peak,
-                });
+        let mut tick = tokio::time::interval(Duration::from_secs(1));
+        loop {
+            tokio::select! {
+                _ = d.requested() => break,
+                _ = tick.tick() => {
+                    if let Some((rss, peak)) = memory_of(pid) {
+                        v.push(MemorySample {
+                            t_s: started.elapsed().as_secs_f64(),
+                            rss_mib: rss,
+                            peak_mib: peak,
+                        });
+                    }
+                }
             }
-            std::thread::sleep(Duration::from_secs(1));
         }
         v
     });
@@ -294,14 +300,15 @@ fn drive(
         signing_keys: None,
         block_when_congested: !opts.drop_when_congested,
     };
-    let run = run_cameras(sc, &cam_opts, Arc::new(AtomicBool::new(false)));
-    // The fusion center exits 3 s after its last sample and then writes its summary.
+    let run = run_cameras(sc, &cam_opts, &pacer);
+    // The fusion center exits 3 s after its last sample and then writes its summary (a file
+    // of another process: looked for every 100 ms).
     let deadline = Instant::now() + Duration::from_secs(300);
     while run.is_ok() && !summary.is_file() && Instant::now() < deadline {
-        std::thread::sleep(Duration::from_millis(100));
+        pacer.sleep(Duration::from_millis(100));
     }
-    done.store(true, Ordering::Relaxed);
-    let memory = sampler.join().unwrap_or_default();
+    done.request();
+    let memory = pacer.handle().block_on(sampler).unwrap_or_default();
     let run = run?;
     // A capture time t is due at the schedule's origin + (t − start)/speed (speed 1, no skip):
     // latency is counted from when the observation was due, so a publisher running late adds

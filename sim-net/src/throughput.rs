@@ -9,12 +9,13 @@ use crate::impair::ImpairmentConfig;
 use crate::scenario::Scenario;
 use anyhow::Context;
 use protocol::keys::track_key;
+use protocol::pacing::{Pacer, Stop};
 use protocol::status::FusionStatus;
 use protocol::transport::ZenohArgs;
 use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
 use std::process::{Command, Stdio};
-use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
+use std::sync::atomic::{AtomicU64, Ordering};
 use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 use zenoh::Wait;
@@ -169,7 +170,8 @@ fn offer(
         signing_keys: None,
         block_when_congested: false,
     };
-    let run = run_cameras(&opts.scenario, &cam_opts, Arc::new(AtomicBool::new(false)))?;
+    let pacer = Pacer::new(Stop::new())?;
+    let run = run_cameras(&opts.scenario, &cam_opts, &pacer)?;
     let (first, last) = (
         run.first_put.context("nothing was published")?,
         run.last_put.context("nothing was published")?,
@@ -177,7 +179,7 @@ fn offer(
     // The fusion center exits 2 s after its last sample and then writes its summary.
     let deadline = Instant::now() + Duration::from_secs(120);
     while !summary.is_file() && Instant::now() < deadline {
-        std::thread::sleep(Duration::from_millis(50));
+        pacer.sleep(Duration::from_millis(50));
     }
     let last_seen = last_track
         .lock()

@@ -2,10 +2,12 @@
 //! pose file publishes the file's pose, interpolated to each capture time; observations the
 //! edge node signs are accepted by a fusion center holding its public key and rejected
 //! (counted) by one holding another; a video file given as a live source (a URL) is grabbed on
-//! its own thread and the frames the slower detector never sees are counted as dropped.
+//! its own thread and the frames the slower detector never sees are counted as dropped; and
+//! SIGTERM stops a node on a live source cleanly.
 
 use integration_tests::{
-    binary, free_port, heavy_lock, read_or_empty, repo, run_ok as run, tmpdir, wait_for_port,
+    binary, free_port, heavy_lock, poll_until, read_or_empty, repo, run_ok as run, tmpdir,
+    wait_for_port, Guarded, STEP,
 };
 use protocol::status::FusionStatus;
 use std::path::{Path, PathBuf};
@@ -403,5 +405,65 @@ fn a_live_source_faster_than_the_detector_counts_the_frames_it_drops() {
         assert_eq!(w[1].observation.seq.0, w[0].observation.seq.0 + 1);
     }
     println!("{summary} in {:?}", started.elapsed());
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+/// Issue 14, item 3: SIGTERM stops an edge node on a live source (signals through a tokio
+/// signal task; the detector loop sleeps on the grabber's mailbox): it exits 0 and prints its
+/// summary, with the frames it processed written. The live source is the rendered file
+/// opened as a URL, which the grabber reopens at its end, so the node runs until stopped.
+#[test]
+fn sigterm_stops_an_edge_node_on_a_live_source_cleanly() {
+    let _heavy = heavy_lock();
+    let dir = tmpdir("edge-sigterm");
+    let cam = render(&dir, 2.0);
+    let cfg = edge_config(&dir, "live", &cam, &yolo(), None, "", false);
+    let text = std::fs::read_to_string(&cfg).unwrap();
+    let start = text.find("[source]").unwrap();
+    let end = text.find("[model]").unwrap();
+    let live = format!(
+        "{}[source]\nkind = \"url\"\nurl = {:?}\n{}",
+        &text[..start],
+        dir.join("cam1.avi").display().to_string(),
+        &text[end..]
+    );
+    std::fs::write(&cfg, live).unwrap();
+    let obs = dir.join("obs.csv");
+    let log = dir.join("edge.log");
+    let mut node = Guarded::spawn(
+        Command::new(binary("edge-node"))
+            .args(["run", "--dry-run", "--config"])
+            .arg(&cfg)
+            .arg("--observations-out")
+            .arg(&obs)
+            .stdout(Stdio::null())
+            .stderr(std::fs::File::create(&log).unwrap()),
+        "edge-node",
+    );
+    // The node is processing frames before the stop.
+    poll_until("the live node's first frame", STEP, || {
+        let text = std::fs::read_to_string(&log).unwrap_or_default();
+        text.contains("first frame processed")
+            .then_some(())
+            .ok_or_else(|| text.lines().last().unwrap_or("").to_string())
+    });
+    node.signal("TERM");
+    let exit = node.wait_timeout(Duration::from_secs(20));
+    let err = std::fs::read_to_string(&log).unwrap_or_default();
+    assert!(
+        exit.is_some_and(|s| s.success()),
+        "SIGTERM: a clean exit, not {exit:?}\n{err}"
+    );
+    assert!(err.contains("SIGTERM: stopping"), "{err}");
+    let summary = err.lines().last().unwrap_or("");
+    assert!(
+        summary.contains("processed "),
+        "the summary is printed: {err}"
+    );
+    let records = protocol::files::read_observations(&obs).unwrap();
+    assert!(
+        !records.is_empty(),
+        "the frames processed are written: {err}"
+    );
     let _ = std::fs::remove_dir_all(&dir);
 }
