@@ -178,7 +178,7 @@ pub fn run(opts: ServiceOptions) -> anyhow::Result<FusionStatus> {
     // First, so that a signal that comes while the service starts stops it once it runs.
     let signals = {
         let _inside = runtime.enter();
-        io::signals().context("installing the signal handlers")?
+        protocol::pacing::StopSignals::install().context("installing the signal handlers")?
     };
     runtime.spawn(io::stop_on_signal(signals, notify.clone()));
     let site = opts.config.site.clone();

@@ -68,6 +68,33 @@ pub enum PacingError {
     Io(#[from] std::io::Error),
 }
 
+/// The signal streams a service stops on: SIGINT, SIGTERM and SIGHUP.
+#[derive(Debug)]
+pub struct StopSignals([(tokio::signal::unix::Signal, &'static str); 3]);
+
+impl StopSignals {
+    /// Installs the three streams at once (so that a signal right after the start is not
+    /// lost); call inside a tokio runtime.
+    pub fn install() -> std::io::Result<Self> {
+        use tokio::signal::unix::{signal, SignalKind};
+        Ok(Self([
+            (signal(SignalKind::interrupt())?, "SIGINT"),
+            (signal(SignalKind::terminate())?, "SIGTERM"),
+            (signal(SignalKind::hangup())?, "SIGHUP"),
+        ]))
+    }
+
+    /// Waits for the first of the signals; its name.
+    pub async fn first(self) -> &'static str {
+        let [(mut int, a), (mut term, b), (mut hup, c)] = self.0;
+        tokio::select! {
+            _ = int.recv() => a,
+            _ = term.recv() => b,
+            _ = hup.recv() => c,
+        }
+    }
+}
+
 /// How [`Pacer::run_for`] ended.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Ran<T> {
@@ -111,21 +138,11 @@ impl Pacer {
         let pacer = Self::new(stop)?;
         let signals = {
             let _guard = pacer.runtime.enter();
-            use tokio::signal::unix::{signal, SignalKind};
-            [
-                (signal(SignalKind::interrupt())?, "SIGINT"),
-                (signal(SignalKind::terminate())?, "SIGTERM"),
-                (signal(SignalKind::hangup())?, "SIGHUP"),
-            ]
+            StopSignals::install()?
         };
         let stop = pacer.stop.clone();
         pacer.runtime.spawn(async move {
-            let [(mut int, a), (mut term, b), (mut hup, c)] = signals;
-            let name = tokio::select! {
-                _ = int.recv() => a,
-                _ = term.recv() => b,
-                _ = hup.recv() => c,
-            };
+            let name = signals.first().await;
             tracing::info!("{name}: stopping");
             stop.request();
         });

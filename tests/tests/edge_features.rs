@@ -350,17 +350,7 @@ fn a_live_source_faster_than_the_detector_counts_the_frames_it_drops() {
     let _heavy = heavy_lock();
     let dir = tmpdir("edge-live");
     let cam = render(&dir, 4.0);
-    let cfg = edge_config(&dir, "live", &cam, &yolo(), None, "", false);
-    let text = std::fs::read_to_string(&cfg).unwrap();
-    let start = text.find("[source]").unwrap();
-    let end = text.find("[model]").unwrap();
-    let live = format!(
-        "{}[source]\nkind = \"url\"\nurl = {:?}\n{}",
-        &text[..start],
-        dir.join("cam1.avi").display().to_string(),
-        &text[end..]
-    );
-    std::fs::write(&cfg, live).unwrap();
+    let cfg = live_config(&dir, &cam);
     let obs = dir.join("obs.csv");
     let started = std::time::Instant::now();
     let out = run(Command::new(binary("edge-node"))
@@ -408,16 +398,10 @@ fn a_live_source_faster_than_the_detector_counts_the_frames_it_drops() {
     let _ = std::fs::remove_dir_all(&dir);
 }
 
-/// Issue 14, item 3: SIGTERM stops an edge node on a live source (signals through a tokio
-/// signal task; the detector loop sleeps on the grabber's mailbox): it exits 0 and prints its
-/// summary, with the frames it processed written. The live source is the rendered file
-/// opened as a URL, which the grabber reopens at its end, so the node runs until stopped.
-#[test]
-fn sigterm_stops_an_edge_node_on_a_live_source_cleanly() {
-    let _heavy = heavy_lock();
-    let dir = tmpdir("edge-sigterm");
-    let cam = render(&dir, 2.0);
-    let cfg = edge_config(&dir, "live", &cam, &yolo(), None, "", false);
+/// An edge-node config whose source is the rendered video in `dir` opened as a live source
+/// (a URL: grabbed on its own thread as fast as it decodes, reopened at its end).
+fn live_config(dir: &Path, cam: &edge_node::evaluate::RenderedCamera) -> PathBuf {
+    let cfg = edge_config(dir, "live", cam, &yolo(), None, "", false);
     let text = std::fs::read_to_string(&cfg).unwrap();
     let start = text.find("[source]").unwrap();
     let end = text.find("[model]").unwrap();
@@ -428,6 +412,19 @@ fn sigterm_stops_an_edge_node_on_a_live_source_cleanly() {
         &text[end..]
     );
     std::fs::write(&cfg, live).unwrap();
+    cfg
+}
+
+/// Issue 14, item 3: SIGTERM stops an edge node on a live source (signals through a tokio
+/// signal task; the detector loop sleeps on the grabber's mailbox): it exits 0 and prints its
+/// summary, with the frames it processed written. The live source is the rendered file
+/// opened as a URL, which the grabber reopens at its end, so the node runs until stopped.
+#[test]
+fn sigterm_stops_an_edge_node_on_a_live_source_cleanly() {
+    let _heavy = heavy_lock();
+    let dir = tmpdir("edge-sigterm");
+    let cam = render(&dir, 2.0);
+    let cfg = live_config(&dir, &cam);
     let obs = dir.join("obs.csv");
     let log = dir.join("edge.log");
     let mut node = Guarded::spawn(

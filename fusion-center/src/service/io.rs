@@ -139,28 +139,9 @@ pub(super) async fn stop_after(duration: Duration, notify: Notify) {
     notify.send(Control::Stop("duration"));
 }
 
-/// Signal streams for SIGINT, SIGTERM and SIGHUP, installed at once (so that a signal right
-/// after the start is not lost); call inside the runtime.
-pub(super) fn signals() -> std::io::Result<[(tokio::signal::unix::Signal, &'static str); 3]> {
-    use tokio::signal::unix::{signal, SignalKind};
-    Ok([
-        (signal(SignalKind::interrupt())?, "SIGINT"),
-        (signal(SignalKind::terminate())?, "SIGTERM"),
-        (signal(SignalKind::hangup())?, "SIGHUP"),
-    ])
-}
-
 /// Waits for the first of the signals and tells the filter thread to stop.
-pub(super) async fn stop_on_signal(
-    signals: [(tokio::signal::unix::Signal, &'static str); 3],
-    notify: Notify,
-) {
-    let [(mut int, a), (mut term, b), (mut hup, c)] = signals;
-    let name = tokio::select! {
-        _ = int.recv() => a,
-        _ = term.recv() => b,
-        _ = hup.recv() => c,
-    };
+pub(super) async fn stop_on_signal(signals: protocol::pacing::StopSignals, notify: Notify) {
+    let name = signals.first().await;
     tracing::info!("{name}: stopping");
     notify.send(Control::Stop(name));
 }
