@@ -239,6 +239,12 @@ enum Command {
         /// cameras do (by default they block, so that only the fusion center's losses count).
         #[arg(long)]
         drop_when_congested: bool,
+        /// Cap the TCP buffers between the cameras and the fusion center (bytes: the fusion
+        /// center's receive buffer, the cameras' send buffer), as a constrained link has: a
+        /// stalled fusion center then congests the cameras' queues within milliseconds
+        /// instead of after Linux's autotuned buffers (up to tens of MB) have filled.
+        #[arg(long, value_name = "BYTES")]
+        socket_buffer: Option<u32>,
         /// Output folder.
         #[arg(long, default_value = "out/soak")]
         out: PathBuf,
@@ -510,6 +516,7 @@ fn main() -> Result<()> {
             no_record,
             record_rotate,
             drop_when_congested,
+            socket_buffer,
             out,
         } => {
             let sc = match scenario {
@@ -525,6 +532,7 @@ fn main() -> Result<()> {
                 record: !no_record,
                 record_rotate,
                 drop_when_congested,
+                socket_buffer,
                 out: out.clone(),
                 fusion_center: sim_net::demo::sibling_fusion_center()?,
             };

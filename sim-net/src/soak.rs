@@ -44,6 +44,9 @@ pub struct SoakOptions {
     /// Cameras drop when their Zenoh queue is congested (deployed behaviour) instead of
     /// blocking.
     pub drop_when_congested: bool,
+    /// Cap of the TCP buffers on the cameras' link (bytes): the fusion center's receive
+    /// buffer and the cameras' send buffer (`so_rcvbuf`, `so_sndbuf` on the endpoints).
+    pub socket_buffer: Option<u32>,
     /// Output folder.
     pub out: PathBuf,
     /// The `fusion-center` executable.
@@ -166,7 +169,13 @@ pub fn run_soak(opts: &SoakOptions) -> anyhow::Result<SoakReport> {
     cmd.arg("run")
         .arg("--config")
         .arg(&cfg_path)
-        .args(["--listen", &format!("tcp/127.0.0.1:{port}")])
+        .args([
+            "--listen",
+            &format!(
+                "tcp/127.0.0.1:{port}{}",
+                buffer_config(opts.socket_buffer, "so_rcvbuf")
+            ),
+        ])
         .arg("--no-multicast-scouting")
         .args(["--node", NODE, "--exit-when-idle", "3"])
         .arg("--summary-out")
@@ -215,6 +224,11 @@ pub fn run_soak(opts: &SoakOptions) -> anyhow::Result<SoakReport> {
         drop_when_congested: opts.drop_when_congested,
         worst_status_p99_us: worst_p99,
     })
+}
+
+/// The endpoint configuration (`#key=bytes`) that caps a TCP buffer, or nothing.
+fn buffer_config(bytes: Option<u32>, key: &str) -> String {
+    bytes.map_or_else(String::new, |b| format!("#{key}={b}"))
 }
 
 type Driven = (Vec<LinkReport>, Vec<MemorySample>, Vec<f64>, f64);
@@ -292,7 +306,14 @@ fn drive(
         speed: 1.0,
         only_camera: None,
         impairment,
-        zenoh: ZenohArgs::loopback(&[], &connect),
+        zenoh: ZenohArgs::loopback(
+            &[],
+            &[format!(
+                "{}{}",
+                connect[0],
+                buffer_config(opts.socket_buffer, "so_sndbuf")
+            )],
+        ),
         wait_for: vec![NODE.to_string()],
         record: None,
         skip_s: 0.0,

@@ -273,15 +273,19 @@ fn stalled_soak(name: &str, extra: &[&str], stall: Duration, times: u32) -> Stri
 /// With `--drop-when-congested`, a fusion center that keeps stalling (SIGSTOP 2 s, 0.1 s running,
 /// four times) makes the cameras' Zenoh queues congest and drop; the report counts that loss as
 /// `lost beyond harness` (= delivered − received, nothing injected), so it is never silent.
+/// The link's TCP buffers are capped (`--socket-buffer`), as on a constrained link.
 /// (Without the flag the cameras block instead and the same stalls lose nothing: measured
-/// 64001 sent, 0 lost, against 7307 lost with it.)
+/// 64001 sent, 0 lost, against 7307 lost with it before the cap; with the cap, 35 032.)
 #[test]
 fn a_congested_camera_that_drops_is_counted_as_lost_in_the_soak_report() {
     let _heavy = heavy_lock();
     let started = Instant::now();
+    // The link's TCP buffers are capped (64 KiB): with Linux's autotuned buffers (up to
+    // 32 MiB here) the stalls' backlog sometimes fit in them and nothing was dropped (1 run
+    // of 3 on 2026-12-22).
     let report = stalled_soak(
         "soak-drop",
-        &["--drop-when-congested"],
+        &["--drop-when-congested", "--socket-buffer", "65536"],
         Duration::from_secs(2),
         4,
     );
