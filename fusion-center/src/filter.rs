@@ -188,7 +188,8 @@ impl Tracker {
             return Err(StateError::NonFinite);
         }
         self.x = x;
-        self.p = p;
+        // Exactly symmetric, as the update needs (a symmetric P is unchanged).
+        self.p = (&p + p.transpose()) * 0.5;
         Ok(())
     }
 
@@ -391,7 +392,8 @@ impl Tracker {
         for k in 0..3 {
             self.x[POS + k] = fix.p[k];
             for l in 0..3 {
-                self.p[(POS + k, POS + l)] = fix.cov[(k, l)];
+                // Exactly symmetric, as the update needs (see `kalman_update`).
+                self.p[(POS + k, POS + l)] = 0.5 * (fix.cov[(k, l)] + fix.cov[(l, k)]);
             }
             self.p[(VEL + k, VEL + k)] = self.cfg.init.sigma_velocity_mps.powi(2);
             self.p[(ACC + k, ACC + k)] = self.cfg.init.sigma_acceleration_mps2.powi(2);

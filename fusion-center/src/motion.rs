@@ -101,6 +101,9 @@ pub fn propagate(
 
     let a: Matrix9 = p.fixed_view::<TARGET_DIM, TARGET_DIM>(0, 0).into_owned();
     let a_new = tr.f * a * tr.f.transpose() + tr.q;
+    // Exactly symmetric (`F A Fᵀ` is not, by rounding): the update keeps P exactly symmetric
+    // only if it receives it so.
+    let a_new = (a_new + a_new.transpose()) * 0.5;
     p.fixed_view_mut::<TARGET_DIM, TARGET_DIM>(0, 0)
         .copy_from(&a_new);
     if n > TARGET_DIM {

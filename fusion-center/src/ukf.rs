@@ -2,7 +2,7 @@
 //! a full augmented state from sigma points drawn in a camera's sub-space.
 
 use crate::config::UkfConfig;
-use nalgebra::{Cholesky, DMatrix, DVector, Dyn, SymmetricEigen};
+use nalgebra::{Cholesky, DMatrix, DVector, Dyn, SMatrix, SymmetricEigen};
 
 /// Scaled unscented-transform weights for dimension n.
 #[derive(Debug, Clone, PartialEq)]
@@ -82,6 +82,42 @@ pub fn robust_cholesky(m: &DMatrix<f64>) -> Option<(Cholesky<f64, Dyn>, Factoris
     Cholesky::new(scaled(&rebuilt)).map(|c| (c, Factorisation::EigenClamp))
 }
 
+/// Lower Cholesky factor of a small fixed-size symmetric matrix (its lower triangle is read),
+/// or `None` unless it is positive definite with finite entries. The per-update factorisations
+/// (a camera block's `P_ss`, the innovation covariance) go through here: written out for the
+/// fixed size it costs a third of nalgebra's general routine in callgrind.
+pub fn cholesky_lower<const N: usize>(a: &SMatrix<f64, N, N>) -> Option<SMatrix<f64, N, N>> {
+    // Right-looking over the column-major data: each column is finished, then the trailing
+    // lower triangle is reduced, always walking down contiguous columns. A non-finite entry
+    // of the lower triangle reaches a later diagonal (`l_ii −= l_ij²`) and fails its test.
+    let mut l = *a;
+    let data = l.as_mut_slice();
+    for j in 0..N {
+        let (done, rest) = data.split_at_mut((j + 1) * N);
+        let col_j = &mut done[j * N..];
+        let d = col_j[j];
+        // Also refuses NaN.
+        if !(d > 0.0 && d.is_finite()) {
+            return None;
+        }
+        let root = d.sqrt();
+        let inv = 1.0 / root;
+        col_j[j] = root;
+        for v in &mut col_j[j + 1..] {
+            *v *= inv;
+        }
+        col_j[..j].fill(0.0);
+        let col_j = &*col_j;
+        for (k, col_k) in ((j + 1)..N).zip(rest.chunks_exact_mut(N)) {
+            let lkj = col_j[k];
+            for (v, lij) in col_k[k..].iter_mut().zip(&col_j[k..]) {
+                *v -= lij * lkj;
+            }
+        }
+    }
+    Some(l)
+}
+
 /// Makes a matrix exactly symmetric.
 pub fn symmetrize(m: &mut DMatrix<f64>) {
     let n = m.nrows();
@@ -144,6 +180,32 @@ mod tests {
             cov += &d * d.transpose() * if j == 0 { w.cov0 } else { w.other };
         }
         assert!((cov - p).norm() < 1e-12);
+    }
+
+    /// Against nalgebra's general Cholesky on random positive definite matrices; refuses
+    /// indefinite, semi-definite and NaN input as nalgebra does.
+    #[test]
+    fn fixed_size_cholesky_matches_nalgebra() {
+        use rand::{Rng, SeedableRng};
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(3);
+        for _ in 0..20 {
+            let b = SMatrix::<f64, 15, 15>::from_fn(|_, _| rng.random_range(-1.0..1.0));
+            let scale =
+                SMatrix::<f64, 15, 15>::from_diagonal(&nalgebra::SVector::from_fn(|i, _| {
+                    10f64.powi(i as i32 % 7 - 3)
+                }));
+            let a = scale * (b * b.transpose() + SMatrix::identity() * 1e-3) * scale;
+            let mine = cholesky_lower(&a).unwrap();
+            let theirs = Cholesky::new(a).unwrap().l();
+            let err = (mine - theirs).amax() / theirs.amax();
+            assert!(err < 1e-12, "{err}");
+            assert!((mine * mine.transpose() - a).amax() < 1e-12 * a.amax());
+        }
+        let indefinite = nalgebra::Matrix2::new(1.0, 2.0, 2.0, 1.0);
+        assert!(cholesky_lower(&indefinite).is_none());
+        assert!(cholesky_lower(&nalgebra::Matrix2::new(1.0, 1.0, 1.0, 1.0)).is_none());
+        assert!(cholesky_lower(&nalgebra::Matrix2::new(f64::NAN, 0.0, 0.0, 1.0)).is_none());
+        assert!(cholesky_lower(&nalgebra::Matrix2::new(1.0, f64::NAN, f64::NAN, 1.0)).is_none());
     }
 
     #[test]

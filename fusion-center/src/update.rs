@@ -12,11 +12,8 @@ use crate::layout::ACC;
 use crate::observe::{
     rotation_from_sin_cos, BlockModel, BlockState, Component, ComponentMeasurement,
 };
-use crate::ukf::{robust_cholesky, Weights};
-use nalgebra::{
-    Cholesky, DMatrix, DVector, Dyn, Matrix3, Matrix5, OMatrix, SMatrix, SVector, Vector3, Vector5,
-    U5,
-};
+use crate::ukf::{cholesky_lower, robust_cholesky, Weights};
+use nalgebra::{Cholesky, DMatrix, DVector, Matrix3, Matrix5, SMatrix, SVector, Vector3, Vector5};
 use protocol::geometry::CameraPose;
 
 const COMPONENTS: [Component; 5] = [
@@ -83,8 +80,8 @@ pub(crate) fn folded_normal_mean(mu: f64, sigma: f64) -> f64 {
 fn lower_factor<const NS: usize>(
     p_ss: &SMatrix<f64, NS, NS>,
 ) -> Option<(SMatrix<f64, NS, NS>, bool)> {
-    if let Some(c) = Cholesky::new(*p_ss) {
-        return Some((c.l(), false));
+    if let Some(l) = cholesky_lower(p_ss) {
+        return Some((l, false));
     }
     let dynamic = DMatrix::from_fn(NS, NS, |i, j| p_ss[(i, j)]);
     let (c, _) = robust_cholesky(&dynamic)?;
@@ -121,8 +118,32 @@ pub(crate) fn block_stats<const NS: usize>(
     let mut dzp = [Vector5::zeros(); NS];
     let mut dzm = [Vector5::zeros(); NS];
     let mut shift = Vector5::zeros();
+    // Column j of the lower factor moves block states j.. only. From column 12 on (drag, then
+    // the tilt biases) no column moves the position or the attitude error. A column that moves
+    // only the biases (last two) changes the prediction by exactly the bias step (they are
+    // added to the roll and pitch), and without tilt the drag and bias states do not enter it
+    // at all: those sigma points need no evaluation of h (4 of 31 with tilt, 6 without).
+    // A folded |pitch| is not additive in its bias, so it is evaluated.
+    let exact_from = match (ctx.with_tilt, ctx.has_bias && !ctx.pitch_abs) {
+        (false, _) => 12,
+        (true, true) => NS - 2,
+        (true, false) => NS,
+    }
+    .max(12);
     for j in 0..NS {
         let d = l.column(j) * w.spread;
+        if j >= exact_from {
+            let mut dz = Vector5::zeros();
+            if ctx.with_tilt {
+                dz[3] = d[NS - 2];
+                dz[4] = d[NS - 1];
+            }
+            let (p, m) = (wrap5(&dz), wrap5(&-dz));
+            dzp[j] = p;
+            dzm[j] = m;
+            shift += p + m;
+            continue;
+        }
         let sc_d: [(f64, f64); 3] = std::array::from_fn(|k| d[9 + k].sin_cos());
         let plus: [(f64, f64); 3] = std::array::from_fn(|k| {
             let ((sm, cm), (sd, cd)) = (sc_mean[k], sc_d[k]);
@@ -322,40 +343,60 @@ pub(crate) fn kalman_update<const NS: usize>(
     }
     // G = P_ss⁻¹ P_sz = L⁻ᵀ L⁻¹ L M = L⁻ᵀ M: one triangular solve.
     let g = stats.l.transpose().solve_upper_triangular(&m_cols)?;
+    // With P_zz = L_z L_zᵀ, the update is P ← P − U Uᵀ and x ← x + U w, where
+    // U = P_xz L_z⁻ᵀ = P_xs (G L_z⁻ᵀ) and w = L_z⁻¹ ν (K = U L_z⁻¹): no inverse, no gain
+    // matrix, and the rank-5 downdate is symmetric by construction. Masked slots stay zero
+    // (their row and column of P_zz are a unit block, their columns of M and ν are 0).
+    let lz = cholesky_lower(&pzz)?;
+    let g2t = lz.solve_lower_triangular(&g.transpose())?;
+    let w = lz.solve_lower_triangular(&nu)?;
     let n = x.len();
-    // P_xz = P_xs · G (n×5), gathering the block columns of P (column-major slices).
-    let mut p_xz: OMatrix<f64, Dyn, U5> = OMatrix::<f64, Dyn, U5>::zeros(n);
+    // U = P_xs · G2 (n×5, column-major), gathering the block columns of P.
+    let mut u = vec![0.0f64; 5 * n];
     {
         let p_data = p.as_slice();
-        let out = p_xz.as_mut_slice();
+        let (u0, rest) = u.split_at_mut(n);
+        let (u1, rest) = rest.split_at_mut(n);
+        let (u2, rest) = rest.split_at_mut(n);
+        let (u3, u4) = rest.split_at_mut(n);
         for (j, &col) in stats.idx.iter().enumerate() {
             let p_col = &p_data[col * n..(col + 1) * n];
-            for k in 0..5 {
-                let gk = g[(j, k)];
-                for (o, pc) in out[k * n..(k + 1) * n].iter_mut().zip(p_col) {
-                    *o += pc * gk;
-                }
+            let gj: [f64; 5] = std::array::from_fn(|k| g2t[(k, j)]);
+            // Equal-length zips: no bounds checks, so the loop vectorises.
+            let rows = p_col
+                .iter()
+                .zip(u0.iter_mut())
+                .zip(u1.iter_mut())
+                .zip(u2.iter_mut())
+                .zip(u3.iter_mut())
+                .zip(u4.iter_mut());
+            for (((((pc, o0), o1), o2), o3), o4) in rows {
+                *o0 += pc * gj[0];
+                *o1 += pc * gj[1];
+                *o2 += pc * gj[2];
+                *o3 += pc * gj[3];
+                *o4 += pc * gj[4];
             }
         }
     }
-    let pzz_inv = Cholesky::new(pzz)?.inverse();
-    let gain = &p_xz * pzz_inv;
-    let dx = &gain * nu;
+    let uk: [&[f64]; 5] = std::array::from_fn(|k| &u[k * n..(k + 1) * n]);
+    let dx: Vec<f64> = (0..n)
+        .map(|i| {
+            uk[0][i] * w[0] + uk[1][i] * w[1] + uk[2][i] * w[2] + uk[3][i] * w[3] + uk[4][i] * w[4]
+        })
+        .collect();
     // Over plain slices: nalgebra's element iterators cost more than the test itself (5 % of
     // an update in callgrind).
-    if gain
-        .as_slice()
-        .iter()
-        .chain(p_xz.as_slice())
-        .chain(dx.as_slice())
-        .any(|v| !v.is_finite())
-    {
+    if u.iter().chain(&dx).any(|v| !v.is_finite()) {
         return None;
     }
     let mut acc_correction_var = [0.0; 3];
-    let (g_data, c_data) = (gain.as_slice(), p_xz.as_slice());
     for i in 0..n {
-        let reduction: f64 = (0..5).map(|k| g_data[k * n + i] * c_data[k * n + i]).sum();
+        let reduction = uk[0][i] * uk[0][i]
+            + uk[1][i] * uk[1][i]
+            + uk[2][i] * uk[2][i]
+            + uk[3][i] * uk[3][i]
+            + uk[4][i] * uk[4][i];
         if p[(i, i)] - reduction <= 0.0 {
             return None;
         }
@@ -364,40 +405,35 @@ pub(crate) fn kalman_update<const NS: usize>(
         }
     }
     let acc_correction = [dx[ACC], dx[ACC + 1], dx[ACC + 2]];
-    *x += dx;
-    // P ← P − K·P_xzᵀ on the upper triangle, mirrored: symmetric by construction. One pass
-    // per column with the five rank-one terms applied in order (the same arithmetic as five
-    // passes, a fifth of the memory traffic), then the upper triangle is copied down in
-    // tiles (a strided copy missed the cache at every element): with a 510-state filter of a
-    // hundred cameras this function is most of the fusion center's time.
+    for (xi, d) in x.as_mut_slice().iter_mut().zip(&dx) {
+        *xi += d;
+    }
+    // P ← P − U·Uᵀ over the whole matrix, column by column with the five rank-one terms
+    // applied in order: contiguous equal-length zips that vectorise. Element (i, j) and
+    // (j, i) see the same products in the same order (multiplication commutes exactly), so a
+    // symmetric P stays exactly symmetric without the strided mirror copy that was 15 % of
+    // this function in `perf`. (The prediction keeps P exactly symmetric too: `propagate`.)
+    // With a 510-state filter of a hundred cameras this loop is most of the fusion center's
+    // time.
     {
-        let g = gain.as_slice();
-        let c = p_xz.as_slice();
         let p_data = p.as_mut_slice();
-        let gk: [&[f64]; 5] = std::array::from_fn(|k| &g[k * n..(k + 1) * n]);
         for (j, col) in p_data.chunks_exact_mut(n).enumerate() {
-            let cj: [f64; 5] = std::array::from_fn(|k| c[k * n + j]);
-            let upper = &mut col[..=j];
-            for (i, pv) in upper.iter_mut().enumerate() {
+            let cj: [f64; 5] = std::array::from_fn(|k| uk[k][j]);
+            let rows = col
+                .iter_mut()
+                .zip(uk[0])
+                .zip(uk[1])
+                .zip(uk[2])
+                .zip(uk[3])
+                .zip(uk[4]);
+            for (((((pv, a0), a1), a2), a3), a4) in rows {
                 let mut v = *pv;
-                v -= gk[0][i] * cj[0];
-                v -= gk[1][i] * cj[1];
-                v -= gk[2][i] * cj[2];
-                v -= gk[3][i] * cj[3];
-                v -= gk[4][i] * cj[4];
+                v -= a0 * cj[0];
+                v -= a1 * cj[1];
+                v -= a2 * cj[2];
+                v -= a3 * cj[3];
+                v -= a4 * cj[4];
                 *pv = v;
-            }
-        }
-        const TILE: usize = 16;
-        for ib in (0..n).step_by(TILE) {
-            let i_end = (ib + TILE).min(n);
-            for jb in (ib..n).step_by(TILE) {
-                let j_end = (jb + TILE).min(n);
-                for i in ib..i_end {
-                    for j in jb.max(i + 1)..j_end {
-                        p_data[i * n + j] = p_data[j * n + i];
-                    }
-                }
             }
         }
     }
@@ -410,7 +446,173 @@ pub(crate) fn kalman_update<const NS: usize>(
 
 #[cfg(test)]
 mod tests {
-    use super::folded_normal_mean;
+    use super::{folded_normal_mean, kalman_update, BlockStats, Masked};
+    use crate::observe::BlockState;
+    use nalgebra::{DMatrix, DVector, Matrix5, SMatrix, Vector3, Vector5};
+
+    /// `block_stats` (sin/cos shared between sigma points, the bias and drag columns taken
+    /// without evaluating h) against a plain unscented transform that evaluates
+    /// `BlockModel::predict` at every one of the 31 sigma points.
+    #[test]
+    fn block_stats_equal_a_plain_unscented_transform() {
+        use super::{block_stats, BlockContext};
+        use crate::config::UkfConfig;
+        use crate::observe::BlockModel;
+        use protocol::geometry::{world_from_cam_from_ypr, CameraPose};
+        use rand::{Rng, SeedableRng};
+        const NS: usize = 15;
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(9);
+        let pose = CameraPose::new(
+            Vector3::new(3.0, -4.0, -1.0),
+            world_from_cam_from_ypr(0.4, 0.2, -0.1),
+        );
+        let mean = [
+            70.0, 30.0, -25.0, 4.0, -3.0, 1.0, 2.0, 1.0, -0.5, 0.02, -0.01, 0.03, 0.2, 0.01, -0.02,
+        ];
+        let sd = [
+            2.0, 2.0, 1.5, 1.0, 1.0, 0.8, 1.5, 1.5, 1.0, 0.01, 0.01, 0.02, 0.05, 0.02, 0.02,
+        ];
+        let b = SMatrix::<f64, NS, NS>::from_fn(|_, _| rng.random_range(-1.0..1.0));
+        let corr = b * b.transpose() + SMatrix::<f64, NS, NS>::identity() * 3.0;
+        let d = SMatrix::<f64, NS, NS>::from_fn(|i, j| {
+            corr[(i, j)] / (corr[(i, i)] * corr[(j, j)]).sqrt() * sd[i] * sd[j]
+        });
+        let x = DVector::from_row_slice(&mean);
+        let p = DMatrix::from_fn(NS, NS, |i, j| d[(i, j)]);
+        let ukf = UkfConfig::default();
+        let idx: [usize; NS] = std::array::from_fn(|i| i);
+        for (with_tilt, pitch_abs) in [(true, false), (false, false), (true, true)] {
+            let ctx = BlockContext {
+                pose: &pose,
+                with_tilt,
+                has_drag: true,
+                has_bias: true,
+                pitch_abs,
+                pitch_abs_sigma: 0.05,
+                ukf: &ukf,
+            };
+            let stats = block_stats::<NS>(&x, &p, idx, &ctx).unwrap();
+            // The plain transform.
+            let w = crate::ukf::Weights::new(NS, &ukf);
+            let l = d.cholesky().unwrap().l();
+            let model = BlockModel::new(&pose);
+            let h = |s: &[f64]| {
+                let mut z =
+                    Vector5::from(model.predict(&BlockState::from_slice(s, true, true), with_tilt));
+                if pitch_abs {
+                    z[4] = folded_normal_mean(z[4], 0.05);
+                }
+                z
+            };
+            let xm = nalgebra::SVector::<f64, NS>::from_row_slice(&mean);
+            let mut pts = vec![(xm, w.mean0, w.cov0)];
+            for j in 0..NS {
+                let dj = l.column(j) * w.spread;
+                pts.push((xm + dj, w.other, w.other));
+                pts.push((xm - dj, w.other, w.other));
+            }
+            let zs: Vec<Vector5<f64>> = pts.iter().map(|(s, _, _)| h(s.as_slice())).collect();
+            let zbar: Vector5<f64> = pts.iter().zip(&zs).map(|((_, wm, _), z)| z * *wm).sum();
+            let mut s_ref = Matrix5::zeros();
+            let mut p_sz = SMatrix::<f64, NS, 5>::zeros();
+            for ((s, _, wc), z) in pts.iter().zip(&zs) {
+                s_ref += (z - zbar) * (z - zbar).transpose() * *wc;
+                p_sz += (s - xm) * (z - zbar).transpose() * *wc;
+            }
+            let what = format!("tilt {with_tilt}, |pitch| {pitch_abs}");
+            assert!((stats.zbar - zbar).amax() < 1e-9, "{what}: zbar");
+            assert!((stats.s - s_ref).amax() < 1e-9 * s_ref.amax(), "{what}: S");
+            let p_sz_mine = stats.l * stats.m;
+            assert!(
+                (p_sz_mine - p_sz).amax() < 1e-9 * p_sz.amax(),
+                "{what}: P_sz {}",
+                (p_sz_mine - p_sz).amax()
+            );
+            if !with_tilt {
+                assert_eq!(s_ref[(3, 3)], 0.0);
+            }
+        }
+    }
+
+    /// The factored update (`P − U Uᵀ`, `x + U w`) against the textbook Kalman update written
+    /// with dense inverses, `K = P_xz P_zz⁻¹`, `P_xz = P_xs P_ss⁻¹ P_sz`, on a random
+    /// covariance with one slot masked: the two share nothing but the inputs.
+    #[test]
+    fn factored_update_equals_the_dense_kalman_update() {
+        use rand::{Rng, SeedableRng};
+        const NS: usize = 12;
+        let n = 20;
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(5);
+        let a = DMatrix::<f64>::from_fn(n, n, |_, _| rng.random_range(-1.0..1.0));
+        let p = &a * a.transpose() + DMatrix::<f64>::identity(n, n) * 0.5;
+        let x = DVector::<f64>::from_fn(n, |_, _| rng.random_range(-3.0..3.0));
+        // Block states scattered over the vector, as a camera's block is.
+        let idx: [usize; NS] = [0, 1, 2, 3, 4, 5, 6, 7, 8, 14, 15, 16];
+        let p_ss = SMatrix::<f64, NS, NS>::from_fn(|i, j| p[(idx[i], idx[j])]);
+        let l = p_ss.cholesky().unwrap().l();
+        let p_sz = SMatrix::<f64, NS, 5>::from_fn(|_, _| rng.random_range(-0.2..0.2));
+        let b = Matrix5::<f64>::from_fn(|_, _| rng.random_range(-0.3..0.3));
+        let s = b * b.transpose() + p_sz.transpose() * p_ss.try_inverse().unwrap() * p_sz;
+        let m = l.solve_lower_triangular(&p_sz).unwrap();
+        let stats = BlockStats::<NS> {
+            idx,
+            l,
+            zbar: Vector5::new(0.1, -0.2, 40.0, 0.05, 0.02),
+            s,
+            m,
+            mean: BlockState {
+                p: Vector3::zeros(),
+                v: Vector3::zeros(),
+                a: Vector3::zeros(),
+                attitude_error: Vector3::zeros(),
+                k_d: 0.0,
+                bias: [0.0; 2],
+            },
+            repaired: false,
+        };
+        let masked = Masked {
+            present: [true, true, false, true, true],
+            value: [0.13, -0.17, 0.0, 0.02, 0.04],
+            sigma: [0.01, 0.02, 1.0, 0.05, 0.07],
+        };
+        let inflation = 2.0;
+        let (mut x1, mut p1) = (x.clone(), p.clone());
+        kalman_update(&mut x1, &mut p1, &stats, &masked, inflation).unwrap();
+
+        // Dense reference over the present slots only.
+        let slots = [0usize, 1, 3, 4];
+        let k_dim = slots.len();
+        let nu = DVector::from_fn(k_dim, |r, _| masked.value[slots[r]] - stats.zbar[slots[r]]);
+        let pzz = DMatrix::from_fn(k_dim, k_dim, |r, c| {
+            s[(slots[r], slots[c])]
+                + if r == c {
+                    inflation * masked.sigma[slots[r]].powi(2)
+                } else {
+                    0.0
+                }
+        });
+        let p_xs = DMatrix::from_fn(n, NS, |i, j| p[(i, idx[j])]);
+        let p_ss_inv = DMatrix::from_fn(NS, NS, |i, j| p_ss[(i, j)])
+            .try_inverse()
+            .unwrap();
+        let p_sz_d = DMatrix::from_fn(NS, k_dim, |i, c| p_sz[(i, slots[c])]);
+        let p_xz = &p_xs * p_ss_inv * p_sz_d;
+        let gain = &p_xz * pzz.try_inverse().unwrap();
+        let x2 = &x + &gain * nu;
+        let p2 = &p - &gain * p_xz.transpose();
+        assert!(
+            (&x1 - &x2).amax() < 1e-10 * x2.amax(),
+            "{}",
+            (&x1 - &x2).amax()
+        );
+        assert!(
+            (&p1 - &p2).amax() < 1e-10 * p2.amax(),
+            "{}",
+            (&p1 - &p2).amax()
+        );
+        assert_eq!(p1, p1.transpose());
+        assert!(x1 != x, "the update moved the state");
+    }
     use rand::SeedableRng;
     use rand_distr::{Distribution, Normal};
 

@@ -793,3 +793,28 @@ fn detections_with_different_dof_are_compared_by_probability() {
         other => panic!("{other:?}"),
     }
 }
+
+/// The update downdates the whole covariance and relies on receiving it exactly symmetric
+/// (no mirror copy): after a track start and a second of a maneuvering flight through three
+/// cameras, P equals its transpose bit for bit.
+#[test]
+fn the_covariance_stays_exactly_symmetric() {
+    let mut tr = Tracker::new(FilterConfig::default()).unwrap();
+    let cams = cameras();
+    let mut fused = 0;
+    for k in 0..90u64 {
+        let t = k as f64 / 90.0;
+        let p = Vector3::new(3.0 + 8.0 * t, -2.0 + 2.0 * t * t, -28.0);
+        let v = Vector3::new(8.0, 4.0 * t, 0.0);
+        let a = Vector3::new(0.0, 4.0, 0.0);
+        let cam = (k % 3) as usize;
+        let d = moving_detection(&cams[cam], &p, &v, &a, 0.0);
+        let r = tr
+            .process(&observation(cam, k, T0 + (k as i64) * 11_111_111, vec![d]))
+            .unwrap();
+        fused += usize::from(matches!(r.outcome, StepOutcome::Fused { .. }));
+    }
+    assert!(fused > 80, "{fused} of 90 fused");
+    let p = tr.covariance();
+    assert_eq!(p, &p.transpose());
+}
