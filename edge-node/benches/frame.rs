@@ -151,7 +151,9 @@ fn bench_frame(c: &mut Criterion) {
     };
     c.bench_function("measure_and_encode", |b| {
         b.iter(|| {
-            let d = m.detection(black_box(&obb)).expect("detection");
+            let d = m
+                .detection(black_box(&obb), protocol::ObjectClass::Uav)
+                .expect("detection");
             black_box(protocol::wire::encode(&d).expect("encodable"))
         })
     });

@@ -10,7 +10,7 @@ use crate::los_box::plane_box_along;
 use crate::obb::Obb;
 use crate::obb_tilt::{tilt_from_obb, TiltConfig};
 use protocol::geometry::los_from_bearing;
-use protocol::{Detection, Measured};
+use protocol::{Detection, Measured, ObjectClass};
 
 /// Turns boxes into detections for one camera.
 pub struct Measurer {
@@ -46,9 +46,9 @@ impl Measurer {
         }
     }
 
-    /// The detection of a box, or `None` when the box is degenerate or its bearing is not
-    /// valid (outside ±90°).
-    pub fn detection(&self, b: &Obb) -> Option<Detection> {
+    /// The detection of a box of class `class`, or `None` when the box is degenerate or its
+    /// bearing is not valid (outside ±90°).
+    pub fn detection(&self, b: &Obb, class: ObjectClass) -> Option<Detection> {
         let (cx, cy, w, h) = (
             f64::from(b.cx),
             f64::from(b.cy),
@@ -104,6 +104,7 @@ impl Measurer {
             pitch: None,
             pitch_abs,
             confidence,
+            class,
         })
     }
 }
@@ -149,7 +150,7 @@ mod tests {
         });
         // 30 px long, H/W = (1 + sin 30°)/3 = 0.5: pitch magnitude 30°, rolled 12°.
         let d = m
-            .detection(&obb(480.0, 90.0, 30.0, 15.0, 12.0, 0.9))
+            .detection(&obb(480.0, 90.0, 30.0, 15.0, 12.0, 0.9), ObjectClass::Uav)
             .unwrap();
         let rad_px = 40f64.to_radians() / 640.0;
         assert!((d.az.value - 160.0 * rad_px).abs() < 1e-9);
@@ -194,21 +195,23 @@ mod tests {
     fn sigmas_grow_for_small_and_unsure_boxes() {
         let m = measurer(RangeConfig::None);
         let big = m
-            .detection(&obb(320.0, 180.0, 40.0, 14.0, 0.0, 0.9))
+            .detection(&obb(320.0, 180.0, 40.0, 14.0, 0.0, 0.9), ObjectClass::Uav)
             .unwrap();
-        let small = m.detection(&obb(320.0, 180.0, 8.0, 3.0, 0.0, 0.9)).unwrap();
+        let small = m
+            .detection(&obb(320.0, 180.0, 8.0, 3.0, 0.0, 0.9), ObjectClass::Uav)
+            .unwrap();
         let unsure = m
-            .detection(&obb(320.0, 180.0, 40.0, 14.0, 0.0, 0.2))
+            .detection(&obb(320.0, 180.0, 40.0, 14.0, 0.0, 0.2), ObjectClass::Uav)
             .unwrap();
         assert!(small.az.sigma > big.az.sigma * 1.9);
         assert!(unsure.az.sigma > big.az.sigma * 1.9);
         assert!(small.roll.unwrap().sigma > big.roll.unwrap().sigma);
         assert!(big.range.is_none());
         assert!(m
-            .detection(&obb(320.0, 180.0, 0.0, 3.0, 0.0, 0.9))
+            .detection(&obb(320.0, 180.0, 0.0, 3.0, 0.0, 0.9), ObjectClass::Uav)
             .is_none());
         assert!(m
-            .detection(&obb(f32::NAN, 180.0, 10.0, 3.0, 0.0, 0.9))
+            .detection(&obb(f32::NAN, 180.0, 10.0, 3.0, 0.0, 0.9), ObjectClass::Uav)
             .is_none());
     }
 }

@@ -472,9 +472,13 @@ pub fn run(opts: &NodeOptions, stop: Arc<Stop>) -> anyhow::Result<RunSummary> {
             }
         };
         period.detect_ms += t0.elapsed().as_secs_f64() * 1e3;
+        let classes = detector.classes_for(scan.as_ref(), roi.as_ref().map(|r| &r.1));
         let detections: Vec<_> = boxes
             .iter()
-            .filter_map(|b| measurer.detection(b))
+            .filter_map(|b| {
+                let class = classes.get(b.class).copied().unwrap_or_default();
+                measurer.detection(b, class)
+            })
             .take(MAX_DETECTIONS)
             .collect();
         let obs = observation(cfg, seq, t_ns, &pose, detections);

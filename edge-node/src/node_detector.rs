@@ -10,6 +10,7 @@ use anyhow::Context as _;
 use opencv::core::{Mat, Rect};
 use opencv::prelude::*;
 use protocol::observation::MAX_DETECTIONS;
+use protocol::ObjectClass;
 
 /// The configured detector.
 pub(super) enum Detector {
@@ -66,6 +67,21 @@ impl Detector {
                     .collect())
             }
             _ => self.detect(frame),
+        }
+    }
+
+    /// The class table of the boxes [`Detector::detect_scan`] returns for the same `scan`:
+    /// the ROI model's on a crop, the detector's otherwise (the motion detector's boxes are
+    /// unclassified: an empty table, read as `unknown`).
+    pub(super) fn classes_for<'a>(
+        &'a self,
+        scan: Option<&Scan>,
+        roi: Option<&'a YoloDetector>,
+    ) -> &'a [ObjectClass] {
+        match (scan, roi, self) {
+            (Some(Scan::Crop { .. }), Some(r), _) => r.classes(),
+            (_, _, Detector::Yolo(y)) => y.classes(),
+            (_, _, Detector::Motion(_)) => &[],
         }
     }
 

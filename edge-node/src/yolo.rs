@@ -4,7 +4,7 @@
 
 use crate::letterbox::Letterbox;
 use crate::obb::{decode, nms_rotated, to_source, Obb};
-use crate::yolo_check::{check_obb_model, ModelMetadata};
+use crate::yolo_check::{check_obb_model, class_table, ModelMetadata};
 use anyhow::Context as _;
 use opencv::core::{Mat, Size};
 use opencv::imgproc;
@@ -65,6 +65,7 @@ pub struct YoloDetector {
     input_w: u32,
     input_h: u32,
     num_classes: usize,
+    classes: Vec<protocol::ObjectClass>,
     score_threshold: f32,
     iou_threshold: f32,
     max_detections: usize,
@@ -128,11 +129,19 @@ impl YoloDetector {
         let num_classes =
             check_obb_model(&model.display().to_string(), &input, &output, &metadata)?;
         let (input_h, input_w) = (input[2] as u32, input[3] as u32);
+        let classes = class_table(&metadata, num_classes);
+        tracing::info!(
+            model = %model.display(),
+            names = metadata.names.as_deref().unwrap_or("(none)"),
+            ?classes,
+            "detector classes"
+        );
         Ok(Self {
             session,
             input_w,
             input_h,
             num_classes,
+            classes,
             score_threshold,
             iou_threshold,
             max_detections,
@@ -141,6 +150,11 @@ impl YoloDetector {
             input: vec![0.0; 3 * input_w as usize * input_h as usize],
             times: StageTimes::default(),
         })
+    }
+
+    /// The protocol class of each of the model's classes (by class index).
+    pub fn classes(&self) -> &[protocol::ObjectClass] {
+        &self.classes
     }
 
     /// Model input size `(W, H)`.

@@ -148,6 +148,60 @@ fn count_names(names: &str) -> Option<usize> {
     Some(count)
 }
 
+/// The class names of a Python dict literal (`{0: 'drone', 1: 'bird'}`) in index order, or
+/// `None` if it is not one whose keys are exactly `0..n`.
+pub fn class_names(names: &str) -> Option<Vec<String>> {
+    let inner = names.trim().strip_prefix('{')?.strip_suffix('}')?;
+    let mut entries: Vec<(usize, String)> = Vec::new();
+    let (mut key, mut value, mut quote) = (String::new(), None::<String>, None);
+    let mut finish = |key: &mut String, value: &mut Option<String>| -> Option<()> {
+        if key.trim().is_empty() && value.is_none() {
+            return Some(());
+        }
+        let k = key.trim().trim_end_matches(':').trim().parse().ok()?;
+        entries.push((k, value.take()?));
+        key.clear();
+        Some(())
+    };
+    for c in inner.chars() {
+        match (quote, c) {
+            (None, '\'' | '"') => {
+                quote = Some(c);
+                value = Some(String::new());
+            }
+            (Some(q), c) if c == q => quote = None,
+            (Some(_), c) => value.get_or_insert_with(String::new).push(c),
+            (None, ',') => finish(&mut key, &mut value)?,
+            (None, c) if value.is_none() => key.push(c),
+            (None, c) if c.is_whitespace() => {}
+            (None, _) => return None,
+        }
+    }
+    if quote.is_some() {
+        return None;
+    }
+    finish(&mut key, &mut value)?;
+    entries.sort_by_key(|e| e.0);
+    entries
+        .iter()
+        .enumerate()
+        .all(|(i, e)| e.0 == i)
+        .then(|| entries.into_iter().map(|e| e.1).collect())
+}
+
+/// The protocol class of each of a model's classes, from its metadata names
+/// ([`protocol::ObjectClass::from_name`]); without names (or unreadable ones) every class is
+/// `unknown`, which the fusion center fuses by default.
+pub fn class_table(meta: &ModelMetadata, classes: usize) -> Vec<protocol::ObjectClass> {
+    match meta.names.as_deref().and_then(class_names) {
+        Some(names) if names.len() == classes => names
+            .iter()
+            .map(|n| protocol::ObjectClass::from_name(n))
+            .collect(),
+        _ => vec![protocol::ObjectClass::Unknown; classes],
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -225,6 +279,27 @@ mod tests {
             }
         );
         assert_eq!(count_names("{0: 'a:b', 1: \"c\"}"), Some(2));
+    }
+
+    #[test]
+    fn class_names_map_to_protocol_classes() {
+        use protocol::ObjectClass::{Bird, Uav, Unknown};
+        assert_eq!(
+            class_names("{1: 'bird', 0: \"drone, small\", 2: 'kite'}"),
+            Some(vec!["drone, small".into(), "bird".into(), "kite".into()])
+        );
+        assert_eq!(class_names("{0: 'a', 2: 'b'}"), None);
+        assert_eq!(class_names("{0: a}"), None);
+        assert_eq!(class_names("[0, 1]"), None);
+        assert_eq!(class_names("{}"), Some(vec![]));
+        let m = meta(
+            "obb",
+            "{0: 'Drone', 1: 'bird', 2: 'fixed_wing_uav', 3: 'kite'}",
+        );
+        assert_eq!(class_table(&m, 4), vec![Uav, Bird, Uav, Unknown]);
+        // Names that do not fit the output, or none: every class is unknown.
+        assert_eq!(class_table(&m, 2), vec![Unknown, Unknown]);
+        assert_eq!(class_table(&ModelMetadata::default(), 1), vec![Unknown]);
     }
 
     #[test]

@@ -403,7 +403,9 @@ fn edge_measurement(lens: &Lens, az: f64, el: f64, roll: f64, pitch: f64) -> (f6
         &RangeConfig::None,
         &MeasurementConfig::default(),
     );
-    let d = measurer.detection(&ellipse_box(&pts, 0.9)).unwrap();
+    let d = measurer
+        .detection(&ellipse_box(&pts, 0.9), protocol::ObjectClass::Uav)
+        .unwrap();
     let bearing_err = (d.az.value - deg(az))
         .abs()
         .max((d.el.value - deg(el)).abs());

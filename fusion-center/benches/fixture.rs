@@ -43,6 +43,7 @@ pub fn observation(cam: usize, seq: u64, t_ns: i64, p: &Vector3<f64>) -> Observa
             pitch: Some(Measured::new(tilt.pitch, 0.035)),
             pitch_abs: None,
             confidence: 0.9,
+            class: protocol::ObjectClass::Uav,
         }],
     }
 }

@@ -1,6 +1,7 @@
 //! Filter configuration (`fusion.toml`'s `[filter]` table). Every field has a named default, so
 //! an empty table is a complete, working configuration.
 
+use protocol::ObjectClass;
 use serde::{Deserialize, Serialize};
 
 /// Everything that tunes the augmented UKF.
@@ -26,6 +27,11 @@ pub struct FilterConfig {
     pub ukf: UkfConfig,
     /// Most cameras (attitude-error blocks) the filter accepts; further cameras are rejected.
     pub max_cameras: usize,
+    /// The detection classes that are fused (`uav`, `bird`, `unknown`). Detections of any
+    /// other class are left out of the frame before association, and counted per camera
+    /// (`other_class`): a drone/bird detector's birds never start or steer the track. The
+    /// default fuses `uav` and `unknown` (background subtraction does not classify).
+    pub fused_classes: Vec<ObjectClass>,
 }
 
 impl Default for FilterConfig {
@@ -40,6 +46,7 @@ impl Default for FilterConfig {
             gate: GateConfig::default(),
             ukf: UkfConfig::default(),
             max_cameras: 16,
+            fused_classes: vec![ObjectClass::Uav, ObjectClass::Unknown],
         }
     }
 }
@@ -135,6 +142,7 @@ impl FilterConfig {
             ("gate.widen_cap_s", self.gate.widen_cap_s >= 0.0),
             ("ukf.alpha", self.ukf.alpha > 0.0),
             ("max_cameras", self.max_cameras >= 1),
+            ("fused_classes", !self.fused_classes.is_empty()),
         ];
         for (name, ok) in positive {
             if !ok {

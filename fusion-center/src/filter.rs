@@ -7,7 +7,7 @@ use crate::gate::{GateDecision, GateThresholds};
 use crate::init::{InitialFix, Initialiser};
 use crate::layout::{StateLayout, ACC, POS, TARGET_DIM, VEL};
 use crate::motion::{propagate, transition};
-use crate::observe::{components, pitch_magnitude_mode, ComponentMeasurement};
+use crate::observe::{components, fused_part, pitch_magnitude_mode, ComponentMeasurement};
 use crate::update::{block_stats, gate_d2, kalman_update, log_likelihood, BlockContext, Masked};
 use nalgebra::{DMatrix, DVector, Matrix3, Vector3};
 use protocol::{CameraId, CaptureTime, Observation, TrackEstimate};
@@ -295,7 +295,33 @@ impl Tracker {
     }
 
     /// Processes one observation in capture order: validation, prediction, gating, update.
+    /// Detections of a class that is not fused (`fused_classes`) are left out first and
+    /// counted (`other_class`); a reported detection index is the caller's.
     pub fn process(&mut self, obs: &Observation) -> Result<StepReport, StepError> {
+        let Some(part) = fused_part(obs, &self.cfg.fused_classes) else {
+            return self.process_fused(obs);
+        };
+        obs.validate()?;
+        let mut report = self.process_fused(&part)?;
+        self.cameras[report.camera].counters.other_class +=
+            (obs.detections.len() - part.detections.len()) as u64;
+        if let StepOutcome::Fused { detection, .. } = &mut report.outcome {
+            let fused = &self.cfg.fused_classes;
+            if let Some((i, _)) = obs
+                .detections
+                .iter()
+                .enumerate()
+                .filter(|(_, d)| fused.contains(&d.class))
+                .nth(*detection)
+            {
+                *detection = i;
+            }
+        }
+        Ok(report)
+    }
+
+    /// [`Tracker::process`] on an observation whose detections are all of fused classes.
+    fn process_fused(&mut self, obs: &Observation) -> Result<StepReport, StepError> {
         obs.validate()?;
         if let Some(t) = self.t {
             if obs.t_capture < t {

@@ -263,6 +263,7 @@ mod tests {
             pitch: None,
             pitch_abs: None,
             confidence: 1.0,
+            class: protocol::ObjectClass::Uav,
         }
     }
 

@@ -5,7 +5,7 @@ use nalgebra::{Matrix3, Vector3};
 use protocol::angle::{wrap_half_pi, wrap_pi};
 use protocol::geometry::{bearing_range, CameraPose};
 use protocol::tilt::{image_tilt, thrust_direction};
-use protocol::Detection;
+use protocol::{Detection, ObjectClass, Observation};
 
 /// One measured component of a camera block.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
@@ -216,6 +216,24 @@ pub fn rotation_from_sin_cos(sc: [(f64, f64); 3]) -> Matrix3<f64> {
 /// +x — defect 5) through paper eq. (img_tilt), plus the camera's tilt bias.
 pub fn predict_block(nominal: &CameraPose, s: &BlockState, with_tilt: bool) -> [f64; 5] {
     BlockModel::new(nominal).predict(s, with_tilt)
+}
+
+/// The observation with only the detections whose class is in `fused`, or `None` when every
+/// detection's is (nothing to copy). The frame itself stays: with its detections all left out
+/// it is an empty frame ("looked and saw nothing the filter fuses").
+pub fn fused_part(obs: &Observation, fused: &[ObjectClass]) -> Option<Observation> {
+    if obs.detections.iter().all(|d| fused.contains(&d.class)) {
+        return None;
+    }
+    Some(Observation {
+        detections: obs
+            .detections
+            .iter()
+            .filter(|d| fused.contains(&d.class))
+            .cloned()
+            .collect(),
+        ..obs.clone()
+    })
 }
 
 #[cfg(test)]

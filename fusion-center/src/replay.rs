@@ -120,7 +120,8 @@ pub fn replay<'a>(
             tracker.camera_index(&obs.camera),
         ) {
             if tracker.has_track() {
-                sc.evaluate(&obs, c, tracker.layout(), &motion);
+                let part = crate::observe::fused_part(&obs, &tracker.config().fused_classes);
+                sc.evaluate(part.as_ref().unwrap_or(&obs), c, tracker.layout(), &motion);
             }
         }
         match tracker.process(&obs) {

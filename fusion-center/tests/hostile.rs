@@ -65,6 +65,7 @@ fn bare_detection() -> Detection {
         pitch: None,
         pitch_abs: None,
         confidence: 0.9,
+        class: protocol::ObjectClass::Uav,
     }
 }
 

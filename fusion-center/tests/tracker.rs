@@ -58,6 +58,7 @@ fn moving_detection(
         pitch: Some(Measured::new(tilt.pitch, SIG[4])),
         pitch_abs: None,
         confidence: 1.0,
+        class: protocol::ObjectClass::Uav,
     }
 }
 
@@ -157,6 +158,7 @@ fn ukf_update_matches_an_ekf_in_the_linear_regime() {
         pitch: Some(Measured::new(z[4], SIG[4])),
         pitch_abs: None,
         confidence: 1.0,
+        class: protocol::ObjectClass::Uav,
     };
     let rep = tr.process(&observation(cam, 9, t, vec![det])).unwrap();
     assert!(
@@ -817,4 +819,81 @@ fn the_covariance_stays_exactly_symmetric() {
     assert!(fused > 80, "{fused} of 90 fused");
     let p = tr.covariance();
     assert_eq!(p, &p.transpose());
+}
+
+fn as_class(mut d: Detection, class: protocol::ObjectClass) -> Detection {
+    d.class = class;
+    d
+}
+
+/// Birds never start or steer the track, unless `fused_classes` names them: the same frames
+/// with the class fused do start one, and a bird next to the drone in a frame leaves the
+/// update exactly as the drone alone does (its index is reported in the caller's list).
+#[test]
+fn birds_are_left_out_unless_their_class_is_fused() {
+    use protocol::ObjectClass::{Bird, Uav, Unknown};
+    let cams = cameras();
+    let a = Vector3::zeros();
+    let bird = Vector3::new(-5.0, 8.0, -25.0);
+    let birds_only = |cam: usize, seq: u64, t: i64| {
+        observation(
+            cam,
+            seq,
+            t,
+            vec![as_class(detection(&cams[cam], &bird, &a), Bird)],
+        )
+    };
+    let mut tr = Tracker::new(FilterConfig::default()).unwrap();
+    for (k, cam) in [0, 1, 0, 1].into_iter().enumerate() {
+        let t = T0 + k as i64 * 10_000_000;
+        let r = tr.process(&birds_only(cam, k as u64, t)).unwrap();
+        assert_eq!(r.outcome, StepOutcome::NoDetection, "frame {k}");
+    }
+    assert!(!tr.has_track());
+    assert_eq!(tr.camera_counters(0).unwrap().other_class, 2);
+    assert_eq!(tr.camera_counters(0).unwrap().empty, 2);
+    let mut with_birds = Tracker::new(FilterConfig {
+        fused_classes: vec![Uav, Bird, Unknown],
+        ..FilterConfig::default()
+    })
+    .unwrap();
+    with_birds.process(&birds_only(0, 0, T0)).unwrap();
+    let r = with_birds
+        .process(&birds_only(1, 0, T0 + 10_000_000))
+        .unwrap();
+    assert_eq!(r.outcome, StepOutcome::Initialised);
+
+    // The bird sits where the track predicts the drone, the drone itself a little off: with
+    // birds fused, the bird would be the nearer detection and the one fused.
+    let p = Vector3::new(1.0, 1.0, -30.0);
+    let near_bird = p;
+    let t = T0 + 50_000_000;
+    let drone = detection(&cams[2], &(p + Vector3::new(0.3, -0.2, 0.1)), &a);
+    let (mut alone, mut mixed) = (
+        started(FilterConfig::default(), &p),
+        started(FilterConfig::default(), &p),
+    );
+    let ra = alone
+        .process(&observation(2, 1, t, vec![drone.clone()]))
+        .unwrap();
+    let rm = mixed
+        .process(&observation(
+            2,
+            1,
+            t,
+            vec![as_class(detection(&cams[2], &near_bird, &a), Bird), drone],
+        ))
+        .unwrap();
+    assert!(
+        matches!(ra.outcome, StepOutcome::Fused { detection: 0, .. }),
+        "{ra:?}"
+    );
+    assert!(
+        matches!(rm.outcome, StepOutcome::Fused { detection: 1, .. }),
+        "{rm:?}"
+    );
+    assert_eq!(alone.state(), mixed.state());
+    assert_eq!(alone.covariance(), mixed.covariance());
+    assert_eq!(mixed.camera_counters(2).unwrap().other_class, 1);
+    assert_eq!(alone.camera_counters(2).unwrap().other_class, 0);
 }

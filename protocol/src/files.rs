@@ -41,13 +41,19 @@ pub const OBSERVATION_HEADER: [&str; 22] = [
 /// Optional trailing columns of the observations CSV: the magnitude-only image pitch.
 pub const OBSERVATION_PITCH_ABS_COLUMNS: [&str; 2] = ["pitch_abs_rad", "sigma_pitch_abs_rad"];
 
-/// The observations header as written: [`OBSERVATION_HEADER`] then
-/// [`OBSERVATION_PITCH_ABS_COLUMNS`].
+/// Optional last column of the observations CSV, after [`OBSERVATION_PITCH_ABS_COLUMNS`]: the
+/// detection's class (`uav`, `bird`, `unknown`; [`crate::ObjectClass::as_str`]). Files
+/// without it read every detection as `uav`, which is what their detectors found.
+pub const OBSERVATION_CLASS_COLUMN: &str = "class";
+
+/// The observations header as written: [`OBSERVATION_HEADER`], then
+/// [`OBSERVATION_PITCH_ABS_COLUMNS`], then [`OBSERVATION_CLASS_COLUMN`].
 pub fn observation_header_written() -> Vec<&'static str> {
     OBSERVATION_HEADER
         .iter()
         .chain(OBSERVATION_PITCH_ABS_COLUMNS.iter())
         .copied()
+        .chain(std::iter::once(OBSERVATION_CLASS_COLUMN))
         .collect()
 }
 
@@ -314,13 +320,11 @@ fn for_each_row_of(
 /// starts a new message: a repeated delivery, which the replay counts and drops as a duplicate.
 pub fn read_observations(path: &Path) -> Result<Vec<ObservationRecord>, FileError> {
     let mut out: Vec<ObservationRecord> = Vec::new();
-    let extended = observation_header_written();
-    let (reader, which) = open_reader_any(path, &[&OBSERVATION_HEADER, &extended])?;
-    let header: &[&str] = if which == 1 {
-        &extended
-    } else {
-        &OBSERVATION_HEADER
-    };
+    let written = observation_header_written();
+    let with_pitch_abs = &written[..written.len() - 1];
+    let headers: [&[&str]; 3] = [&OBSERVATION_HEADER, with_pitch_abs, &written];
+    let (reader, which) = open_reader_any(path, &headers)?;
+    let header = headers[which];
     for_each_row_of(path, reader, header, |r| {
         let t_capture = CaptureTime(r.i64(0)?);
         let t_arrival_ns = r.i64(1)?;
@@ -334,10 +338,17 @@ pub fn read_observations(path: &Path) -> Result<Vec<ObservationRecord>, FileErro
         let roll = r.measured(14, 19)?;
         let pitch = r.measured(15, 20)?;
         let confidence = r.opt_f64(21)?;
-        let pitch_abs = if which == 1 {
+        let pitch_abs = if which >= 1 {
             r.measured(22, 23)?
         } else {
             None
+        };
+        let class = match (which, r.raw(24)) {
+            (2, "") | (0 | 1, _) => None,
+            (_, name) => Some(
+                crate::ObjectClass::parse(name)
+                    .ok_or_else(|| r.err(24, format!("`{name}` is not uav, bird or unknown")))?,
+            ),
         };
         let detection = match (az, el) {
             (Some(az), Some(el)) => Some(Detection {
@@ -348,9 +359,14 @@ pub fn read_observations(path: &Path) -> Result<Vec<ObservationRecord>, FileErro
                 pitch,
                 pitch_abs,
                 confidence: confidence.unwrap_or(1.0),
+                class: class.unwrap_or(crate::ObjectClass::Uav),
             }),
             (None, None)
-                if range.is_none() && roll.is_none() && pitch.is_none() && pitch_abs.is_none() =>
+                if range.is_none()
+                    && roll.is_none()
+                    && pitch.is_none()
+                    && pitch_abs.is_none()
+                    && class.is_none() =>
             {
                 None
             }
@@ -460,13 +476,13 @@ impl CsvWriter {
             o.world_from_cam[3]
         );
         if o.detections.is_empty() {
-            return self.line(&format!("{prefix},,,,,,,,,,,,,"));
+            return self.line(&format!("{prefix},,,,,,,,,,,,,,"));
         }
         for d in &o.detections {
             let v = |m: &Option<Measured>| opt(m.map(|m| m.value));
             let s = |m: &Option<Measured>| opt(m.map(|m| m.sigma));
             let row = format!(
-                "{prefix},{},{},{},{},{},{},{},{},{},{},{},{},{}",
+                "{prefix},{},{},{},{},{},{},{},{},{},{},{},{},{},{}",
                 d.az.value,
                 d.el.value,
                 v(&d.range),
@@ -479,7 +495,8 @@ impl CsvWriter {
                 s(&d.pitch),
                 d.confidence,
                 v(&d.pitch_abs),
-                s(&d.pitch_abs)
+                s(&d.pitch_abs),
+                d.class.as_str()
             );
             self.line(&row)?;
         }
@@ -601,6 +618,7 @@ mod tests {
                         pitch: None,
                         pitch_abs: None,
                         confidence: 0.75,
+                        class: crate::ObjectClass::Uav,
                     })
                     .collect(),
             },
@@ -626,8 +644,45 @@ mod tests {
             .lines()
             .next()
             .unwrap()
-            .ends_with(",confidence,pitch_abs_rad,sigma_pitch_abs_rad"));
+            .ends_with(",confidence,pitch_abs_rad,sigma_pitch_abs_rad,class"));
         assert_eq!(read_observations(&path).unwrap(), vec![rec]);
+    }
+
+    #[test]
+    fn the_class_round_trips_and_an_unknown_name_is_refused() {
+        let path = tmp("obs-class.csv");
+        let mut rec = record(5, 3);
+        rec.observation.detections[1].class = crate::ObjectClass::Bird;
+        rec.observation.detections[2].class = crate::ObjectClass::Unknown;
+        write_observations(&path, std::slice::from_ref(&rec)).unwrap();
+        let text = std::fs::read_to_string(&path).unwrap();
+        assert!(
+            text.contains(",bird\n") && text.contains(",unknown\n"),
+            "{text}"
+        );
+        assert_eq!(read_observations(&path).unwrap(), vec![rec]);
+        std::fs::write(&path, text.replace(",bird\n", ",plane\n")).unwrap();
+        let err = read_observations(&path).unwrap_err().to_string();
+        assert!(err.contains("line 3") && err.contains("`class`"), "{err}");
+    }
+
+    #[test]
+    fn files_without_the_class_column_read_as_uav() {
+        let path = tmp("obs-noclass.csv");
+        let mut recs = vec![record(1, 1), record(2, 0), record(3, 2)];
+        recs[2].observation.detections[1].pitch_abs = Some(Measured::new(0.25, 0.05));
+        write_observations(&path, &recs).unwrap();
+        let legacy: String = std::fs::read_to_string(&path)
+            .unwrap()
+            .lines()
+            .map(|l| {
+                let cols: Vec<&str> = l.split(',').collect();
+                assert_eq!(cols.len(), 25, "{l}");
+                format!("{}\n", cols[..24].join(","))
+            })
+            .collect();
+        std::fs::write(&path, legacy).unwrap();
+        assert_eq!(read_observations(&path).unwrap(), recs);
     }
 
     #[test]
@@ -635,13 +690,13 @@ mod tests {
         let path = tmp("obs-legacy.csv");
         let recs = vec![record(1, 1), record(2, 0), record(3, 2)];
         write_observations(&path, &recs).unwrap();
-        // Drop the two trailing columns, as a file written before they existed.
+        // Drop the three trailing columns, as a file written before they existed.
         let legacy: String = std::fs::read_to_string(&path)
             .unwrap()
             .lines()
             .map(|l| {
                 let cols: Vec<&str> = l.split(',').collect();
-                assert_eq!(cols.len(), 24, "{l}");
+                assert_eq!(cols.len(), 25, "{l}");
                 format!("{}\n", cols[..22].join(","))
             })
             .collect();
@@ -690,7 +745,7 @@ mod tests {
         write_observations(&path, &[record(3, 1)]).unwrap();
         let text = std::fs::read_to_string(&path).unwrap();
         let rows: Vec<&str> = text.lines().collect();
-        let empty = rows[1].split(',').take(11).collect::<Vec<_>>().join(",") + ",,,,,,,,,,,,,";
+        let empty = rows[1].split(',').take(11).collect::<Vec<_>>().join(",") + ",,,,,,,,,,,,,,";
         for (body, line) in [
             (format!("{}\n{}\n", rows[1], empty), 3),
             (format!("{empty}\n{}\n", rows[1]), 3),

@@ -22,7 +22,7 @@ pub mod transport;
 pub mod wire;
 
 pub use ids::{CameraId, CaptureTime, Seq};
-pub use observation::{Detection, Measured, Observation, ValidationError};
+pub use observation::{Detection, Measured, ObjectClass, Observation, ValidationError};
 pub use track::TrackEstimate;
 
 /// Standard gravity (m/s²), positive down in the NED world frame.

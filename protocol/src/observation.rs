@@ -25,6 +25,65 @@ impl Measured {
     }
 }
 
+/// What a detector says a detection is. The fusion center fuses only the classes its
+/// `[filter] fused_classes` names (by default `uav` and `unknown`), so a drone/bird model's
+/// birds never steer the track.
+#[derive(
+    Debug, Clone, Copy, Default, PartialEq, Eq, Hash, PartialOrd, Ord, Serialize, Deserialize,
+)]
+#[serde(rename_all = "snake_case")]
+pub enum ObjectClass {
+    /// A rotorcraft or other UAV: the target.
+    Uav,
+    /// A bird: a look-alike that must not be fused.
+    Bird,
+    /// A detector that does not classify (background subtraction), or a model class that is
+    /// neither of the above.
+    #[default]
+    Unknown,
+}
+
+impl ObjectClass {
+    /// The class a detector's class name stands for: `drone`, `uav`, `quadcopter`,
+    /// `multirotor`, `hexacopter` or `rotorcraft` (any case, also inside a longer name such as
+    /// `fixed_wing_uav`) are [`ObjectClass::Uav`], a name with `bird` is [`ObjectClass::Bird`],
+    /// anything else [`ObjectClass::Unknown`].
+    pub fn from_name(name: &str) -> ObjectClass {
+        let n = name.to_ascii_lowercase();
+        const UAV: [&str; 6] = [
+            "drone",
+            "uav",
+            "quadcopter",
+            "multirotor",
+            "hexacopter",
+            "rotorcraft",
+        ];
+        if n.contains("bird") {
+            ObjectClass::Bird
+        } else if UAV.iter().any(|u| n.contains(u)) {
+            ObjectClass::Uav
+        } else {
+            ObjectClass::Unknown
+        }
+    }
+
+    /// The class's name on the wire's JSON and in CSV files (`uav`, `bird`, `unknown`).
+    pub fn as_str(self) -> &'static str {
+        match self {
+            ObjectClass::Uav => "uav",
+            ObjectClass::Bird => "bird",
+            ObjectClass::Unknown => "unknown",
+        }
+    }
+
+    /// The class a name from [`ObjectClass::as_str`] stands for.
+    pub fn parse(name: &str) -> Option<ObjectClass> {
+        [ObjectClass::Uav, ObjectClass::Bird, ObjectClass::Unknown]
+            .into_iter()
+            .find(|c| c.as_str() == name)
+    }
+}
+
 /// One detection of a candidate target in a frame: its bearing, and optionally its range and
 /// image-domain tilt (paper eq. z_block, with bearings in radians instead of pixels).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -44,6 +103,8 @@ pub struct Detection {
     pub pitch_abs: Option<Measured>,
     /// Detector confidence in `[0, 1]`.
     pub confidence: f64,
+    /// What the detector says it is (schema v4).
+    pub class: ObjectClass,
 }
 
 /// Everything one camera reports about one processed frame. An empty detection list means
@@ -240,6 +301,7 @@ mod tests {
                 pitch: None,
                 pitch_abs: None,
                 confidence: 0.9,
+                class: ObjectClass::Uav,
             }],
         }
     }

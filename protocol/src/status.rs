@@ -29,6 +29,10 @@ pub struct CameraStatus {
     pub last_capture_ns: i64,
     /// Estimated attitude error (roll, pitch, yaw; deg).
     pub attitude_error_deg: [f64; 3],
+    /// Detections left out of the camera's frames because their class is not fused (birds;
+    /// `[filter] fused_classes`). Their frames are counted as usual.
+    #[serde(default)]
+    pub other_class: u64,
 }
 
 /// Status of a fusion center.

@@ -244,6 +244,7 @@ impl<'a> CameraSim<'a> {
             // A detector that cannot tell the pitch's sign reports its magnitude only.
             pitch_abs: (!self.cam.pitch_sign_known).then(|| Measured::new(pitch_m.value.abs(), sp)),
             confidence: 0.9,
+            class: protocol::ObjectClass::Uav,
         })
     }
 

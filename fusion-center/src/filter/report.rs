@@ -26,6 +26,9 @@ pub struct CameraCounters {
     /// Tilt components (roll or pitch) left out of an accepted update because their own
     /// innovation failed the hard gate (a near-square box read 60–90° off, a wrong pitch sign).
     pub tilt_rejected: u64,
+    /// Detections left out because their class is not among `fused_classes` (birds).
+    #[serde(default)]
+    pub other_class: u64,
 }
 
 /// Why an observation was not processed at all.

@@ -27,6 +27,7 @@ fn ranged_observation(
             pitch: None,
             pitch_abs: None,
             confidence: 1.0,
+            class: protocol::ObjectClass::Uav,
         }],
     }
 }

@@ -73,8 +73,13 @@ pub(super) fn observation_schema() -> Value {
                             "maximum": 1,
                             "description": "Detector confidence",
                         },
+                        "class": {
+                            "type": "string",
+                            "enum": ["uav", "bird", "unknown"],
+                            "description": "What the detector says it is; the fusion center fuses only its [filter] fused_classes",
+                        },
                     },
-                    "required": ["az", "el", "confidence"],
+                    "required": ["az", "el", "confidence", "class"],
                 },
             },
         },
@@ -584,6 +589,7 @@ mod tests {
                 pitch: None,
                 pitch_abs: Some(protocol::Measured::new(0.1, 0.03)),
                 confidence: 0.9,
+                class: protocol::ObjectClass::Uav,
             }],
         };
         let schema = observation_schema();

@@ -39,6 +39,7 @@ fn observation(camera: &str, seq: u64) -> Observation {
             pitch: Some(Measured::new(0.1, 0.03)),
             pitch_abs: None,
             confidence: 0.9,
+            class: protocol::ObjectClass::Uav,
         }],
     }
 }

@@ -490,10 +490,13 @@ impl Fusion {
                     .get(&CameraId::new(id.clone()))
                     .copied()
                     .unwrap_or([0; 3]);
-                let att = tracker
-                    .camera_index(&CameraId::new(id.clone()))
+                let index = tracker.camera_index(&CameraId::new(id.clone()));
+                let att = index
                     .map(|i| tracker.attitude_error(i).map(f64::to_degrees))
                     .map_or([0.0; 3], |v| [v.x, v.y, v.z]);
+                let other_class = index
+                    .and_then(|i| tracker.camera_counters(i))
+                    .map_or(0, |c| c.other_class);
                 CameraStatus {
                     camera: id.clone(),
                     received: c.received,
@@ -512,6 +515,7 @@ impl Fusion {
                     },
                     last_capture_ns: c.last_capture_ns,
                     attitude_error_deg: att,
+                    other_class,
                 }
             })
             .collect();

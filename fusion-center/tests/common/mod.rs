@@ -63,6 +63,7 @@ pub fn observations(n_frames: u64, seed: u64) -> Vec<Observation> {
                     pitch: Some(Measured::new(tilt.pitch + g(&mut rng, 0.03), 0.03)),
                     pitch_abs: None,
                     confidence: 0.9,
+                    class: protocol::ObjectClass::Uav,
                 });
             }
             if rng.random::<f64>() < 0.03 {
@@ -74,6 +75,7 @@ pub fn observations(n_frames: u64, seed: u64) -> Vec<Observation> {
                     pitch: None,
                     pitch_abs: None,
                     confidence: 0.5,
+                    class: protocol::ObjectClass::Uav,
                 });
             }
             out.push(Observation {
