@@ -672,16 +672,7 @@ mod tests {
         let mut recs = vec![record(1, 1), record(2, 0), record(3, 2)];
         recs[2].observation.detections[1].pitch_abs = Some(Measured::new(0.25, 0.05));
         write_observations(&path, &recs).unwrap();
-        let legacy: String = std::fs::read_to_string(&path)
-            .unwrap()
-            .lines()
-            .map(|l| {
-                let cols: Vec<&str> = l.split(',').collect();
-                assert_eq!(cols.len(), 25, "{l}");
-                format!("{}\n", cols[..24].join(","))
-            })
-            .collect();
-        std::fs::write(&path, legacy).unwrap();
+        keep_leading_columns(&path, 24);
         assert_eq!(read_observations(&path).unwrap(), recs);
     }
 
@@ -691,17 +682,23 @@ mod tests {
         let recs = vec![record(1, 1), record(2, 0), record(3, 2)];
         write_observations(&path, &recs).unwrap();
         // Drop the three trailing columns, as a file written before they existed.
-        let legacy: String = std::fs::read_to_string(&path)
+        keep_leading_columns(&path, 22);
+        assert_eq!(read_observations(&path).unwrap(), recs);
+    }
+
+    /// Rewrites a written observations file (all 25 columns) with only its first `keep`
+    /// columns, as a file written before the later columns existed.
+    fn keep_leading_columns(path: &Path, keep: usize) {
+        let legacy: String = std::fs::read_to_string(path)
             .unwrap()
             .lines()
             .map(|l| {
                 let cols: Vec<&str> = l.split(',').collect();
                 assert_eq!(cols.len(), 25, "{l}");
-                format!("{}\n", cols[..22].join(","))
+                format!("{}\n", cols[..keep].join(","))
             })
             .collect();
-        std::fs::write(&path, legacy).unwrap();
-        assert_eq!(read_observations(&path).unwrap(), recs);
+        std::fs::write(path, legacy).unwrap();
     }
 
     #[test]
