@@ -90,6 +90,17 @@ fn render_edge_fusion(
         assert!(q.rate() >= min_rate, "{report}");
         assert!(q.centre_error_px <= 2.0, "{report}");
         assert!(q.roll_error_deg <= max_roll_error_deg, "{report}");
+        // The committed model names its one class `drone`: every detection is a `uav`.
+        let records = protocol::files::read_observations(&obs).unwrap();
+        let classes: Vec<_> = records
+            .iter()
+            .flat_map(|r| r.observation.detections.iter().map(|d| d.class))
+            .collect();
+        assert!(
+            !classes.is_empty() && classes.iter().all(|&c| c == protocol::ObjectClass::Uav),
+            "{c}: {:?}",
+            classes.iter().find(|&&c| c != protocol::ObjectClass::Uav)
+        );
         observations.push(obs);
     }
     println!("{report}");
@@ -332,7 +343,13 @@ fn a_mobile_camera_takes_its_pose_from_the_pose_topic_and_counts_malformed_sampl
             o.cam_position
         );
         assert!((o.world_from_cam[0] - q[0]).abs() < 1e-6);
+        // The motion detector does not classify.
+        assert!(o
+            .detections
+            .iter()
+            .all(|d| d.class == protocol::ObjectClass::Unknown));
     }
+    assert!(records.iter().any(|r| !r.observation.detections.is_empty()));
     let _ = std::fs::remove_dir_all(&dir);
 }
 
