@@ -488,6 +488,15 @@ pub fn run(opts: &NodeOptions, stop: Arc<Stop>) -> anyhow::Result<RunSummary> {
             continue;
         }
         status.detections += obs.detections.len() as u64;
+        for d in &obs.detections {
+            let by_class = &mut status.detections_by_class;
+            match by_class.get_mut(d.class.as_str()) {
+                Some(n) => *n += 1,
+                None => {
+                    by_class.insert(d.class.as_str().to_string(), 1);
+                }
+            }
+        }
         status.frames_processed += 1;
         if status.frames_processed == 1 {
             tracing::info!(camera = %cfg.camera, "first frame processed");

@@ -115,4 +115,8 @@ pub struct EdgeStatus {
     /// wrong; frames are scanned whole until one finds it in the crop again).
     #[serde(default)]
     pub roi_refutations: u64,
+    /// Detections published, by class (`uav`, `bird`, `unknown`): what a drone/bird model
+    /// sees, before the fusion center leaves the classes it does not fuse out.
+    #[serde(default)]
+    pub detections_by_class: std::collections::BTreeMap<String, u64>,
 }

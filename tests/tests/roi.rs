@@ -296,4 +296,13 @@ fn a_live_edge_node_takes_the_track_from_the_site_track_topic() {
         last.frames_processed,
         last.full_scans
     );
+    // The committed ROI model's one class is `drone`: every detection is counted as a uav.
+    assert!(
+        last.detections > 0
+            && last.detections_by_class.get("uav") == Some(&last.detections)
+            && last.detections_by_class.len() == 1,
+        "{} detections, by class {:?}",
+        last.detections,
+        last.detections_by_class
+    );
 }
