@@ -120,7 +120,7 @@ pub fn check_obb_model(
         });
     }
     let classes = (channels - 5) as usize;
-    if let Some(names) = meta.names.as_deref().and_then(count_names) {
+    if let Some(names) = meta.names.as_deref().and_then(class_names).map(|n| n.len()) {
         if names != classes {
             return Err(ModelShapeError::Classes {
                 model,
@@ -130,22 +130,6 @@ pub fn check_obb_model(
         }
     }
     Ok(classes)
-}
-
-/// Entries of a Python dict literal of class names (`{0: 'drone', 1: 'bird'}`); `None` if it
-/// is not one.
-fn count_names(names: &str) -> Option<usize> {
-    let inner = names.trim().strip_prefix('{')?.strip_suffix('}')?;
-    let (mut count, mut quote) = (0, None);
-    for c in inner.chars() {
-        match (quote, c) {
-            (None, '\'' | '"') => quote = Some(c),
-            (Some(q), c) if c == q => quote = None,
-            (None, ':') => count += 1,
-            _ => {}
-        }
-    }
-    Some(count)
 }
 
 /// The class names of a Python dict literal (`{0: 'drone', 1: 'bird'}`) in index order, or
@@ -278,7 +262,10 @@ mod tests {
                 output: 1
             }
         );
-        assert_eq!(count_names("{0: 'a:b', 1: \"c\"}"), Some(2));
+        assert_eq!(
+            class_names("{0: 'a:b', 1: \"c\"}").map(|n| n.len()),
+            Some(2)
+        );
     }
 
     #[test]
