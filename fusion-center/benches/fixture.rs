@@ -73,8 +73,8 @@ pub fn warmed_up(cfg: FilterConfig) -> (Tracker, i64) {
 /// The same warm-up through the default 3-model IMM bank.
 #[allow(dead_code)] // used by the update benchmark and the example's `imm` mode
 pub fn imm_warmed_up(cfg: FilterConfig) -> (fusion_center::imm::ImmTracker, i64) {
-    use fusion_center::imm::{ImmConfig, ImmTracker};
-    let mut bank = ImmTracker::new(&cfg, &ImmConfig::default()).expect("valid config");
+    use fusion_center::imm::ImmTracker;
+    let mut bank = ImmTracker::new(cfg).expect("valid config");
     let t = warm_up(|o| {
         bank.process(o).expect("valid observation");
     });

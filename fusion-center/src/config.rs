@@ -149,6 +149,7 @@ impl FilterConfig {
                 return Err(InvalidConfig::Filter(name));
             }
         }
+        self.process.imm.validate()?;
         Ok(())
     }
 }
@@ -163,8 +164,14 @@ pub struct ProcessNoiseConfig {
     /// The same for the vertical axis (m²/s⁵): rotorcraft climb and descend far more gently
     /// than they turn.
     pub jerk_psd_vertical: f64,
-    /// Maneuver adaptation of the jerk PSDs.
+    /// How the filter follows the flight's maneuvers: `adaptive` (one filter whose PSDs
+    /// follow the corrections it makes, [`AdaptiveConfig`]) or `imm` (a bank of fixed-PSD
+    /// filters mixed by their likelihoods, [`ImmConfig`]).
+    pub model: ManeuverModel,
+    /// Maneuver adaptation of the jerk PSDs (`model = "adaptive"`).
     pub adaptive: AdaptiveConfig,
+    /// The model bank (`model = "imm"`).
+    pub imm: ImmConfig,
     /// Random walk of each attitude-error angle of a fixed camera (deg/√s).
     pub attitude_rw_deg_per_sqrt_s: f64,
     /// The same for a moving camera (deg/√s): a gimbal or a camera on a vehicle, recognised
@@ -185,13 +192,111 @@ impl Default for ProcessNoiseConfig {
         Self {
             jerk_psd: 5.0,
             jerk_psd_vertical: 1.0,
+            model: ManeuverModel::default(),
             adaptive: AdaptiveConfig::default(),
+            imm: ImmConfig::default(),
             attitude_rw_deg_per_sqrt_s: 0.0005,
             attitude_rw_moving_deg_per_sqrt_s: 0.002,
             attitude_rw_per_camera: Default::default(),
             bias_rw_deg_per_sqrt_s: 0.01,
             drag_rw_per_sqrt_s: 0.001,
         }
+    }
+}
+
+/// The estimator that carries the track's maneuvers ([`ProcessNoiseConfig::model`]).
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum ManeuverModel {
+    /// One augmented UKF with covariance-matching PSD adaptation (`crate::adapt`): one
+    /// filter's cost, the choice for many cameras (the 100-camera soak runs it).
+    Adaptive,
+    /// An interacting-multiple-model bank of augmented UKFs (`crate::imm`), the default: the
+    /// more accurate on every flight of the scenario suite, at about 4.5 times the cost per
+    /// update (worse where one camera alone holds a close target for seconds: README, the
+    /// rendered pinhole chain).
+    #[default]
+    Imm,
+}
+
+impl ManeuverModel {
+    /// The name `fusion.toml` spells it with.
+    pub fn name(self) -> &'static str {
+        match self {
+            Self::Adaptive => "adaptive",
+            Self::Imm => "imm",
+        }
+    }
+}
+
+/// The IMM bank (Blom & Bar-Shalom): one augmented UKF per white-jerk level, each running
+/// with the adaptation off, mixed before every observation and weighted by its innovation
+/// likelihood.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct ImmConfig {
+    /// Factors applied to the horizontal jerk PSD (`jerk_psd`), one per model, quiet first.
+    pub psd_factors: Vec<f64>,
+    /// Factors applied to the vertical jerk PSD (`jerk_psd_vertical`), one per model, in the
+    /// same order; an empty list uses `psd_factors`. The vertical acceleration is not seen
+    /// by the tilt, so its levels span a range of their own.
+    pub vertical_factors: Vec<f64>,
+    /// Mean time a model stays in force (s).
+    pub sojourn_s: f64,
+}
+
+impl Default for ImmConfig {
+    /// Three levels: horizontal 0.5, 3 and 12 m²/s⁵ and vertical 0.2, 1 and 4 m²/s⁵ with
+    /// the default PSDs (5 and 1), spanning the scenario suite's oracles; a 4 s sojourn.
+    fn default() -> Self {
+        Self {
+            psd_factors: vec![0.1, 0.6, 2.4],
+            vertical_factors: vec![0.2, 1.0, 4.0],
+            sojourn_s: 4.0,
+        }
+    }
+}
+
+impl ImmConfig {
+    /// The (horizontal, vertical) PSD factors of each model.
+    pub fn factors(&self) -> Vec<(f64, f64)> {
+        if self.vertical_factors.is_empty() {
+            self.psd_factors.iter().map(|f| (*f, *f)).collect()
+        } else {
+            self.psd_factors
+                .iter()
+                .copied()
+                .zip(self.vertical_factors.iter().copied())
+                .collect()
+        }
+    }
+
+    /// Checks the bank: at least one model, finite positive factors, one vertical factor per
+    /// model (or none), a finite positive sojourn.
+    pub fn validate(&self) -> Result<(), InvalidConfig> {
+        let factor_ok = |f: &f64| f.is_finite() && *f > 0.0;
+        if self.psd_factors.is_empty() || !self.psd_factors.iter().all(factor_ok) {
+            return Err(InvalidConfig::Range {
+                field: "process.imm.psd_factors",
+                rule: "at least one factor, each finite and positive",
+            });
+        }
+        if !(self.vertical_factors.is_empty()
+            || (self.vertical_factors.len() == self.psd_factors.len()
+                && self.vertical_factors.iter().all(factor_ok)))
+        {
+            return Err(InvalidConfig::Range {
+                field: "process.imm.vertical_factors",
+                rule: "empty, or one finite positive factor per psd_factors entry",
+            });
+        }
+        if !(self.sojourn_s.is_finite() && self.sojourn_s > 0.0) {
+            return Err(InvalidConfig::Range {
+                field: "process.imm.sojourn_s",
+                rule: "finite and positive",
+            });
+        }
+        Ok(())
     }
 }
 

@@ -41,6 +41,12 @@ pub enum StateError {
     /// Maneuver-adaptation scales that are not finite and positive.
     #[error("the maneuver adaptation holds invalid numbers")]
     Adaptation,
+    /// An IMM bank whose models or probabilities do not fit its configuration.
+    #[error("the IMM bank's models or probabilities do not fit its configuration")]
+    Imm,
+    /// A model kind other than the configuration's (`process.model`).
+    #[error("the state was written for another maneuver model than the configuration's")]
+    Model,
     /// A camera id listed twice.
     #[error("camera `{0}` appears twice")]
     DuplicateCamera(CameraId),

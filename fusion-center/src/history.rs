@@ -8,7 +8,8 @@
 //! tracker run on the same observations sorted by capture time. Older than the horizon: dropped
 //! and counted. The same `(capture time, camera, seq)` twice: dropped and counted.
 
-use crate::filter::{StepError, StepOutcome, StepReport, Tracker};
+use crate::estimator::Estimator;
+use crate::filter::{StepError, StepOutcome, StepReport};
 use protocol::{CameraId, Observation, TrackEstimate};
 use std::collections::{BTreeMap, VecDeque};
 
@@ -93,12 +94,12 @@ pub struct History {
     horizon_ns: i64,
     checkpoint_every: usize,
     checkpoint_budget: usize,
-    tracker: Tracker,
+    tracker: Estimator,
     /// Applied observations in capture order; `entries[i]` has absolute index `base + i`.
     entries: VecDeque<Entry>,
     base: u64,
     /// `(absolute index, tracker before applying that entry)`, ascending.
-    checkpoints: VecDeque<(u64, Tracker)>,
+    checkpoints: VecDeque<(u64, Estimator)>,
     counters: HistoryCounters,
     /// Final estimates of entries that left the window, not yet taken.
     finalized: Vec<TrackEstimate>,
@@ -117,7 +118,8 @@ fn bucket_index(b: Bucket) -> usize {
 impl History {
     /// A history of `horizon_s` seconds of capture time around `tracker`, with a checkpoint
     /// every `checkpoint_every` observations.
-    pub fn new(tracker: Tracker, horizon_s: f64, checkpoint_every: usize) -> Self {
+    pub fn new(tracker: impl Into<Estimator>, horizon_s: f64, checkpoint_every: usize) -> Self {
+        let tracker = tracker.into();
         Self {
             horizon_ns: (horizon_s.max(0.0) * 1e9) as i64,
             checkpoint_every: checkpoint_every.max(1),
@@ -134,7 +136,8 @@ impl History {
 
     /// Continues from `tracker` (a restored snapshot): the window and its checkpoints are
     /// emptied, the counters kept.
-    pub fn restart_from(&mut self, tracker: Tracker) {
+    pub fn restart_from(&mut self, tracker: impl Into<Estimator>) {
+        let tracker = tracker.into();
         for e in self.entries.drain(..) {
             self.committed.entry(e.key.1).or_insert([0; 3])[bucket_index(e.bucket)] += 1;
             self.finalized.extend(e.estimate);
@@ -147,7 +150,8 @@ impl History {
     /// Checkpoints the budget allows for the current state size.
     fn max_checkpoints(&self) -> usize {
         let n = self.tracker.state().len();
-        let bytes = (n * n + 4 * n) * std::mem::size_of::<f64>() + 4096;
+        let bytes =
+            self.tracker.model_count() * (n * n + 4 * n) * std::mem::size_of::<f64>() + 4096;
         (self.checkpoint_budget / bytes).max(4)
     }
 
@@ -180,7 +184,7 @@ impl History {
     }
 
     /// The tracker after everything applied so far.
-    pub fn tracker(&self) -> &Tracker {
+    pub fn tracker(&self) -> &Estimator {
         &self.tracker
     }
 

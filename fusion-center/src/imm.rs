@@ -1,9 +1,10 @@
 //! Interacting multiple models (Blom & Bar-Shalom 1988): a bank of augmented UKFs that differ
-//! only in their white-jerk PSD, mixed before every observation and weighted by the
-//! likelihood of its innovation. It is the alternative the accuracy issue asks the default
-//! maneuver adaptation ([`crate::adapt`], covariance matching) to be measured against; `sim-net
-//! suite` runs both on every scenario (`imm_*` columns). The default stays the adaptive
-//! single filter (see ARCHITECTURE.md, "Maneuver adaptation").
+//! only in their white-jerk PSDs, mixed before every observation and weighted by the
+//! likelihood of its innovation: the default estimator (`[filter.process] model = "imm"`,
+//! [`crate::config::ImmConfig`]). The alternative is the adaptive single filter
+//! ([`crate::adapt`], covariance matching), which costs about a quarter as much. `sim-net
+//! suite` runs both on every scenario (`other_*` columns; ARCHITECTURE.md, "Maneuver
+//! adaptation and tuning").
 //!
 //! Every model sees every observation, so their layouts and times agree; the mixing is the
 //! textbook one on the full augmented state (the attitude-error angles are small, so a
@@ -11,75 +12,150 @@
 //! with mean sojourn `sojourn_s` ([`ImmTracker`]'s `transition`).
 
 use crate::config::InvalidConfig;
-use crate::filter::{StepError, StepOutcome, StepReport, Tracker};
-use crate::reorder::ReorderBuffer;
+use crate::filter::{StateError, StepError, StepOutcome, StepReport, Tracker, TrackerState};
 use crate::FilterConfig;
-use nalgebra::{DMatrix, DVector};
-use protocol::files::EstimateRow;
+use nalgebra::{DMatrix, DVector, Vector3};
 use protocol::{CaptureTime, Observation, TrackEstimate};
+use serde::{Deserialize, Serialize};
 
-/// The model bank of an IMM run.
-#[derive(Debug, Clone, PartialEq)]
-pub struct ImmConfig {
-    /// Factors applied to the configuration's horizontal and vertical jerk PSD, one per model
-    /// (quiet to aggressive). Each model runs with the adaptation off.
-    pub psd_factors: Vec<f64>,
-    /// Mean time a model stays in force (s).
-    pub sojourn_s: f64,
-}
-
-impl Default for ImmConfig {
-    /// Three white-jerk levels spanning the suite's oracles (0.3, 2 and 12 m²/s⁵ with the
-    /// default horizontal PSD of 5), a 4 s sojourn.
-    fn default() -> Self {
-        Self {
-            psd_factors: vec![0.06, 0.4, 2.4],
-            sojourn_s: 4.0,
-        }
-    }
+/// An IMM bank as plain data ([`ImmTracker::from_state`] restores it; part of the snapshot).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct ImmState {
+    /// The configuration the bank was built from (its `process.imm` names the models).
+    pub config: FilterConfig,
+    /// Every model's tracker, in `psd_factors` order.
+    pub models: Vec<TrackerState>,
+    /// The model probabilities.
+    pub mu: Vec<f64>,
+    /// Capture time of the last mixing.
+    pub t_mix: Option<CaptureTime>,
 }
 
 /// A bank of trackers, mixed and weighted as one IMM estimator.
 #[derive(Debug, Clone)]
 pub struct ImmTracker {
+    config: FilterConfig,
     models: Vec<Tracker>,
     mu: Vec<f64>,
-    sojourn_s: f64,
     t_mix: Option<CaptureTime>,
 }
 
 impl ImmTracker {
-    /// One model per PSD factor, all else from `base`.
-    pub fn new(base: &FilterConfig, imm: &ImmConfig) -> Result<Self, InvalidConfig> {
-        let invalid = |field| InvalidConfig::Range {
-            field,
-            rule: "finite and positive, with at least one model",
-        };
-        if imm.psd_factors.is_empty()
-            || imm.psd_factors.iter().any(|f| !(f.is_finite() && *f > 0.0))
-        {
-            return Err(invalid("imm.psd_factors"));
-        }
-        if !(imm.sojourn_s.is_finite() && imm.sojourn_s > 0.0) {
-            return Err(invalid("imm.sojourn_s"));
-        }
-        let models = imm
-            .psd_factors
-            .iter()
-            .map(|f| {
-                let mut cfg = base.clone();
-                cfg.process.jerk_psd *= f;
-                cfg.process.jerk_psd_vertical *= f;
-                cfg.process.adaptive.enabled = false;
-                Tracker::new(cfg)
-            })
+    /// One model per entry of `base.process.imm`, all else from `base`.
+    pub fn new(base: FilterConfig) -> Result<Self, InvalidConfig> {
+        base.validate()?;
+        let models = base
+            .process
+            .imm
+            .factors()
+            .into_iter()
+            .map(|(h, v)| Tracker::new(model_config(&base, h, v)))
             .collect::<Result<Vec<_>, _>>()?;
         let m = models.len();
         Ok(Self {
+            config: base,
             models,
             mu: vec![1.0 / m as f64; m],
-            sojourn_s: imm.sojourn_s,
             t_mix: None,
+        })
+    }
+
+    /// The configuration the bank was built from.
+    pub fn config(&self) -> &FilterConfig {
+        &self.config
+    }
+
+    /// Capture time of the bank's state.
+    pub fn time(&self) -> Option<CaptureTime> {
+        self.primary().time()
+    }
+
+    /// The most probable model: what the bank reports for anything not mixed (the layout,
+    /// the cameras, the gate counters).
+    pub fn primary(&self) -> &Tracker {
+        let best = (0..self.mu.len())
+            .max_by(|a, b| self.mu[*a].total_cmp(&self.mu[*b]))
+            .unwrap_or(0);
+        &self.models[best]
+    }
+
+    /// The models, in `psd_factors` order.
+    pub fn models(&self) -> &[Tracker] {
+        &self.models
+    }
+
+    /// The probability-weighted mean of a per-model quantity over the models that have it.
+    fn weighted<const N: usize>(
+        &self,
+        f: impl Fn(&Tracker) -> Option<[f64; N]>,
+    ) -> Option<[f64; N]> {
+        let mut sum = [0.0; N];
+        let mut total = 0.0;
+        for (m, mu) in self.models.iter().zip(&self.mu) {
+            if let Some(v) = f(m) {
+                for (s, x) in sum.iter_mut().zip(v) {
+                    *s += mu * x;
+                }
+                total += mu;
+            }
+        }
+        (total > 0.0).then(|| sum.map(|s| s / total))
+    }
+
+    /// The mixed attitude-error estimate of camera slot `c` (rad).
+    pub fn attitude_error(&self, c: usize) -> Vector3<f64> {
+        self.weighted(|m| Some(m.attitude_error(c).into()))
+            .map_or_else(Vector3::zeros, Vector3::from)
+    }
+
+    /// The mixed tilt-bias estimate of camera slot `c` (rad).
+    pub fn tilt_bias(&self, c: usize) -> Option<[f64; 2]> {
+        self.weighted(|m| m.tilt_bias(c))
+    }
+
+    /// The mixed drag estimate (1/s).
+    pub fn drag(&self) -> Option<f64> {
+        self.weighted(|m| m.drag().map(|d| [d])).map(|[d]| d)
+    }
+
+    /// The bank as plain data.
+    pub fn to_state(&self) -> ImmState {
+        ImmState {
+            config: self.config.clone(),
+            models: self.models.iter().map(Tracker::to_state).collect(),
+            mu: self.mu.clone(),
+            t_mix: self.t_mix,
+        }
+    }
+
+    /// Restores a bank from [`ImmTracker::to_state`]'s data; refuses models that do not
+    /// belong to its configuration or probabilities that are not a distribution over them.
+    pub fn from_state(state: ImmState) -> Result<Self, StateError> {
+        let factors = state.config.process.imm.factors();
+        let fits = state.models.len() == factors.len()
+            && state.mu.len() == factors.len()
+            && state
+                .models
+                .iter()
+                .zip(&factors)
+                .all(|(m, (h, v))| m.config == model_config(&state.config, *h, *v));
+        let total: f64 = state.mu.iter().sum();
+        if !fits
+            || !state.mu.iter().all(|m| m.is_finite() && *m >= 0.0)
+            || !(total - 1.0).abs().lt(&1e-6)
+        {
+            return Err(StateError::Imm);
+        }
+        let models = state
+            .models
+            .into_iter()
+            .map(Tracker::from_state)
+            .collect::<Result<Vec<_>, _>>()?;
+        Ok(Self {
+            config: state.config,
+            models,
+            mu: state.mu,
+            t_mix: state.t_mix,
         })
     }
 
@@ -103,7 +179,7 @@ impl ImmTracker {
             return (1.0, 0.0);
         }
         let m = m as f64;
-        let kappa = m / (m - 1.0) * dt.max(0.0) / self.sojourn_s;
+        let kappa = m / (m - 1.0) * dt.max(0.0) / self.config.process.imm.sojourn_s;
         let decay = (-kappa).exp();
         let switch = (1.0 - decay) / m;
         (decay + switch, switch)
@@ -262,26 +338,15 @@ fn mixture(parts: &[(DVector<f64>, DMatrix<f64>)], w: &[f64]) -> (DVector<f64>, 
     (x, p)
 }
 
-/// Replays observations given in arrival order through a reorder buffer (duplicates and
-/// too-late ones dropped, as [`crate::replay::replay`] does) and an IMM bank; one estimates
-/// row per processed observation while a track exists.
-pub fn replay_imm<'a>(
-    observations: impl IntoIterator<Item = &'a Observation>,
-    base: &FilterConfig,
-    imm: &ImmConfig,
-    reorder_horizon_s: f64,
-) -> Result<Vec<EstimateRow>, InvalidConfig> {
-    let mut tracker = ImmTracker::new(base, imm)?;
-    let mut buffer = ReorderBuffer::new(reorder_horizon_s);
-    let mut rows = Vec::new();
-    buffer.replay_in_capture_order(observations, |obs| {
-        if tracker.process(&obs).is_ok() {
-            if let Some(est) = tracker.estimate() {
-                rows.push(EstimateRow::from(&est));
-            }
-        }
-    });
-    Ok(rows)
+/// A model's configuration: `base` with its PSDs scaled by `(horizontal, vertical)` and the
+/// adaptation off.
+fn model_config(base: &FilterConfig, horizontal: f64, vertical: f64) -> FilterConfig {
+    let mut cfg = base.clone();
+    cfg.process.jerk_psd *= horizontal;
+    cfg.process.jerk_psd_vertical *= vertical;
+    cfg.process.adaptive.enabled = false;
+    cfg.process.model = crate::config::ManeuverModel::Adaptive;
+    cfg
 }
 
 #[cfg(test)]

@@ -9,6 +9,7 @@
 pub mod adapt;
 pub mod clock;
 pub mod config;
+pub mod estimator;
 pub mod filter;
 pub mod gate;
 pub mod history;
@@ -37,5 +38,6 @@ mod update;
 
 pub use config::FilterConfig;
 pub use config::InvalidConfig;
+pub use estimator::Estimator;
 pub use filter::{CameraCounters, StateError, StepError, StepOutcome, StepReport, Tracker};
 pub use gate::GateDecision;

@@ -375,7 +375,7 @@ fn tune_command(observations: &Path, out: &Path, config: Option<&Path>, force: b
     let records = read_observations(observations)?;
     let obs: Vec<_> = records.into_iter().map(|r| r.observation).collect();
     let grid = TuneGrid::default();
-    let total = (grid.horizontal.len() * 2 + grid.vertical_ratio.len()) as u64;
+    let total = grid.candidate_count() as u64;
     let pb = if std::io::IsTerminal::is_terminal(&std::io::stderr()) {
         indicatif::ProgressBar::new(total)
     } else {
@@ -390,7 +390,8 @@ fn tune_command(observations: &Path, out: &Path, config: Option<&Path>, force: b
     for e in &report.evaluated {
         let c = e.candidate;
         println!(
-            "jerk_psd {:>6} vertical {:>8.4} adaptive {:<5} {:>12} {:>8}{}",
+            "{:<8} jerk_psd {:>6} vertical {:>8.4} adaptive {:<5} {:>12} {:>8}{}",
+            c.model.name(),
             c.jerk_psd,
             c.jerk_psd_vertical,
             c.adaptive,
@@ -404,9 +405,10 @@ fn tune_command(observations: &Path, out: &Path, config: Option<&Path>, force: b
     let text = format!(
         "# Written by `fusion-center tune --observations {}`: process noise chosen from the\n\
          # observations alone (trimmed mean-square 0.5 s-ahead cross-range residual {:.5} m^2).\n\
-         # jerk_psd = {}, jerk_psd_vertical = {}, adaptive = {}.\n{}",
+         # model = {}, jerk_psd = {}, jerk_psd_vertical = {}, adaptive = {}.\n{}",
         observations.display(),
         report.best.score.unwrap_or(f64::NAN),
+        b.model.name(),
         b.jerk_psd,
         b.jerk_psd_vertical,
         b.adaptive,

@@ -2,7 +2,8 @@
 //! `fusion-center replay`, by the simulator and by the tests. Repeated deliveries of a message
 //! are dropped and counted as the live service does (see [`crate::reorder`]).
 
-use crate::filter::{CameraCounters, StepError, StepOutcome, Tracker, TrackerCounters};
+use crate::estimator::Estimator;
+use crate::filter::{CameraCounters, StepError, StepOutcome, TrackerCounters};
 use crate::motion::MotionModel;
 use crate::reorder::ReorderBuffer;
 use crate::selfcheck::SelfConsistency;
@@ -68,7 +69,7 @@ pub struct ReplayOutput {
     pub self_consistency: Option<SelfConsistency>,
 }
 
-fn step_record(tracker: &Tracker, camera: usize, outcome: StepOutcome) -> Option<StepRecord> {
+fn step_record(tracker: &Estimator, camera: usize, outcome: StepOutcome) -> Option<StepRecord> {
     let est = tracker.estimate()?;
     let c = &est.covariance;
     let mut pos_cov = [0.0; 9];
@@ -95,7 +96,7 @@ pub fn replay<'a>(
     cfg: &FilterConfig,
     opts: ReplayOptions,
 ) -> Result<ReplayOutput, crate::config::InvalidConfig> {
-    let mut tracker = Tracker::new(cfg.clone())?;
+    let mut tracker = Estimator::new(cfg.clone())?;
     let motion = MotionModel {
         jerk_psd: cfg.process.jerk_psd,
     };
@@ -114,7 +115,7 @@ pub fn replay<'a>(
             .self_consistency
             .then(|| SelfConsistency::new(cfg.tau_s)),
     };
-    let run = |obs: Observation, out: &mut ReplayOutput, tracker: &mut Tracker| {
+    let run = |obs: Observation, out: &mut ReplayOutput, tracker: &mut Estimator| {
         if let (Some(sc), Some(c)) = (
             out.self_consistency.as_mut(),
             tracker.camera_index(&obs.camera),

@@ -158,6 +158,9 @@ pub use fusion::{Fusion, Intake, Prepared, RejectReason, Rejection, RestoreError
 use idle::IdleTime;
 use io::{Control, Input, Notify};
 
+/// Cameras beyond which the service suggests the single adaptive filter over the IMM bank.
+const IMM_CAMERAS_HINT: usize = 16;
+
 /// Runs the service until SIGINT, SIGTERM or SIGHUP, the configured duration or idleness.
 /// Zenoh, the timers and the signals run on a tokio runtime ([`io`]); the filter runs on the
 /// calling thread.
@@ -319,7 +322,18 @@ pub fn run(opts: ServiceOptions) -> anyhow::Result<FusionStatus> {
     // Samples received but not yet taken by this thread (stamped, being checked or queued
     // here): their updates supersede the current one's track.
     let queued = || in_flight.load(Ordering::SeqCst) > 0;
-    tracing::info!(site = %site, node = %opts.node, "fusion center running");
+    let filter = &opts.config.filter;
+    tracing::info!(site = %site, node = %opts.node, model = ?filter.process.model, "fusion center running");
+    if filter.process.model == crate::config::ManeuverModel::Imm
+        && filter.max_cameras > IMM_CAMERAS_HINT
+    {
+        tracing::warn!(
+            max_cameras = filter.max_cameras,
+            "the IMM bank costs about 4.5 times the single filter per update and triples the \
+             covariance work of many cameras; for more than {IMM_CAMERAS_HINT} cameras \
+             `[filter.process] model = \"adaptive\"` is the cheaper choice"
+        );
+    }
     let mut rejected_logged = 0u64;
     let mut encode_failures = EncodeFailures::default();
     let mut idle = IdleTime::default();
@@ -597,7 +611,7 @@ fn restore_snapshot(fusion: &mut Fusion, path: &std::path::Path) -> Option<Snaps
         }
     };
     let age_s = (now_ns() - snap.written_ns) as f64 * 1e-9;
-    let has_track = snap.tracker.target_valid;
+    let has_track = snap.tracker.has_track();
     match fusion.restore(snap.clone()) {
         Ok(()) => {
             tracing::info!(path = %path.display(), age_s, has_track, "restored the snapshot");

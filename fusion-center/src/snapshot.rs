@@ -2,14 +2,14 @@
 //! guard, written atomically (temporary file, fsync, rename) so that a process killed at any
 //! moment leaves either the previous snapshot or the new one, never a torn file.
 
-use crate::filter::TrackerState;
+use crate::estimator::EstimatorState;
 use serde::{Deserialize, Serialize};
 use std::collections::BTreeMap;
 use std::io::Write as _;
 use std::path::{Path, PathBuf};
 
 /// First bytes of a snapshot file.
-const MAGIC: &[u8; 8] = b"TFSNAP\0\x03";
+const MAGIC: &[u8; 8] = b"TFSNAP\0\x04";
 
 /// What a restarted fusion center needs to continue.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -18,8 +18,8 @@ pub struct Snapshot {
     pub site: String,
     /// Wall time of writing (ns since the Unix epoch).
     pub written_ns: i64,
-    /// The tracker.
-    pub tracker: TrackerState,
+    /// The tracker (the single filter or the IMM bank).
+    pub tracker: EstimatorState,
     /// Newest `(seq, capture time)` of each signing camera (the replay guard).
     pub signed_high: BTreeMap<String, (u64, i64)>,
 }
@@ -252,13 +252,13 @@ impl SnapshotWriter {
 mod tests {
     use super::*;
     use crate::config::FilterConfig;
-    use crate::Tracker;
+    use crate::Estimator;
 
     fn snapshot() -> Snapshot {
         Snapshot {
             site: "s".into(),
             written_ns: 5,
-            tracker: Tracker::new(FilterConfig::default()).unwrap().to_state(),
+            tracker: Estimator::new(FilterConfig::default()).unwrap().to_state(),
             signed_high: BTreeMap::from([("cam1".to_string(), (7, 9))]),
         }
     }

@@ -7,8 +7,12 @@
 //! camera measured then, in metres across the line of sight. The measurement noise adds the
 //! same floor to every candidate, so the candidate with the smallest score predicts best at
 //! the horizon the user cares about. The search is a coordinate descent on a logarithmic
-//! grid: the horizontal PSD first (with and without maneuver adaptation), then the vertical.
+//! grid of the single filter: the horizontal PSD first (with and without maneuver adaptation),
+//! then the vertical; last, the IMM bank around the base configuration's PSDs and around the
+//! best single filter's, scored the same way and chosen unless the single filter scores
+//! clearly better ([`IMM_MARGIN`]).
 
+use crate::config::ManeuverModel;
 use crate::replay::{replay, ReplayOptions};
 use crate::FilterConfig;
 use protocol::Observation;
@@ -16,6 +20,13 @@ use thiserror::Error;
 
 /// Fraction of the largest residuals left out of a score (false detections, re-acquisitions).
 pub const TRIM: f64 = 0.02;
+
+/// How much worse (relative score) the IMM bank may score than the best single filter and still
+/// be chosen. The single filter's score is the least of some twenty searched candidates, biased
+/// low by the search itself; the bank is tried twice. And the residual is cross-range only: on
+/// the suite's two-camera flight the bank scored 2.3 % worse than a fixed single filter whose
+/// true error was 20 % larger (0.578 against 0.481 m), its range error unseen by the bearings.
+pub const IMM_MARGIN: f64 = 0.05;
 
 /// Why tuning failed.
 #[derive(Debug, Error)]
@@ -35,14 +46,17 @@ pub struct Candidate {
     pub jerk_psd: f64,
     /// Vertical jerk PSD (m²/s⁵).
     pub jerk_psd_vertical: f64,
-    /// Maneuver adaptation on.
+    /// Maneuver adaptation on (the single filter's; the IMM bank's models run without it).
     pub adaptive: bool,
+    /// The single filter or the IMM bank (its levels are factors of the two PSDs above).
+    pub model: ManeuverModel,
 }
 
 impl Candidate {
     /// `base` with this candidate's settings.
     pub fn apply(&self, base: &FilterConfig) -> FilterConfig {
         let mut cfg = base.clone();
+        cfg.process.model = self.model;
         cfg.process.jerk_psd = self.jerk_psd;
         cfg.process.jerk_psd_vertical = self.jerk_psd_vertical;
         cfg.process.adaptive.enabled = self.adaptive;
@@ -81,6 +95,16 @@ pub struct TuneGrid {
     pub vertical_ratio: Vec<f64>,
     /// Also try every horizontal PSD without maneuver adaptation.
     pub try_fixed: bool,
+    /// Also try the IMM bank (at the base's PSDs and at the best single filter's).
+    pub try_imm: bool,
+}
+
+impl TuneGrid {
+    /// How many candidates [`tune`] evaluates on this grid (for a progress bar).
+    pub fn candidate_count(&self) -> usize {
+        let modes = if self.try_fixed { 2 } else { 1 };
+        self.horizontal.len() * modes + self.vertical_ratio.len() + if self.try_imm { 2 } else { 0 }
+    }
 }
 
 impl Default for TuneGrid {
@@ -89,6 +113,7 @@ impl Default for TuneGrid {
             horizontal: vec![0.25, 0.5, 1.0, 2.0, 3.5, 6.0, 10.0, 18.0, 32.0],
             vertical_ratio: vec![0.03, 0.1, 0.3, 1.0],
             try_fixed: true,
+            try_imm: true,
         }
     }
 }
@@ -139,7 +164,7 @@ pub fn tune(
     } else {
         &[true]
     };
-    let total = grid.horizontal.len() * modes.len() + grid.vertical_ratio.len();
+    let total = grid.candidate_count();
     let mut evaluated = Vec::new();
     let mut best: Option<Evaluated> = None;
     for &adaptive in modes {
@@ -151,6 +176,7 @@ pub fn tune(
                     jerk_psd: q,
                     jerk_psd_vertical: q * ratio0,
                     adaptive,
+                    model: ManeuverModel::Adaptive,
                 },
             )?;
             if better(&e, &best) {
@@ -174,6 +200,41 @@ pub fn tune(
         }
         evaluated.push(e);
         progress(evaluated.len(), total);
+    }
+    if grid.try_imm {
+        // The bank's levels are factors of the PSDs: once around the base configuration's, once
+        // around the best single filter's (a flight that wants less noise everywhere).
+        let single = best.map(|b| b.candidate);
+        let around = [
+            Candidate {
+                jerk_psd: base.process.jerk_psd,
+                jerk_psd_vertical: base.process.jerk_psd_vertical,
+                adaptive: false,
+                model: ManeuverModel::Imm,
+            },
+            Candidate {
+                adaptive: false,
+                model: ManeuverModel::Imm,
+                ..single.unwrap_or(horizontal_best.candidate)
+            },
+        ];
+        let mut best_imm: Option<Evaluated> = None;
+        for c in around {
+            let e = evaluate(observations, base, c)?;
+            if better(&e, &best_imm) {
+                best_imm = Some(e);
+            }
+            evaluated.push(e);
+            progress(evaluated.len(), total);
+        }
+        let single_score = best.and_then(|b| b.score);
+        if let Some(imm) = best_imm.filter(|e| {
+            e.score
+                .zip(single_score)
+                .map_or(e.score.is_some(), |(i, s)| i <= s * (1.0 + IMM_MARGIN))
+        }) {
+            best = Some(imm);
+        }
     }
     let best = match best {
         Some(b) if b.score.is_some() => b,

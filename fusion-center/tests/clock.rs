@@ -99,7 +99,7 @@ fn a_stepped_camera_clock_is_quarantined_and_never_reaches_the_filter() {
             b.state(),
             "step {step_s}: the track is the one without them"
         );
-        assert_eq!(a.covariance(), b.covariance());
+        assert_eq!(a.primary().covariance(), b.primary().covariance());
         // The accounting identity still holds: quarantined samples are counted as invalid.
         for c in guarded.status().cameras {
             assert_eq!(

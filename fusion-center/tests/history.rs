@@ -2,33 +2,62 @@
 //! the capture-ordered run, nested late arrivals included; late and duplicate observations are
 //! counted.
 
+use fusion_center::config::ManeuverModel;
+use fusion_center::estimator::EstimatorState;
 use fusion_center::history::{History, Ingest};
-use fusion_center::{FilterConfig, Tracker};
+use fusion_center::{Estimator, FilterConfig};
 use protocol::Observation;
 use rand::{Rng, SeedableRng};
 
 mod common;
 use common::observations;
 
-fn sorted_run(obs: &[Observation]) -> Tracker {
+/// The default filter, or the same as an IMM bank.
+fn config(model: ManeuverModel) -> FilterConfig {
+    let mut cfg = FilterConfig::default();
+    cfg.process.model = model;
+    cfg
+}
+
+fn estimator(model: ManeuverModel) -> Estimator {
+    Estimator::new(config(model)).unwrap()
+}
+
+fn sorted_run(obs: &[Observation], model: ManeuverModel) -> Estimator {
     let mut sorted: Vec<&Observation> = obs.iter().collect();
     sorted.sort_by_key(|o| (o.t_capture, o.camera.clone(), o.seq));
-    let mut tr = Tracker::new(FilterConfig::default()).unwrap();
+    let mut tr = estimator(model);
     for o in sorted {
         let _ = tr.process(o);
     }
     tr
 }
 
-fn assert_same(a: &Tracker, b: &Tracker, what: &str) {
+/// Every model of `a` equals `b`'s (one for the single filter), and so do the tracks.
+fn assert_same(a: &Estimator, b: &Estimator, what: &str) {
     assert_eq!(a.time(), b.time(), "{what}: time");
-    assert_eq!(a.state().len(), b.state().len(), "{what}: dimension");
-    let dx = (a.state() - b.state()).abs().max();
-    let dp = (a.covariance() - b.covariance()).abs().max();
-    assert!(
-        dx <= 1e-9 && dp <= 1e-9,
-        "{what}: state differs by {dx}, covariance by {dp}"
-    );
+    assert_eq!(a.models().len(), b.models().len(), "{what}: models");
+    for (a, b) in a.models().iter().zip(b.models()) {
+        assert_eq!(a.state().len(), b.state().len(), "{what}: dimension");
+        let dx = (a.state() - b.state()).abs().max();
+        let dp = (a.covariance() - b.covariance()).abs().max();
+        assert!(
+            dx <= 1e-9 && dp <= 1e-9,
+            "{what}: state differs by {dx}, covariance by {dp}"
+        );
+    }
+    let (ea, eb) = (a.estimate(), b.estimate());
+    assert_eq!(ea.is_some(), eb.is_some(), "{what}: track");
+    if let (Some(ea), Some(eb)) = (ea, eb) {
+        for k in 0..3 {
+            assert!(
+                (ea.pred_position[k] - eb.pred_position[k]).abs() <= 1e-9,
+                "{what}: prediction {:?} vs {:?}",
+                ea.pred_position,
+                eb.pred_position
+            );
+        }
+    }
 }
 
 /// Arrival order: capture time plus a random delay; `late` of the messages get 0.3–0.8 s more.
@@ -56,14 +85,14 @@ fn arrival_order(
 #[test]
 fn random_shuffles_within_the_horizon_equal_the_sorted_run() {
     let obs = observations(150, 1);
-    for seed in 0..6u64 {
+    // The IMM bank rolls back the same way (its mixing and probabilities included).
+    let runs = (0..6u64)
+        .map(|s| (ManeuverModel::Adaptive, s))
+        .chain((0..2u64).map(|s| (ManeuverModel::Imm, s)));
+    for (model, seed) in runs {
         let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(100 + seed);
         let arrival = arrival_order(&obs, &mut rng, 0.2, 0.1);
-        let mut h = History::new(
-            Tracker::new(FilterConfig::default()).unwrap(),
-            2.0,
-            1 + seed as usize * 3,
-        );
+        let mut h = History::new(estimator(model), 2.0, 1 + seed as usize * 3);
         let mut pushed = Vec::new();
         for (i, o) in arrival.into_iter().enumerate() {
             pushed.push(o.clone());
@@ -77,15 +106,15 @@ fn random_shuffles_within_the_horizon_equal_the_sorted_run() {
             if i % 97 == 0 {
                 assert_same(
                     h.tracker(),
-                    &sorted_run(&pushed),
-                    &format!("seed {seed}, after {i} arrivals"),
+                    &sorted_run(&pushed, model),
+                    &format!("{model:?} seed {seed}, after {i} arrivals"),
                 );
             }
         }
         assert_same(
             h.tracker(),
-            &sorted_run(&obs),
-            &format!("seed {seed}, final"),
+            &sorted_run(&obs, model),
+            &format!("{model:?} seed {seed}, final"),
         );
         assert!(h.counters().rollbacks > 10, "the shuffle caused roll-backs");
         let b = h.buckets();
@@ -96,7 +125,7 @@ fn random_shuffles_within_the_horizon_equal_the_sorted_run() {
 #[test]
 fn late_beyond_the_horizon_and_duplicates_are_counted() {
     let obs = observations(120, 2);
-    let mut h = History::new(Tracker::new(FilterConfig::default()).unwrap(), 1.0, 10);
+    let mut h = History::new(estimator(ManeuverModel::Adaptive), 1.0, 10);
     let (late, rest): (Vec<_>, Vec<_>) =
         obs.iter().cloned().enumerate().partition(|(i, _)| *i == 30);
     for (_, o) in &rest {
@@ -122,7 +151,7 @@ fn a_checkpoint_budget_spaces_checkpoints_without_changing_the_result() {
     let obs = observations(150, 1);
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(7);
     let arrival = arrival_order(&obs, &mut rng, 0.2, 0.1);
-    let mut h = History::new(Tracker::new(FilterConfig::default()).unwrap(), 2.0, 1);
+    let mut h = History::new(estimator(ManeuverModel::Adaptive), 2.0, 1);
     // Room for about six checkpoints of the 25-state tracker.
     h.set_checkpoint_budget(6 * (25 * 25 + 100) * 8 + 6 * 4096);
     let mut most = 0;
@@ -132,31 +161,55 @@ fn a_checkpoint_budget_spaces_checkpoints_without_changing_the_result() {
     }
     assert!(most <= 6, "{most} checkpoints held");
     assert!(h.counters().rollbacks > 10);
-    assert_same(h.tracker(), &sorted_run(&obs), "budgeted history");
+    assert_same(
+        h.tracker(),
+        &sorted_run(&obs, ManeuverModel::Adaptive),
+        "budgeted history",
+    );
 }
 
 #[test]
 fn a_restored_tracker_continues_and_refuses_what_is_older() {
     let obs = observations(60, 1);
     let (first, second) = obs.split_at(obs.len() / 2);
-    let mut before = History::new(Tracker::new(FilterConfig::default()).unwrap(), 2.0, 8);
-    for o in first {
-        before.push(o.clone());
+    for model in [ManeuverModel::Adaptive, ManeuverModel::Imm] {
+        let mut before = History::new(estimator(model), 2.0, 8);
+        for o in first {
+            before.push(o.clone());
+        }
+        // A new process from the snapshot of the first half.
+        let state = before.tracker().to_state();
+        let restored = Estimator::from_state(state.clone()).unwrap();
+        assert_eq!(restored.to_state(), state);
+        let mut after = History::new(estimator(model), 2.0, 8);
+        after.restart_from(restored);
+        assert_eq!(after.push(first[first.len() - 2].clone()), Ingest::TooLate);
+        for o in second {
+            before.push(o.clone());
+            after.push(o.clone());
+        }
+        assert_same(
+            after.tracker(),
+            before.tracker(),
+            &format!("{model:?} restored"),
+        );
+        // A state that does not fit its configuration is refused.
+        let mut bad = state.clone();
+        match &mut bad {
+            EstimatorState::Single(s) => {
+                s.x.pop();
+            }
+            EstimatorState::Imm(s) => {
+                s.mu.push(0.0);
+            }
+        }
+        assert!(Estimator::from_state(bad).is_err(), "{model:?}");
+        // A state of the other model kind than its configuration names is refused.
+        let mut other = state;
+        match &mut other {
+            EstimatorState::Single(s) => s.config.process.model = ManeuverModel::Imm,
+            EstimatorState::Imm(s) => s.config.process.model = ManeuverModel::Adaptive,
+        }
+        assert!(Estimator::from_state(other).is_err(), "{model:?}");
     }
-    // A new process from the snapshot of the first half.
-    let state = before.tracker().to_state();
-    let restored = Tracker::from_state(state.clone()).unwrap();
-    assert_eq!(restored.to_state(), state);
-    let mut after = History::new(Tracker::new(FilterConfig::default()).unwrap(), 2.0, 8);
-    after.restart_from(restored);
-    assert_eq!(after.push(first[first.len() - 2].clone()), Ingest::TooLate);
-    for o in second {
-        before.push(o.clone());
-        after.push(o.clone());
-    }
-    assert_same(after.tracker(), before.tracker(), "restored");
-    // A state that does not fit its configuration is refused.
-    let mut bad = state;
-    bad.x.pop();
-    assert!(Tracker::from_state(bad).is_err());
 }

@@ -3,7 +3,8 @@
 
 mod common;
 
-use fusion_center::imm::{replay_imm, ImmConfig, ImmTracker};
+use fusion_center::config::{ImmConfig, ManeuverModel};
+use fusion_center::imm::ImmTracker;
 use fusion_center::replay::{replay, ReplayOptions};
 use fusion_center::FilterConfig;
 
@@ -15,14 +16,20 @@ fn fixed(psd: f64) -> FilterConfig {
     cfg.process.jerk_psd = psd;
     cfg.process.jerk_psd_vertical = psd;
     cfg.process.adaptive.enabled = false;
+    cfg.process.model = ManeuverModel::Adaptive;
     cfg
 }
 
-fn bank(factors: &[f64]) -> ImmConfig {
-    ImmConfig {
+/// `base` run as an IMM bank of these PSD factors (the same on both axes).
+fn bank(base: FilterConfig, factors: &[f64]) -> FilterConfig {
+    let mut cfg = base;
+    cfg.process.model = ManeuverModel::Imm;
+    cfg.process.imm = ImmConfig {
         psd_factors: factors.to_vec(),
+        vertical_factors: Vec::new(),
         sojourn_s: 4.0,
-    }
+    };
+    cfg
 }
 
 /// A bank of one model, and a bank of two identical ones, are the plain filter: mixing equal
@@ -37,8 +44,8 @@ fn a_bank_of_identical_models_is_the_plain_filter() {
     };
     assert!(plain.steps.len() > 600, "{}", plain.steps.len());
     for factors in [vec![1.0], vec![1.0, 1.0]] {
-        let rows = match replay_imm(&obs, &cfg, &bank(&factors), 2.0) {
-            Ok(r) => r,
+        let rows = match replay(&obs, &bank(cfg.clone(), &factors), ReplayOptions::default()) {
+            Ok(r) => r.steps.into_iter().map(|s| s.row).collect::<Vec<_>>(),
             Err(e) => panic!("{e}"),
         };
         assert_eq!(rows.len(), plain.steps.len(), "{factors:?}");
@@ -102,7 +109,7 @@ fn the_bank_follows_the_model_that_fits_the_flight() {
         "{quiet} {loud} {best} {wild}"
     );
     let run = |factors: &[f64]| -> (f64, f64) {
-        let mut imm = match ImmTracker::new(&fixed(5.0), &bank(factors)) {
+        let mut imm = match ImmTracker::new(bank(fixed(5.0), factors)) {
             Ok(t) => t,
             Err(e) => panic!("{e}"),
         };

@@ -89,12 +89,16 @@ enum Command {
         /// Worker threads.
         #[arg(long, default_value_t = 2)]
         threads: usize,
-        /// PSD factors of the IMM bank run beside the default (comma-separated, quiet first).
-        #[arg(long, value_delimiter = ',', default_values_t = fusion_center::imm::ImmConfig::default().psd_factors)]
-        imm_psd_factors: Vec<f64>,
+        /// Horizontal PSD factors of the IMM bank run beside the configured filter
+        /// (comma-separated, quiet first); default: the configuration's `[filter.process.imm]`.
+        #[arg(long, value_delimiter = ',')]
+        imm_psd_factors: Option<Vec<f64>>,
+        /// Vertical PSD factors of the IMM bank, one per model (comma-separated).
+        #[arg(long, value_delimiter = ',')]
+        imm_vertical_factors: Option<Vec<f64>>,
         /// Mean model sojourn of the IMM bank (s).
-        #[arg(long, default_value_t = fusion_center::imm::ImmConfig::default().sojourn_s)]
-        imm_sojourn: f64,
+        #[arg(long)]
+        imm_sojourn: Option<f64>,
         /// Output folder.
         #[arg(long, default_value = "out/suite")]
         out: PathBuf,
@@ -313,6 +317,7 @@ fn main() -> Result<()> {
             threads,
             imm_psd_factors,
             imm_sojourn,
+            imm_vertical_factors,
             out,
         } => {
             let filter = match config {
@@ -324,10 +329,7 @@ fn main() -> Result<()> {
                 tune: !no_tune,
                 threads,
                 filter,
-                imm: fusion_center::imm::ImmConfig {
-                    psd_factors: imm_psd_factors,
-                    sojourn_s: imm_sojourn,
-                },
+                imm: imm_override(imm_psd_factors, imm_vertical_factors, imm_sojourn),
                 ..Default::default()
             };
             let n = sim_net::suite::scenario_files(&scenarios)?.len() as u64;
@@ -579,4 +581,29 @@ fn main() -> Result<()> {
         }
     }
     Ok(())
+}
+
+/// The suite's IMM bank from the `--imm-*` options: `None` when none is given (each
+/// scenario's own `[filter.process.imm]`), else the default bank with the given fields.
+fn imm_override(
+    psd_factors: Option<Vec<f64>>,
+    vertical_factors: Option<Vec<f64>>,
+    sojourn_s: Option<f64>,
+) -> Option<fusion_center::config::ImmConfig> {
+    if psd_factors.is_none() && vertical_factors.is_none() && sojourn_s.is_none() {
+        return None;
+    }
+    let mut imm = fusion_center::config::ImmConfig::default();
+    if let Some(f) = psd_factors {
+        // Factors given without vertical ones apply to both axes.
+        imm.vertical_factors = vertical_factors.clone().unwrap_or_default();
+        imm.psd_factors = f;
+    }
+    if let Some(v) = vertical_factors {
+        imm.vertical_factors = v;
+    }
+    if let Some(s) = sojourn_s {
+        imm.sojourn_s = s;
+    }
+    Some(imm)
 }

@@ -153,9 +153,15 @@ pub fn run_soak(opts: &SoakOptions) -> anyhow::Result<SoakReport> {
     sc.validate()?;
     let cfg = fusion_center::config::FusionConfig {
         site: SITE.into(),
-        filter: fusion_center::FilterConfig {
-            max_cameras: opts.cameras,
-            ..Default::default()
+        filter: {
+            // The many-camera deployment's filter: the single adaptive one. The IMM bank
+            // triples the dense covariance work that dominates a 510-state update.
+            let mut f = fusion_center::FilterConfig {
+                max_cameras: opts.cameras,
+                ..Default::default()
+            };
+            f.process.model = fusion_center::config::ManeuverModel::Adaptive;
+            f
         },
         ..Default::default()
     };

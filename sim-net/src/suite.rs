@@ -7,7 +7,7 @@
 use crate::scenario::{Scenario, ScenarioError};
 use crate::score::{score, Score};
 use crate::simulate::simulate;
-use fusion_center::imm::{replay_imm, ImmConfig};
+use fusion_center::config::{ImmConfig, ManeuverModel};
 use fusion_center::replay::{replay, ReplayOptions};
 use fusion_center::tune::{tune, TuneError, TuneGrid};
 use fusion_center::FilterConfig;
@@ -81,13 +81,15 @@ pub struct SuiteRow {
     pub oracle_jerk_psd: f64,
     /// The tilt filter tuned without truth.
     pub tuned: Option<Score>,
-    /// The tuned horizontal, vertical PSD and adaptation switch.
-    pub tuned_settings: Option<(f64, f64, bool)>,
-    /// The alternative to the default adaptation: an IMM bank ([`fusion_center::imm`]) of
-    /// fixed-PSD baseline filters, and of tilt filters.
-    pub imm_baseline: Score,
-    /// The IMM bank of tilt filters.
-    pub imm_tilt: Score,
+    /// The tuned settings: horizontal and vertical PSD, adaptation switch and model.
+    pub tuned_settings: Option<fusion_center::tune::Candidate>,
+    /// The maneuver model the configuration does not select (the IMM bank or the adaptive
+    /// single filter), run as the measured alternative.
+    pub other_model: ManeuverModel,
+    /// Its baseline.
+    pub other_baseline: Score,
+    /// Its tilt filter.
+    pub other_tilt: Score,
 }
 
 impl SuiteRow {
@@ -99,13 +101,13 @@ impl SuiteRow {
     pub fn tilt_vs_oracle_percent(&self) -> f64 {
         100.0 * (self.tilt.mean - self.oracle.mean) / self.oracle.mean
     }
-    /// How much worse the IMM tilt bank's mean is than the oracle's (%).
-    pub fn imm_vs_oracle_percent(&self) -> f64 {
-        100.0 * (self.imm_tilt.mean - self.oracle.mean) / self.oracle.mean
+    /// How much worse the other model's tilt mean is than the oracle's (%).
+    pub fn other_vs_oracle_percent(&self) -> f64 {
+        100.0 * (self.other_tilt.mean - self.oracle.mean) / self.oracle.mean
     }
-    /// E_cum reduction of the IMM tilt bank over the IMM baseline bank (%).
-    pub fn imm_gain_percent(&self) -> f64 {
-        100.0 * (self.imm_baseline.e_cum - self.imm_tilt.e_cum) / self.imm_baseline.e_cum
+    /// E_cum reduction of the other model's tilt filter over its baseline (%).
+    pub fn other_gain_percent(&self) -> f64 {
+        100.0 * (self.other_baseline.e_cum - self.other_tilt.e_cum) / self.other_baseline.e_cum
     }
     /// The same for the tuned filter.
     pub fn tuned_vs_oracle_percent(&self) -> Option<f64> {
@@ -129,8 +131,10 @@ pub struct SuiteOptions {
     /// A filter configuration used instead of each scenario's own `[filter]` table (a user's
     /// `fusion.toml` checked on the suite).
     pub filter: Option<FilterConfig>,
-    /// The IMM bank run beside the default adaptation.
-    pub imm: ImmConfig,
+    /// The IMM bank (the default filter, or the alternative `other_*` columns of a
+    /// configuration with `model = "adaptive"`); `None` keeps the configuration's
+    /// `[filter.process.imm]`.
+    pub imm: Option<ImmConfig>,
 }
 
 impl Default for SuiteOptions {
@@ -141,7 +145,7 @@ impl Default for SuiteOptions {
             oracle_grid: ORACLE_GRID.to_vec(),
             threads: 2,
             filter: None,
-            imm: ImmConfig::default(),
+            imm: None,
         }
     }
 }
@@ -181,22 +185,6 @@ fn run_filter(
     Ok(score(truth, &rows, from_ns))
 }
 
-fn run_imm(
-    sc: &Scenario,
-    obs: &[Observation],
-    cfg: &FilterConfig,
-    imm: &ImmConfig,
-    truth: &crate::truth::TruthSeries,
-    from_ns: i64,
-) -> Result<Score, SuiteError> {
-    let horizon = ReplayOptions::default().reorder_horizon_s;
-    let rows = replay_imm(obs, cfg, imm, horizon).map_err(|source| SuiteError::Filter {
-        scenario: sc.name.clone(),
-        source,
-    })?;
-    Ok(score(truth, &rows, from_ns))
-}
-
 /// Runs one scenario of the suite.
 pub fn run_one(sc: &Scenario, opts: &SuiteOptions) -> Result<SuiteRow, SuiteError> {
     let sim = simulate(sc, |_| {});
@@ -208,10 +196,13 @@ pub fn run_one(sc: &Scenario, opts: &SuiteOptions) -> Result<SuiteRow, SuiteErro
         ss += s.a.iter().map(|a| a * a).sum::<f64>();
         n += 1;
     }
-    let tilt_cfg = FilterConfig {
+    let mut tilt_cfg = FilterConfig {
         use_tilt: true,
         ..opts.filter.clone().unwrap_or_else(|| sc.filter.clone())
     };
+    if let Some(imm) = &opts.imm {
+        tilt_cfg.process.imm = imm.clone();
+    }
     let baseline = run_filter(sc, &obs, &tilt_cfg.clone().baseline(), &sim.truth, from_ns)?;
     let tilt = run_filter(sc, &obs, &tilt_cfg, &sim.truth, from_ns)?;
     let mut oracle: Option<(f64, Score)> = None;
@@ -220,6 +211,8 @@ pub fn run_one(sc: &Scenario, opts: &SuiteOptions) -> Result<SuiteRow, SuiteErro
         cfg.process.jerk_psd = q;
         cfg.process.jerk_psd_vertical = q;
         cfg.process.adaptive.enabled = false;
+        // The oracle is one fixed-PSD filter, whatever the configured model.
+        cfg.process.model = ManeuverModel::Adaptive;
         let s = run_filter(sc, &obs, &cfg, &sim.truth, from_ns)?;
         if oracle.as_ref().is_none_or(|(_, o)| s.mean < o.mean) {
             oracle = Some((q, s));
@@ -238,23 +231,22 @@ pub fn run_one(sc: &Scenario, opts: &SuiteOptions) -> Result<SuiteRow, SuiteErro
         let c = report.best.candidate;
         (
             Some(run_filter(sc, &obs, &report.config, &sim.truth, from_ns)?),
-            Some((c.jerk_psd, c.jerk_psd_vertical, c.adaptive)),
+            Some(c),
         )
     } else {
         (None, None)
     };
-    let imm_baseline = run_imm(
-        sc,
-        &obs,
-        &tilt_cfg.clone().baseline(),
-        &opts.imm,
-        &sim.truth,
-        from_ns,
-    )?;
-    let imm_tilt = run_imm(sc, &obs, &tilt_cfg, &opts.imm, &sim.truth, from_ns)?;
+    let mut other_cfg = tilt_cfg.clone();
+    other_cfg.process.model = match tilt_cfg.process.model {
+        ManeuverModel::Adaptive => ManeuverModel::Imm,
+        ManeuverModel::Imm => ManeuverModel::Adaptive,
+    };
+    let other_baseline = run_filter(sc, &obs, &other_cfg.clone().baseline(), &sim.truth, from_ns)?;
+    let other_tilt = run_filter(sc, &obs, &other_cfg, &sim.truth, from_ns)?;
     Ok(SuiteRow {
-        imm_baseline,
-        imm_tilt,
+        other_model: other_cfg.process.model,
+        other_baseline,
+        other_tilt,
         scenario: sc.name.clone(),
         accel_rms_mps2: (ss / n.max(1) as f64).sqrt(),
         cameras: sc.cameras.len(),
@@ -316,7 +308,7 @@ pub fn run_suite(
 }
 
 /// The columns of `suite.csv`.
-pub const SUITE_HEADER: &str = "scenario,accel_rms_mps2,cameras,baseline_mean_m,tilt_mean_m,oracle_tilt_mean_m,oracle_jerk_psd,tuned_tilt_mean_m,tuned_jerk_psd,tuned_jerk_psd_vertical,tuned_adaptive,baseline_ecum_ms,tilt_ecum_ms,tilt_gain_percent,tilt_vs_oracle_percent,tuned_vs_oracle_percent,imm_baseline_mean_m,imm_tilt_mean_m,imm_tilt_ecum_ms,imm_gain_percent,imm_vs_oracle_percent";
+pub const SUITE_HEADER: &str = "scenario,accel_rms_mps2,cameras,baseline_mean_m,tilt_mean_m,oracle_tilt_mean_m,oracle_jerk_psd,tuned_tilt_mean_m,tuned_jerk_psd,tuned_jerk_psd_vertical,tuned_adaptive,tuned_model,baseline_ecum_ms,tilt_ecum_ms,tilt_gain_percent,tilt_vs_oracle_percent,tuned_vs_oracle_percent,other_model,other_baseline_mean_m,other_tilt_mean_m,other_tilt_ecum_ms,other_gain_percent,other_vs_oracle_percent";
 
 fn opt(v: Option<f64>) -> String {
     v.map(|x| format!("{x:.4}")).unwrap_or_default()
@@ -327,13 +319,18 @@ pub fn format_csv(rows: &[SuiteRow]) -> String {
     let mut s = String::from(SUITE_HEADER);
     s.push('\n');
     for r in rows {
-        let (tq, tv, ta) = match r.tuned_settings {
-            Some((q, v, a)) => (format!("{q}"), format!("{v}"), a.to_string()),
+        let (tq, tv, ta, tm) = match r.tuned_settings {
+            Some(c) => (
+                format!("{}", c.jerk_psd),
+                format!("{}", c.jerk_psd_vertical),
+                c.adaptive.to_string(),
+                c.model.name().to_string(),
+            ),
             None => Default::default(),
         };
         let _ = writeln!(
             s,
-            "{},{:.3},{},{:.4},{:.4},{:.4},{},{},{},{},{},{:.3},{:.3},{:.2},{:.2},{},{:.4},{:.4},{:.3},{:.2},{:.2}",
+            "{},{:.3},{},{:.4},{:.4},{:.4},{},{},{},{},{},{},{:.3},{:.3},{:.2},{:.2},{},{},{:.4},{:.4},{:.3},{:.2},{:.2}",
             r.scenario,
             r.accel_rms_mps2,
             r.cameras,
@@ -345,16 +342,18 @@ pub fn format_csv(rows: &[SuiteRow]) -> String {
             tq,
             tv,
             ta,
+            tm,
             r.baseline.e_cum,
             r.tilt.e_cum,
             r.tilt_gain_percent(),
             r.tilt_vs_oracle_percent(),
             opt(r.tuned_vs_oracle_percent()),
-            r.imm_baseline.mean,
-            r.imm_tilt.mean,
-            r.imm_tilt.e_cum,
-            r.imm_gain_percent(),
-            r.imm_vs_oracle_percent(),
+            r.other_model.name(),
+            r.other_baseline.mean,
+            r.other_tilt.mean,
+            r.other_tilt.e_cum,
+            r.other_gain_percent(),
+            r.other_vs_oracle_percent(),
         );
     }
     s
@@ -363,9 +362,11 @@ pub fn format_csv(rows: &[SuiteRow]) -> String {
 /// The printed table.
 pub fn format_table(rows: &[SuiteRow]) -> String {
     let mut s = String::new();
+    let other = rows.first().map_or("other", |r| r.other_model.name());
+    let (other_gain, other_orc) = (format!("{other} gain"), format!("{other}/orc"));
     let _ = writeln!(
         s,
-        "{:<24} {:>6} {:>4} {:>9} {:>9} {:>9} {:>7} {:>9} {:>8} {:>9} {:>9} {:>9} {:>8} {:>9}",
+        "{:<24} {:>6} {:>4} {:>9} {:>9} {:>9} {:>7} {:>9} {:>8} {:>8} {:>9} {:>9} {:>9} {:>13} {:>12}",
         "scenario",
         "a_rms",
         "cams",
@@ -374,17 +375,18 @@ pub fn format_table(rows: &[SuiteRow]) -> String {
         "oracle",
         "q_orc",
         "tuned",
+        "tuned as",
         "gain",
         "tilt/orc",
         "tuned/orc",
-        "imm",
-        "imm gain",
-        "imm/orc"
+        other,
+        other_gain,
+        other_orc
     );
     for r in rows {
         let _ = writeln!(
             s,
-            "{:<24} {:>6.2} {:>4} {:>9.3} {:>9.3} {:>9.3} {:>7} {:>9} {:>7.1}% {:>+8.1}% {:>9} {:>9.3} {:>7.1}% {:>+8.1}%",
+            "{:<24} {:>6.2} {:>4} {:>9.3} {:>9.3} {:>9.3} {:>7} {:>9} {:>8} {:>7.1}% {:>+8.1}% {:>9} {:>9.3} {:>12.1}% {:>+11.1}%",
             r.scenario,
             r.accel_rms_mps2,
             r.cameras,
@@ -395,18 +397,19 @@ pub fn format_table(rows: &[SuiteRow]) -> String {
             r.tuned
                 .as_ref()
                 .map_or("-".into(), |t| format!("{:.3}", t.mean)),
+            r.tuned_settings.map_or("-", |c| c.model.name()),
             r.tilt_gain_percent(),
             r.tilt_vs_oracle_percent(),
             r.tuned_vs_oracle_percent()
                 .map_or("-".into(), |x| format!("{x:+.1}%")),
-            r.imm_tilt.mean,
-            r.imm_gain_percent(),
-            r.imm_vs_oracle_percent(),
+            r.other_tilt.mean,
+            r.other_gain_percent(),
+            r.other_vs_oracle_percent(),
         );
     }
     let _ = writeln!(
         s,
-        "(mean 0.5 s-prediction error in m; gain = E_cum cut of tilt vs baseline; tilt/orc, tuned/orc = mean vs the oracle; imm = a 3-model IMM bank instead of the default adaptation, its gain over an IMM baseline and its mean vs the oracle)"
+        "(mean 0.5 s-prediction error in m; gain = E_cum cut of tilt vs baseline; tilt/orc, tuned/orc = mean vs the oracle; {other} = the maneuver model the configuration does not select, its gain over its own baseline and its mean vs the oracle)"
     );
     s
 }

@@ -2,6 +2,7 @@
 //! asks for, a suite run produces the oracle and tuned columns, and `fusion-center tune`'s
 //! choice, made without truth, is close to the best choice made with it.
 
+use fusion_center::config::ManeuverModel;
 use fusion_center::tune::{evaluate, tune, Candidate, TuneGrid};
 use fusion_center::FilterConfig;
 use sim_net::scenario::{Pointing, Scenario};
@@ -57,8 +58,8 @@ fn the_suite_spans_the_deployments_the_issue_names() {
 }
 
 /// One suite row on a short run: every column is filled, the oracle is the grid's best, the
-/// tilt filter beats the baseline on an aggressive flight, and so does the IMM bank, which
-/// also beats the default adaptation there.
+/// tilt filter (the default IMM bank) beats the baseline on an aggressive flight, and so does
+/// the other model (the adaptive single filter), which the bank beats there.
 #[test]
 fn a_suite_row_has_baseline_tilt_oracle_and_tuned() {
     let mut sc = Scenario::load(&suite_dir().join("racing-aggressive.toml")).unwrap();
@@ -77,9 +78,10 @@ fn a_suite_row_has_baseline_tilt_oracle_and_tuned() {
     assert!(row.tilt.mean < row.baseline.mean, "{row:?}");
     assert!(opts.oracle_grid.contains(&row.oracle_jerk_psd));
     assert!(row.tuned.is_some() && row.tuned_settings.is_some());
-    assert!(row.imm_tilt.mean < row.imm_baseline.mean, "{row:?}");
-    // README: on the racing flight the IMM bank predicts better than the default adaptation.
-    assert!(row.imm_tilt.mean < row.tilt.mean, "{row:?}");
+    assert_eq!(row.other_model, ManeuverModel::Adaptive);
+    assert!(row.other_tilt.mean < row.other_baseline.mean, "{row:?}");
+    // README: on the racing flight the IMM bank predicts better than the adaptive filter.
+    assert!(row.tilt.mean < row.other_tilt.mean, "{row:?}");
     let csv = sim_net::suite::format_csv(&[row]);
     let header: Vec<&str> = csv.lines().next().unwrap().split(',').collect();
     for col in [
@@ -89,7 +91,8 @@ fn a_suite_row_has_baseline_tilt_oracle_and_tuned() {
         "oracle_tilt_mean_m",
         "oracle_jerk_psd",
         "tuned_tilt_mean_m",
-        "imm_tilt_mean_m",
+        "other_model",
+        "other_tilt_mean_m",
     ] {
         assert!(header.contains(&col), "{col}");
     }
@@ -111,6 +114,7 @@ fn tuning_without_truth_finds_what_truth_would() {
         horizontal: vec![0.05, 0.5, 5.0, 50.0],
         vertical_ratio: vec![0.2],
         try_fixed: true,
+        try_imm: true,
     };
     let truth_mean = |cfg: &FilterConfig| {
         let out = fusion_center::replay::replay(&obs, cfg, Default::default()).expect("replay");
@@ -135,34 +139,75 @@ fn tuning_without_truth_finds_what_truth_would() {
             jerk_psd: 0.05,
             jerk_psd_vertical: 0.01,
             adaptive: false,
+            model: fusion_center::config::ManeuverModel::Adaptive,
         },
     )
     .unwrap();
     assert!(wrong.score.unwrap() > report.best.score.unwrap());
+    // The IMM bank is tried twice and chosen unless the best single filter scores better by
+    // more than the margin.
+    use fusion_center::config::ManeuverModel;
+    let best_of = |model: ManeuverModel| {
+        report
+            .evaluated
+            .iter()
+            .filter(|e| e.candidate.model == model)
+            .filter_map(|e| e.score)
+            .fold(f64::INFINITY, f64::min)
+    };
+    let (imm, single) = (
+        best_of(ManeuverModel::Imm),
+        best_of(ManeuverModel::Adaptive),
+    );
+    assert_eq!(report.evaluated.len(), grid.candidate_count());
+    assert!(imm.is_finite() && single.is_finite());
+    let expected = if imm <= single * (1.0 + fusion_center::tune::IMM_MARGIN) {
+        ManeuverModel::Imm
+    } else {
+        ManeuverModel::Adaptive
+    };
+    assert_eq!(
+        report.best.candidate.model, expected,
+        "IMM {imm}, single {single}"
+    );
+    assert_eq!(report.config.process.model, expected);
     // The written configuration is a complete, valid fusion.toml filter table.
     report.config.validate().unwrap();
 }
 
 /// README and ARCHITECTURE.md (lock-out): on the suite's two-camera flight (the whole 300 s,
-/// as the suite table measures it) the default filter's mean 0.5 s-prediction error is
-/// 0.591 m, and 0.643 m with the lock-out switched off (`gate.lockout_frames = 0`).
+/// as the suite table measures it) the adaptive single filter's mean 0.5 s-prediction error is
+/// 0.591 m, and 0.643 m with the lock-out switched off (`gate.lockout_frames = 0`). The default
+/// IMM bank does not depend on it there: 0.481 m either way (its high level follows the
+/// maneuvers the single filter's gate had refused).
 #[test]
 fn the_lockout_keeps_the_two_camera_flight_on_track() {
+    use fusion_center::config::ManeuverModel;
     let sc = Scenario::load(&suite_dir().join("two-cameras-mixed.toml")).unwrap();
     let sim = simulate(&sc, |_| {});
     let obs: Vec<_> = sim.records.iter().map(|r| r.observation.clone()).collect();
     let from_ns = sim.truth.span().unwrap().0 + (sc.warmup_s * 1e9) as i64;
-    let mean = |lockout: u32| {
+    let mean = |model: ManeuverModel, lockout: u32| {
         let mut cfg = FilterConfig::default();
+        cfg.process.model = model;
         cfg.gate.lockout_frames = lockout;
         let out = fusion_center::replay::replay(&obs, &cfg, Default::default()).expect("replay");
         let rows: Vec<_> = out.steps.iter().map(|s| s.row).collect();
         score(&sim.truth, &rows, from_ns).mean
     };
-    let (with, without) = (mean(FilterConfig::default().gate.lockout_frames), mean(0));
+    let default_lockout = FilterConfig::default().gate.lockout_frames;
+    let with = mean(ManeuverModel::Adaptive, default_lockout);
+    let without = mean(ManeuverModel::Adaptive, 0);
     assert!(
         (with - 0.591).abs() < 0.0015,
         "with the lock-out: {with:.4} m"
     );
     assert!((without - 0.643).abs() < 0.0015, "without: {without:.4} m");
+    for lockout in [default_lockout, 0] {
+        let imm = mean(ManeuverModel::Imm, lockout);
+        assert!(
+            (imm - 0.4814).abs() < 0.0015,
+            "IMM, lock-out {lockout}: {imm:.4} m"
+        );
+    }
 }

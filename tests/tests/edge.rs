@@ -126,18 +126,24 @@ fn render_edge_fusion(
         scores[0], scores[1]
     );
     assert!(scores.iter().all(|s| s.is_finite() && *s > 0.0));
-    let _ = std::fs::remove_dir_all(&dir);
+    // `KEEP_EDGE_DIR=1` keeps the renders, observations and estimates for a look.
+    if std::env::var_os("KEEP_EDGE_DIR").is_none() {
+        let _ = std::fs::remove_dir_all(&dir);
+    } else {
+        println!("{name}: files kept in {}", dir.display());
+    }
     (scores, report)
 }
 
 #[test]
 fn render_edge_node_fusion_chain() {
     let (scores, _) = render_edge_fusion("edge-chain", "sim-net/scenarios/render.toml", 0.95, 5.0);
-    // README: 7.03 → 3.92 m·s, −44.3 % (the band allows ONNX Runtime's CPU kernels to differ
-    // a little between machines).
+    // README: 5.78 → 3.73 m·s, −35.5 % with the default IMM bank (the band allows ONNX
+    // Runtime's CPU kernels to differ a little between machines). The adaptive single filter
+    // read 7.03 → 3.92, −44.3 %: the bank cuts the baseline's error more than the tilt filter's.
     let reduction = 100.0 * (scores[0] - scores[1]) / scores[0];
     assert!(
-        (41.5..=47.0).contains(&reduction),
+        (32.5..=38.5).contains(&reduction),
         "the tilt cue from real detections: {scores:?}, {reduction:.1} %"
     );
 }
@@ -156,10 +162,13 @@ fn render_edge_node_fusion_chain_through_wide_distorted_pinholes() {
     );
     let reduction = 100.0 * (scores[0] - scores[1]) / scores[0];
     assert!(reduction >= 40.0, "{report}\n{scores:?}: {reduction:.1} %");
-    // The baseline loses the close, fast target in this geometry (E_cum ~400 m·s, measured
-    // 2026-12-16), so the ratio alone says little: the tilt filter's own error is bounded too
-    // (13.3 m·s measured, README; about 3× the FOV render's 3.9 at half the range).
-    assert!((12.0..=14.6).contains(&scores[1]), "{report}\n{scores:?}");
+    // The baseline loses the close, fast target in this geometry (E_cum ~460 m·s with the
+    // default IMM bank), so the ratio alone says little: the tilt filter's own error is bounded
+    // too. Measured 31.5 m·s with the IMM bank (README): the flight has two windows of 2 s
+    // where one camera alone sees the target at ~20 m, and every bank or fixed process noise
+    // with a high level coasts them worse (fixed: PSD 0.6× → 10.1, 1× → 13.3, 2.4× → 34.4);
+    // the adaptive single filter read 13.3.
+    assert!((28.0..=35.0).contains(&scores[1]), "{report}\n{scores:?}");
 }
 
 #[test]
@@ -423,7 +432,10 @@ fn a_killed_edge_node_restarts_and_is_fused_again() {
     let received = protocol::files::read_observations(&dir.join("received.csv")).unwrap();
     let before = received
         .iter()
-        .filter(|r| r.observation.t_capture.ns() < restarted_ns)
+        // By arrival (the fusion center's clock), not capture time: the node stamps a video
+        // file's frames from its start time at the file's frame rate, ahead of the host clock
+        // when it decodes faster than real time (a loaded run counted 24 of 30 fused frames).
+        .filter(|r| r.t_arrival_ns < restarted_ns)
         .count();
     let after = received.len() - before;
     assert!(before >= 30, "fused before the kill: {before}");

@@ -451,7 +451,7 @@ fn a_killed_fusion_center_restarts_from_its_snapshot() {
         .expect("a readable restored snapshot")
         .unwrap_or_else(|| panic!("the restarted fusion center restored no snapshot\n{log}"));
     assert!(
-        snap.tracker.target_valid,
+        snap.tracker.has_track(),
         "the restored snapshot has a track"
     );
     let snap_age = killed_ns - snap.written_ns;
@@ -459,7 +459,7 @@ fn a_killed_fusion_center_restarts_from_its_snapshot() {
         (0..1_000_000_000).contains(&snap_age),
         "snapshot written {snap_age} ns before the kill"
     );
-    let snap_t = snap.tracker.t.expect("the restored track's time").ns();
+    let snap_t = snap.tracker.time().expect("the restored track's time").ns();
     let received = protocol::files::read_observations(&dir.join("v2/received.csv")).unwrap();
     let first = received
         .iter()

@@ -1,12 +1,20 @@
 //! Unit tests of the IMM's private algebra.
 use super::*;
+use crate::config::{ImmConfig, ManeuverModel};
 
-fn bank(factors: &[f64], sojourn_s: f64) -> ImmTracker {
-    let imm = ImmConfig {
-        psd_factors: factors.to_vec(),
+fn config(psd_factors: Vec<f64>, vertical_factors: Vec<f64>, sojourn_s: f64) -> FilterConfig {
+    let mut cfg = FilterConfig::default();
+    cfg.process.model = ManeuverModel::Imm;
+    cfg.process.imm = ImmConfig {
+        psd_factors,
+        vertical_factors,
         sojourn_s,
     };
-    match ImmTracker::new(&FilterConfig::default(), &imm) {
+    cfg
+}
+
+fn bank(factors: &[f64], sojourn_s: f64) -> ImmTracker {
+    match ImmTracker::new(config(factors.to_vec(), Vec::new(), sojourn_s)) {
         Ok(t) => t,
         Err(e) => panic!("{e}"),
     }
@@ -64,16 +72,55 @@ fn model_switching_is_a_semigroup() {
 
 #[test]
 fn invalid_banks_are_refused() {
-    for (f, s) in [
-        (vec![], 4.0),
-        (vec![1.0, 0.0], 4.0),
-        (vec![1.0], f64::NAN),
-        (vec![1.0], 0.0),
+    for (f, v, s) in [
+        (vec![], vec![], 4.0),
+        (vec![1.0, 0.0], vec![], 4.0),
+        (vec![1.0], vec![], f64::NAN),
+        (vec![1.0], vec![], 0.0),
+        (vec![1.0, 2.0], vec![1.0], 4.0),
+        (vec![1.0], vec![-1.0], 4.0),
     ] {
-        let imm = ImmConfig {
-            psd_factors: f,
-            sojourn_s: s,
-        };
-        assert!(ImmTracker::new(&FilterConfig::default(), &imm).is_err());
+        let cfg = config(f.clone(), v.clone(), s);
+        assert!(ImmTracker::new(cfg.clone()).is_err(), "{f:?} {v:?} {s}");
+        assert!(
+            cfg.validate().is_err(),
+            "`config` refuses what `run` refuses"
+        );
     }
+}
+
+/// Each model scales the horizontal and the vertical PSD by its own factor, runs with the
+/// adaptation off, and is a single filter; no vertical factors means the horizontal ones.
+#[test]
+fn the_models_take_their_own_horizontal_and_vertical_levels() {
+    let base = FilterConfig::default();
+    let t = match ImmTracker::new(config(vec![0.1, 2.0], vec![0.5, 4.0], 4.0)) {
+        Ok(t) => t,
+        Err(e) => panic!("{e}"),
+    };
+    let got: Vec<(f64, f64)> = t
+        .models()
+        .iter()
+        .map(|m| {
+            (
+                m.config().process.jerk_psd,
+                m.config().process.jerk_psd_vertical,
+            )
+        })
+        .collect();
+    let (h, v) = (base.process.jerk_psd, base.process.jerk_psd_vertical);
+    assert_eq!(got, vec![(0.1 * h, 0.5 * v), (2.0 * h, 4.0 * v)]);
+    for m in t.models() {
+        assert!(!m.config().process.adaptive.enabled);
+        assert_eq!(m.config().process.model, ManeuverModel::Adaptive);
+    }
+    assert_eq!(
+        ImmConfig {
+            psd_factors: vec![0.3, 3.0],
+            vertical_factors: Vec::new(),
+            sojourn_s: 1.0
+        }
+        .factors(),
+        vec![(0.3, 0.3), (3.0, 3.0)]
+    );
 }

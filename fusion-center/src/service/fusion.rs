@@ -5,7 +5,8 @@
 use super::now_ns;
 use crate::clock::{ClockConfig, ClockMonitor, ClockVerdict};
 use crate::config::{FusionConfig, InvalidConfig};
-use crate::filter::{StateError, StepOutcome, Tracker};
+use crate::estimator::Estimator;
+use crate::filter::{StateError, StepOutcome};
 use crate::history::{History, Ingest};
 use crate::snapshot::Snapshot;
 use crate::GateDecision;
@@ -274,7 +275,7 @@ impl Fusion {
     /// Fails on what [`FusionConfig::validate`] refuses in the filter or the signing keys
     /// (the keys are parsed by the same [`crate::config::SigningConfig::keys`]).
     pub fn new(cfg: &FusionConfig, node: &str, max_future_s: f64) -> Result<Self, InvalidConfig> {
-        let tracker = Tracker::new(cfg.filter.clone())?;
+        let tracker = Estimator::new(cfg.filter.clone())?;
         let keys = cfg.signing.keys()?;
         Ok(Self {
             intake: Arc::new(Intake {
@@ -303,7 +304,7 @@ impl Fusion {
     }
 
     /// The tracker after everything received so far.
-    pub fn tracker(&self) -> &Tracker {
+    pub fn tracker(&self) -> &Estimator {
         self.history.tracker()
     }
 
@@ -453,10 +454,10 @@ impl Fusion {
         if snap.site != self.site {
             return Err(RestoreError::OtherSite(snap.site));
         }
-        if &snap.tracker.config != self.history.tracker().config() {
+        if snap.tracker.config() != self.history.tracker().config() {
             return Err(RestoreError::OtherConfig);
         }
-        let tracker = Tracker::from_state(snap.tracker)?;
+        let tracker = Estimator::from_state(snap.tracker)?;
         self.history.restart_from(tracker);
         self.signed_high = snap.signed_high;
         Ok(())
