@@ -7,11 +7,13 @@
 //! nalgebra, serde and the wire types; `examples/replay_csv.rs` uses it that way.
 
 pub mod adapt;
+pub mod assign;
 pub mod clock;
 pub mod config;
 pub mod estimator;
 pub mod filter;
 pub mod gate;
+pub mod gospa;
 pub mod history;
 pub mod imm;
 mod init;

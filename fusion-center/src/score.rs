@@ -1,5 +1,7 @@
 //! Scoring of estimates against truth (paper eq. pred_error and its table).
 
+pub mod targets;
+
 use crate::truth::TruthSeries;
 use nalgebra::{Matrix3, Vector3};
 use protocol::files::EstimateRow;

@@ -10,6 +10,12 @@ use std::io::{BufWriter, Write};
 use std::path::{Path, PathBuf};
 use thiserror::Error;
 
+mod multi;
+pub use multi::{
+    estimate_header_with_track, read_estimate_tracks, read_truth_targets, truth_header_with_target,
+    TrackRow, ESTIMATE_TRACK_COLUMN, SINGLE_TARGET, TRUTH_TARGET_COLUMN,
+};
+
 /// Header of the observations CSV (one row per detection, rows in arrival order). Files are
 /// written with the two trailing [`OBSERVATION_PITCH_ABS_COLUMNS`]; files without them (the
 /// original 22 columns) stay valid input.
@@ -115,6 +121,14 @@ pub enum FileError {
         column: String,
         /// What is wrong.
         message: String,
+    },
+    /// A truth file of several targets (`target_id`) given where one target is scored.
+    #[error("{path}: holds {targets} targets (column `target_id`); this reader takes one")]
+    MultipleTargets {
+        /// The file.
+        path: PathBuf,
+        /// How many targets it holds.
+        targets: usize,
     },
     /// The CSV layer failed (e.g. wrong number of fields).
     #[error("{path}: {source}")]
@@ -240,10 +254,6 @@ impl RowReader<'_> {
     }
 }
 
-fn open_reader(path: &Path, header: &[&str]) -> Result<csv::Reader<File>, FileError> {
-    open_reader_any(path, &[header]).map(|(r, _)| r)
-}
-
 /// Opens a CSV whose header must be one of `headers`; returns which one it is.
 fn open_reader_any(
     path: &Path,
@@ -269,18 +279,14 @@ fn open_reader_any(
         Some(k) => Ok((reader, k)),
         None => Err(FileError::Header {
             path: path.to_path_buf(),
-            expected: headers.last().map(|h| h.join(",")).unwrap_or_default(),
+            expected: headers
+                .iter()
+                .map(|h| h.join(","))
+                .collect::<Vec<_>>()
+                .join("` or `"),
             found: found_fields.join(","),
         }),
     }
-}
-
-fn for_each_row(
-    path: &Path,
-    header: &[&str],
-    f: impl FnMut(&RowReader) -> Result<(), FileError>,
-) -> Result<(), FileError> {
-    for_each_row_of(path, open_reader(path, header)?, header, f)
 }
 
 fn for_each_row_of(
@@ -504,33 +510,11 @@ impl CsvWriter {
     }
     /// Appends one truth sample.
     pub fn write_truth(&mut self, t: &TruthSample) -> Result<(), FileError> {
-        self.line(&format!(
-            "{},{},{},{},{},{},{},{},{},{}",
-            t.t_ns, t.p[0], t.p[1], t.p[2], t.v[0], t.v[1], t.v[2], t.a[0], t.a[1], t.a[2]
-        ))
+        self.line(&truth_fields(t))
     }
     /// Appends one estimate row.
     pub fn write_estimate(&mut self, e: &EstimateRow) -> Result<(), FileError> {
-        self.line(&format!(
-            "{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{}",
-            e.t_ns,
-            e.p[0],
-            e.p[1],
-            e.p[2],
-            e.v[0],
-            e.v[1],
-            e.v[2],
-            e.a[0],
-            e.a[1],
-            e.a[2],
-            e.pred_t_ns,
-            e.pred_p[0],
-            e.pred_p[1],
-            e.pred_p[2],
-            e.sigma_p[0],
-            e.sigma_p[1],
-            e.sigma_p[2]
-        ))
+        self.line(&estimate_fields(e))
     }
     /// Flushes buffered rows to disk.
     pub fn finish(mut self) -> Result<(), FileError> {
@@ -541,6 +525,38 @@ impl CsvWriter {
     }
 }
 
+/// The truth columns of one sample, comma-separated.
+fn truth_fields(t: &TruthSample) -> String {
+    format!(
+        "{},{},{},{},{},{},{},{},{},{}",
+        t.t_ns, t.p[0], t.p[1], t.p[2], t.v[0], t.v[1], t.v[2], t.a[0], t.a[1], t.a[2]
+    )
+}
+
+/// The estimate columns of one row, comma-separated.
+fn estimate_fields(e: &EstimateRow) -> String {
+    format!(
+        "{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{},{}",
+        e.t_ns,
+        e.p[0],
+        e.p[1],
+        e.p[2],
+        e.v[0],
+        e.v[1],
+        e.v[2],
+        e.a[0],
+        e.a[1],
+        e.a[2],
+        e.pred_t_ns,
+        e.pred_p[0],
+        e.pred_p[1],
+        e.pred_p[2],
+        e.sigma_p[0],
+        e.sigma_p[1],
+        e.sigma_p[2]
+    )
+}
+
 /// Writes a whole observations file.
 pub fn write_observations(path: &Path, records: &[ObservationRecord]) -> Result<(), FileError> {
     let mut w = CsvWriter::observations(path)?;
@@ -548,41 +564,28 @@ pub fn write_observations(path: &Path, records: &[ObservationRecord]) -> Result<
     w.finish()
 }
 
-/// Reads a truth CSV; times must increase strictly.
+/// Reads a truth CSV of one target; times must increase strictly. A `target_id` column is
+/// accepted when it names one target (several: [`FileError::MultipleTargets`]; read them with
+/// [`read_truth_targets`]).
 pub fn read_truth(path: &Path) -> Result<Vec<TruthSample>, FileError> {
-    let mut out: Vec<TruthSample> = Vec::new();
-    for_each_row(path, &TRUTH_HEADER, |r| {
-        let s = TruthSample {
-            t_ns: r.i64(0)?,
-            p: [r.f64(1)?, r.f64(2)?, r.f64(3)?],
-            v: [r.f64(4)?, r.f64(5)?, r.f64(6)?],
-            a: [r.f64(7)?, r.f64(8)?, r.f64(9)?],
-        };
-        if out.last().is_some_and(|l| l.t_ns >= s.t_ns) {
-            return Err(r.err(0, "times must increase strictly"));
-        }
-        out.push(s);
-        Ok(())
-    })?;
-    Ok(out)
+    let mut targets = read_truth_targets(path)?;
+    match targets.len() {
+        0 => Ok(Vec::new()),
+        1 => Ok(targets.pop_first().map(|(_, v)| v).unwrap_or_default()),
+        n => Err(FileError::MultipleTargets {
+            path: path.to_path_buf(),
+            targets: n,
+        }),
+    }
 }
 
-/// Reads an estimates CSV.
+/// Reads an estimates CSV, in file order; a `track_id` column is accepted and left out (read
+/// it with [`read_estimate_tracks`]).
 pub fn read_estimates(path: &Path) -> Result<Vec<EstimateRow>, FileError> {
-    let mut out = Vec::new();
-    for_each_row(path, &ESTIMATE_HEADER, |r| {
-        out.push(EstimateRow {
-            t_ns: r.i64(0)?,
-            p: [r.f64(1)?, r.f64(2)?, r.f64(3)?],
-            v: [r.f64(4)?, r.f64(5)?, r.f64(6)?],
-            a: [r.f64(7)?, r.f64(8)?, r.f64(9)?],
-            pred_t_ns: r.i64(10)?,
-            pred_p: [r.f64(11)?, r.f64(12)?, r.f64(13)?],
-            sigma_p: [r.f64(14)?, r.f64(15)?, r.f64(16)?],
-        });
-        Ok(())
-    })?;
-    Ok(out)
+    Ok(read_estimate_tracks(path)?
+        .into_iter()
+        .map(|r| r.row)
+        .collect())
 }
 
 #[cfg(test)]

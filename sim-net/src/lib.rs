@@ -15,6 +15,7 @@ pub mod scenario;
 pub mod simulate;
 pub mod soak;
 pub mod suite;
+pub mod targets;
 pub mod throughput;
 pub mod trajectory;
 

@@ -3,13 +3,12 @@
 
 use anyhow::{Context, Result};
 use clap::{Parser, Subcommand};
-use protocol::files::{read_estimates, read_truth};
+use protocol::files::{read_estimate_tracks, read_truth_targets};
 use protocol::pacing::{Pacer, Stop};
 use sim_net::cameras::{run_cameras, CameraOptions};
 use sim_net::impair::ImpairmentConfig;
 use sim_net::run::{format_table, run_scenario};
 use sim_net::scenario::Scenario;
-use sim_net::score::score;
 use sim_net::truth::TruthSeries;
 use std::io::IsTerminal;
 use std::path::PathBuf;
@@ -103,7 +102,9 @@ enum Command {
         #[arg(long, default_value = "out/suite")]
         out: PathBuf,
     },
-    /// Score an estimates CSV against a truth CSV.
+    /// Score an estimates CSV against a truth CSV: the prediction error, and GOSPA with ID
+    /// switches and per-target errors where the truth holds several targets (`target_id`) or
+    /// the estimates several tracks (`track_id`).
     Score {
         /// Truth CSV.
         #[arg(long)]
@@ -111,6 +112,12 @@ enum Command {
         /// Estimates CSV.
         #[arg(long)]
         estimates: PathBuf,
+        /// GOSPA cut-off distance c (m).
+        #[arg(long, default_value_t = 10.0)]
+        gospa_c: f64,
+        /// GOSPA order p.
+        #[arg(long, default_value_t = 2.0)]
+        gospa_p: f64,
         /// Prediction horizon τ (s) the estimates were made for (checked against the file).
         #[arg(long, default_value_t = 0.5)]
         horizon: f64,
@@ -352,31 +359,11 @@ fn main() -> Result<()> {
         Command::Score {
             truth,
             estimates,
+            gospa_c,
+            gospa_p,
             horizon,
             warmup,
-        } => {
-            let truth = TruthSeries::new(read_truth(&truth)?);
-            let rows = read_estimates(&estimates)?;
-            let horizon_ns = (horizon * 1e9).round() as i64;
-            if let Some(bad) = rows
-                .iter()
-                .find(|r| (r.pred_t_ns - r.t_ns - horizon_ns).abs() > 1_000)
-            {
-                anyhow::bail!(
-                    "estimates row at t_ns {} predicts {} s ahead, not the --horizon {horizon} s",
-                    bad.t_ns,
-                    (bad.pred_t_ns - bad.t_ns) as f64 * 1e-9
-                );
-            }
-            let start = truth.span().context("the truth file has no rows")?.0;
-            let s = score(&truth, &rows, start + (warmup * 1e9) as i64);
-            println!("rows scored      {}", s.samples);
-            println!("E_cum (m*s)      {:.3}", s.e_cum);
-            println!("mean (m)         {:.3}", s.mean);
-            println!("RMSE (m)         {:.3}", s.rmse);
-            println!("p99 (m)          {:.3}", s.p99);
-            println!("max (m)          {:.3}", s.max);
-        }
+        } => score_command(&truth, &estimates, gospa_c, gospa_p, horizon, warmup)?,
         Command::Cameras {
             scenario,
             speed,
@@ -606,4 +593,108 @@ fn imm_override(
         imm.sojourn_s = s;
     }
     Some(imm)
+}
+
+/// `sim-net score`: the single-target table (one target, one unnamed track) or the
+/// multi-target one, and GOSPA in both cases.
+fn score_command(
+    truth: &std::path::Path,
+    estimates: &std::path::Path,
+    gospa_c: f64,
+    gospa_p: f64,
+    horizon: f64,
+    warmup: f64,
+) -> Result<()> {
+    use fusion_center::gospa::GospaParams;
+    use fusion_center::score::targets::score_targets;
+    let truths: std::collections::BTreeMap<u32, TruthSeries> = read_truth_targets(truth)?
+        .into_iter()
+        .map(|(id, samples)| (id, TruthSeries::new(samples)))
+        .collect();
+    let rows = read_estimate_tracks(estimates)?;
+    let horizon_ns = (horizon * 1e9).round() as i64;
+    if let Some(bad) = rows
+        .iter()
+        .map(|r| &r.row)
+        .find(|r| (r.pred_t_ns - r.t_ns - horizon_ns).abs() > 1_000)
+    {
+        anyhow::bail!(
+            "estimates row at t_ns {} predicts {} s ahead, not the --horizon {horizon} s",
+            bad.t_ns,
+            (bad.pred_t_ns - bad.t_ns) as f64 * 1e-9
+        );
+    }
+    let start = truths
+        .values()
+        .filter_map(TruthSeries::span)
+        .map(|s| s.0)
+        .min()
+        .context("the truth file has no rows")?;
+    let from_ns = start + (warmup * 1e9) as i64;
+    let params = GospaParams {
+        c: gospa_c,
+        p: gospa_p,
+        ..GospaParams::default()
+    };
+    let multi = score_targets(&truths, &rows, from_ns, &params).context("GOSPA parameters")?;
+    let single = truths.len() == 1 && rows.iter().all(|r| r.track_id.is_none());
+    if single {
+        if let Some(t) = multi.targets.first() {
+            let s = t.score;
+            println!("rows scored      {}", s.samples);
+            println!("E_cum (m*s)      {:.3}", s.e_cum);
+            println!("mean (m)         {:.3}", s.mean);
+            println!("RMSE (m)         {:.3}", s.rmse);
+            println!("p99 (m)          {:.3}", s.p99);
+            println!("max (m)          {:.3}", s.max);
+        }
+    } else {
+        use fusion_center::score::targets::UNNAMED_TRACK;
+        let tracks: std::collections::BTreeSet<u32> = rows
+            .iter()
+            .map(|r| r.track_id.unwrap_or(UNNAMED_TRACK))
+            .collect();
+        let names = |ids: &[u32]| -> String {
+            let v: Vec<String> = ids
+                .iter()
+                .map(|&t| {
+                    if t == UNNAMED_TRACK {
+                        "unnamed".to_string()
+                    } else {
+                        t.to_string()
+                    }
+                })
+                .collect();
+            format!("[{}]", v.join(", "))
+        };
+        println!(
+            "targets {}, tracks {}, ID switches {}, tracks paired with no target {}",
+            truths.len(),
+            tracks.len(),
+            multi.id_switches,
+            names(&multi.unassigned_tracks)
+        );
+        println!("target  tracks                rows    E_cum (m*s)   mean (m)   RMSE (m)");
+        for t in &multi.targets {
+            println!(
+                "{:<7} {:<20} {:>5} {:>14.3} {:>10.3} {:>10.3}",
+                t.target,
+                names(&t.tracks),
+                t.score.samples,
+                t.score.e_cum,
+                t.score.mean,
+                t.score.rmse
+            );
+        }
+    }
+    let g = &multi.gospa;
+    println!(
+        "GOSPA (m)        mean {:.3}, RMS {:.3} over {} steps (c = {gospa_c} m, p = {gospa_p}); missed {}, false {}",
+        g.mean_d().unwrap_or(f64::NAN),
+        g.rms_d().unwrap_or(f64::NAN),
+        g.steps(),
+        g.total_missed(),
+        g.total_false()
+    );
+    Ok(())
 }

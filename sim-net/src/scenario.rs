@@ -1,6 +1,7 @@
 //! Scenario files (TOML): trajectory, cameras, noise, truth tilt model, detection chains,
 //! filter settings and the variants to compare. Unknown fields are errors.
 
+pub use crate::targets::ExtraTarget;
 use fusion_center::FilterConfig;
 use serde::{Deserialize, Serialize};
 use std::path::Path;
@@ -51,6 +52,10 @@ pub struct Scenario {
     /// The cameras.
     #[serde(rename = "camera")]
     pub cameras: Vec<CameraConfig>,
+    /// More targets (`[[target]]` tables; ids 1, 2, … in order) besides the main one
+    /// (`trajectory`, id 0); none by default, and then the simulation is what it was before.
+    #[serde(default, rename = "target", skip_serializing_if = "Vec::is_empty")]
+    pub extra_targets: Vec<ExtraTarget>,
 }
 
 fn default_duration() -> f64 {
@@ -469,6 +474,7 @@ impl Scenario {
         )?;
         check(self.tilt_truth.drag_per_s >= 0.0, "tilt_truth.drag_per_s")?;
         self.filter.validate()?;
+        crate::targets::validate_targets(self)?;
         let mut ids = std::collections::BTreeSet::new();
         for c in &self.cameras {
             check(

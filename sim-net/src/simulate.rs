@@ -1,19 +1,23 @@
 //! Simulated cameras: poses (fixed, tracking gimbal, mobile), visibility, noisy detections of
-//! the target with image-domain tilt, Markov dropouts and false detections (paper section 5.2).
+//! the target with image-domain tilt, Markov dropouts and false detections (paper section 5.2);
+//! extra targets (`[[target]]`) are detected with the same model from streams of their own.
 
 use crate::markov::EpisodeChain;
 use crate::scenario::{CameraConfig, Pointing, Scenario};
+use crate::targets;
 use crate::trajectory;
 use crate::truth::{Kinematics, TruthSeries};
 use nalgebra::{UnitQuaternion, Vector3};
 use protocol::angle::wrap_half_pi;
 use protocol::files::{ObservationRecord, TruthSample};
 use protocol::geometry::{
-    bearing_range, los_from_bearing, world_from_cam_from_ypr, CameraModel, CameraPose, FovModel,
+    bearing_range, los_from_bearing, world_from_cam_from_ypr, BearingRange, CameraModel,
+    CameraPose, FovModel,
 };
 use protocol::observation::quaternion_to_wxyz;
 use protocol::tilt::{image_tilt, thrust_direction};
 use protocol::{CameraId, CaptureTime, Detection, Measured, Observation, Seq};
+use rand::seq::SliceRandom;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use rand_distr::StandardNormal;
@@ -26,7 +30,7 @@ pub struct SimStats {
     pub frames: u64,
     /// Frames in which the target was inside the field of view.
     pub visible: u64,
-    /// True detections emitted.
+    /// True detections emitted (of every target).
     pub true_detections: u64,
     /// False detections emitted.
     pub false_detections: u64,
@@ -48,10 +52,17 @@ pub struct CameraTruth {
 pub struct SimOutput {
     /// Truth at the scenario's truth rate (what `truth.csv` holds and scoring uses).
     pub truth: TruthSeries,
+    /// Truth of the extra targets `(id, series)` at the same rate, ids 1, 2, … in scenario
+    /// order, each only while the target is in the scene (empty without `[[target]]`).
+    pub extra_truth: Vec<(u32, TruthSeries)>,
     /// Observations in arrival order.
     pub records: Vec<ObservationRecord>,
     /// For each observation `(camera, t_capture_ns)`, which detections are false.
     pub false_flags: HashMap<(String, i64), Vec<bool>>,
+    /// For each observation `(camera, t_capture_ns)`, the target each detection is of (0 the
+    /// main target, 1, 2, … the extra targets; `None` a false detection): for scoring and
+    /// testing multi-target trackers.
+    pub detection_targets: HashMap<(String, i64), Vec<Option<u32>>>,
     /// Per-camera truth.
     pub cameras: Vec<CameraTruth>,
     /// Counts.
@@ -168,46 +179,64 @@ impl<'a> NominalPoses<'a> {
     }
 }
 
-struct CameraSim<'a> {
+/// What a camera sees of one target in one frame.
+struct Sight {
+    /// Target position in the (true) camera frame.
+    p_cam: Vector3<f64>,
+    /// Its bearing and range.
+    b: BearingRange,
+    /// In front of the camera and inside the image.
+    visible: bool,
+}
+
+/// A camera's detector: its image model, noise and tilt truth, shared by every target it
+/// detects (the main one and the extra ones), drawing from the random stream it is given.
+struct Sensor<'a> {
     sc: &'a Scenario,
     cam: &'a CameraConfig,
     model: FovModel,
-    att_err: Vector3<f64>,
-    rng: ChaCha8Rng,
-    loss: EpisodeChain,
-    false_chain: EpisodeChain,
-    distractor: Option<Distractor>,
-    poses: NominalPoses<'a>,
 }
 
-impl<'a> CameraSim<'a> {
-    fn new(sc: &'a Scenario, index: usize) -> Self {
-        let cam = &sc.cameras[index];
-        let det = cam.detection.as_ref().unwrap_or(&sc.detection);
-        Self {
-            sc,
-            cam,
-            model: FovModel {
-                width_px: cam.width_px,
-                height_px: cam.height_px,
-                fov_x_rad: cam.fov_x_deg.to_radians(),
-                fov_y_rad: cam.fov_y_deg.to_radians(),
-            },
-            att_err: Vector3::from(cam.attitude_error_deg.map(f64::to_radians)),
-            rng: ChaCha8Rng::seed_from_u64(derive_seed(sc.seed, 100 + index as u64)),
-            loss: EpisodeChain::new(1.0 - det.true_probability, det.mean_loss_frames),
-            false_chain: EpisodeChain::new(det.false_probability, det.mean_false_frames),
-            distractor: None,
-            poses: NominalPoses::new(cam),
-        }
+impl Sensor<'_> {
+    /// Where the target at `p` lies for the camera at `pose`.
+    fn sight(&self, pose: &CameraPose, p: &Vector3<f64>) -> Sight {
+        let p_cam = pose.cam_from_world(p);
+        let b = bearing_range(&p_cam);
+        let pixel = self.model.pixel_from_bearing(b.az, b.el);
+        let visible = p_cam.x > 1.0 && pixel.is_some_and(|(u, v)| self.model.in_image(u, v));
+        Sight { p_cam, b, visible }
     }
 
-    fn nominal_pose(&mut self, t_rel: f64, dt: f64, target: &Vector3<f64>) -> CameraPose {
-        self.poses.next(t_rel, dt, target)
+    /// A noisy detection of a visible target: its bearing, range and image tilt (with the
+    /// camera's detector bias).
+    fn detect(
+        &self,
+        rng: &mut impl Rng,
+        pose: &CameraPose,
+        sight: &Sight,
+        truth: &Kinematics,
+    ) -> Option<Detection> {
+        let n_cam = pose.dir_cam_from_world(&thrust_direction(
+            &truth.a,
+            &truth.v,
+            self.sc.tilt_truth.drag_per_s,
+        ));
+        let tilt = image_tilt(&n_cam, &sight.p_cam);
+        let bias = self.cam.tilt_bias_deg.map(f64::to_radians);
+        let b = &sight.b;
+        self.measure(
+            rng,
+            b.az,
+            b.el,
+            b.range,
+            tilt.roll + bias[0],
+            tilt.pitch + bias[1],
+        )
     }
 
     fn measure(
-        &mut self,
+        &self,
+        rng: &mut impl Rng,
         az: f64,
         el: f64,
         range: f64,
@@ -217,21 +246,21 @@ impl<'a> CameraSim<'a> {
         let n = &self.sc.noise;
         let (u, v) = self.model.pixel_from_bearing(az, el)?;
         let (u, v) = (
-            u + n.pixel_sigma * gauss(&mut self.rng),
-            v + n.pixel_sigma * gauss(&mut self.rng),
+            u + n.pixel_sigma * gauss(rng),
+            v + n.pixel_sigma * gauss(rng),
         );
         let (az_m, el_m) = self.model.bearing_from_pixel(u, v);
         let (rx, ry) = self.model.rad_per_px();
         let range_frac = n.range_sigma_percent / 100.0;
-        let range_m = (range * (1.0 + range_frac * gauss(&mut self.rng))).max(0.1);
+        let range_m = (range * (1.0 + range_frac * gauss(rng))).max(0.1);
         let (sr, sp) = (
             n.roll_sigma_deg.to_radians(),
             n.pitch_sigma_deg.to_radians(),
         );
         let limit = std::f64::consts::FRAC_PI_2 - 1e-6;
         // Roll's noise is drawn before pitch's (the seeded streams depend on the order).
-        let roll_m = Measured::new(wrap_half_pi(roll + sr * gauss(&mut self.rng)), sr);
-        let pitch_m = Measured::new((pitch + sp * gauss(&mut self.rng)).clamp(-limit, limit), sp);
+        let roll_m = Measured::new(wrap_half_pi(roll + sr * gauss(rng)), sr);
+        let pitch_m = Measured::new((pitch + sp * gauss(rng)).clamp(-limit, limit), sp);
         Some(Detection {
             az: Measured::new(az_m, n.pixel_sigma * rx),
             el: Measured::new(el_m.clamp(-limit, limit), n.pixel_sigma * ry),
@@ -248,16 +277,95 @@ impl<'a> CameraSim<'a> {
         })
     }
 
+    fn far_from_target(&self, u: f64, v: f64, target_bearing: Option<(f64, f64)>) -> bool {
+        let Some((taz, tel)) = target_bearing else {
+            return true;
+        };
+        let (az, el) = self.model.bearing_from_pixel(u, v);
+        let sep = los_from_bearing(az, el).angle(&los_from_bearing(taz, tel));
+        let det = self.cam.detection.as_ref().unwrap_or(&self.sc.detection);
+        sep >= det.min_false_separation_deg.to_radians()
+    }
+}
+
+/// One camera's detection of one extra target: its own random stream and loss chain.
+struct ExtraChannel {
+    rng: ChaCha8Rng,
+    loss: EpisodeChain,
+}
+
+struct CameraSim<'a> {
+    sensor: Sensor<'a>,
+    att_err: Vector3<f64>,
+    rng: ChaCha8Rng,
+    loss: EpisodeChain,
+    false_chain: EpisodeChain,
+    distractor: Option<Distractor>,
+    poses: NominalPoses<'a>,
+    /// One per extra target, in target order.
+    extra: Vec<ExtraChannel>,
+    /// Shuffles a frame's detections; only with extra targets.
+    shuffle: Option<ChaCha8Rng>,
+}
+
+impl<'a> CameraSim<'a> {
+    fn new(sc: &'a Scenario, index: usize) -> Self {
+        let cam = &sc.cameras[index];
+        let det = cam.detection.as_ref().unwrap_or(&sc.detection);
+        let extra = sc
+            .extra_targets
+            .iter()
+            .zip(1u32..)
+            .map(|(t, id)| ExtraChannel {
+                rng: ChaCha8Rng::seed_from_u64(derive_seed(
+                    targets::target_seed(sc.seed, id, t),
+                    targets::CAMERA_STREAM_BASE + index as u64,
+                )),
+                loss: EpisodeChain::new(1.0 - det.true_probability, det.mean_loss_frames),
+            })
+            .collect();
+        let shuffle = (!sc.extra_targets.is_empty()).then(|| {
+            ChaCha8Rng::seed_from_u64(derive_seed(
+                sc.seed,
+                targets::SHUFFLE_STREAM_BASE + index as u64,
+            ))
+        });
+        Self {
+            sensor: Sensor {
+                sc,
+                cam,
+                model: FovModel {
+                    width_px: cam.width_px,
+                    height_px: cam.height_px,
+                    fov_x_rad: cam.fov_x_deg.to_radians(),
+                    fov_y_rad: cam.fov_y_deg.to_radians(),
+                },
+            },
+            att_err: Vector3::from(cam.attitude_error_deg.map(f64::to_radians)),
+            rng: ChaCha8Rng::seed_from_u64(derive_seed(sc.seed, 100 + index as u64)),
+            loss: EpisodeChain::new(1.0 - det.true_probability, det.mean_loss_frames),
+            false_chain: EpisodeChain::new(det.false_probability, det.mean_false_frames),
+            distractor: None,
+            poses: NominalPoses::new(cam),
+            extra,
+            shuffle,
+        }
+    }
+
+    fn nominal_pose(&mut self, t_rel: f64, dt: f64, target: &Vector3<f64>) -> CameraPose {
+        self.poses.next(t_rel, dt, target)
+    }
+
     fn draw_distractor(
         &mut self,
         target_bearing: Option<(f64, f64)>,
         target_range: f64,
     ) -> Option<Distractor> {
-        let (w, h) = self.model.image_size();
+        let (w, h) = self.sensor.model.image_size();
         for _ in 0..50 {
             let u = self.rng.random_range(0.0..w);
             let v = self.rng.random_range(0.0..h);
-            if self.far_from_target(u, v, target_bearing) {
+            if self.sensor.far_from_target(u, v, target_bearing) {
                 return Some(Distractor {
                     u,
                     v,
@@ -270,53 +378,31 @@ impl<'a> CameraSim<'a> {
         None
     }
 
-    fn far_from_target(&self, u: f64, v: f64, target_bearing: Option<(f64, f64)>) -> bool {
-        let Some((taz, tel)) = target_bearing else {
-            return true;
-        };
-        let (az, el) = self.model.bearing_from_pixel(u, v);
-        let sep = los_from_bearing(az, el).angle(&los_from_bearing(taz, tel));
-        let det = self.cam.detection.as_ref().unwrap_or(&self.sc.detection);
-        sep >= det.min_false_separation_deg.to_radians()
-    }
-
-    /// One frame: the observation and which of its detections are false.
+    /// One frame: the observation and, for each of its detections, the target it is of
+    /// (`None` for a false one). `extras` holds the extra targets' kinematics, `None` where
+    /// one is not in the scene.
     fn frame(
         &mut self,
         k: u64,
         t_rel: f64,
         dt: f64,
         truth: &Kinematics,
+        extras: &[Option<Kinematics>],
         stats: &mut SimStats,
-    ) -> (Observation, Vec<bool>) {
+    ) -> (Observation, Vec<Option<u32>>) {
         let nominal = self.nominal_pose(t_rel, dt, &truth.p);
         let pose = nominal.with_attitude_error(&self.att_err);
-        let p_cam = pose.cam_from_world(&truth.p);
-        let b = bearing_range(&p_cam);
-        let pixel = self.model.pixel_from_bearing(b.az, b.el);
-        let visible = p_cam.x > 1.0 && pixel.is_some_and(|(u, v)| self.model.in_image(u, v));
+        let sight = self.sensor.sight(&pose, &truth.p);
+        let (visible, b) = (sight.visible, sight.b);
         stats.frames += 1;
         stats.visible += u64::from(visible);
         let lost = self.loss.step(&mut self.rng);
         let was_false = self.false_chain.in_episode();
         let is_false = self.false_chain.step(&mut self.rng);
-        let mut detections: Vec<(Detection, bool)> = Vec::new();
+        let mut detections: Vec<(Detection, Option<u32>)> = Vec::new();
         if visible && !lost {
-            let n_cam = pose.dir_cam_from_world(&thrust_direction(
-                &truth.a,
-                &truth.v,
-                self.sc.tilt_truth.drag_per_s,
-            ));
-            let tilt = image_tilt(&n_cam, &p_cam);
-            let bias = self.cam.tilt_bias_deg.map(f64::to_radians);
-            if let Some(d) = self.measure(
-                b.az,
-                b.el,
-                b.range,
-                tilt.roll + bias[0],
-                tilt.pitch + bias[1],
-            ) {
-                detections.push((d, false));
+            if let Some(d) = self.sensor.detect(&mut self.rng, &pose, &sight, truth) {
+                detections.push((d, Some(0)));
             }
         }
         let target_bearing = visible.then_some((b.az, b.el));
@@ -325,15 +411,18 @@ impl<'a> CameraSim<'a> {
                 self.distractor = self.draw_distractor(target_bearing, b.range.max(10.0));
             }
             if let Some(mut d) = self.distractor {
-                let (w, h) = self.model.image_size();
+                let (w, h) = self.sensor.model.image_size();
                 d.u = (d.u + 2.0 * gauss(&mut self.rng)).clamp(0.0, w - 1.0);
                 d.v = (d.v + 2.0 * gauss(&mut self.rng)).clamp(0.0, h - 1.0);
                 self.distractor = Some(d);
-                if self.far_from_target(d.u, d.v, target_bearing) {
-                    let (az, el) = self.model.bearing_from_pixel(d.u, d.v);
-                    if let Some(mut det) = self.measure(az, el, d.range, d.roll, d.pitch) {
+                if self.sensor.far_from_target(d.u, d.v, target_bearing) {
+                    let (az, el) = self.sensor.model.bearing_from_pixel(d.u, d.v);
+                    if let Some(mut det) =
+                        self.sensor
+                            .measure(&mut self.rng, az, el, d.range, d.roll, d.pitch)
+                    {
                         det.confidence = 0.6;
-                        detections.push((det, true));
+                        detections.push((det, None));
                     }
                 }
             }
@@ -343,24 +432,38 @@ impl<'a> CameraSim<'a> {
         if detections.len() == 2 && self.rng.random::<bool>() {
             detections.swap(0, 1);
         }
+        for ((ch, kin), id) in self.extra.iter_mut().zip(extras).zip(1u32..) {
+            // The loss chain runs every frame, as the main target's does.
+            let lost = ch.loss.step(&mut ch.rng);
+            let Some(kin) = kin else { continue };
+            let sight = self.sensor.sight(&pose, &kin.p);
+            if sight.visible && !lost {
+                if let Some(d) = self.sensor.detect(&mut ch.rng, &pose, &sight, kin) {
+                    detections.push((d, Some(id)));
+                }
+            }
+        }
+        if let Some(rng) = self.shuffle.as_mut() {
+            detections.shuffle(rng);
+        }
         for (_, f) in &detections {
-            if *f {
+            if f.is_none() {
                 stats.false_detections += 1;
             } else {
                 stats.true_detections += 1;
             }
         }
-        let t_capture = CaptureTime(self.sc.start_time_ns).plus_seconds(t_rel);
-        let flags = detections.iter().map(|(_, f)| *f).collect();
+        let t_capture = CaptureTime(self.sensor.sc.start_time_ns).plus_seconds(t_rel);
+        let labels = detections.iter().map(|(_, f)| *f).collect();
         let obs = Observation {
-            camera: CameraId::new(self.cam.id.clone()),
+            camera: CameraId::new(self.sensor.cam.id.clone()),
             seq: Seq(k),
             t_capture,
             cam_position: nominal.position.into(),
             world_from_cam: quaternion_to_wxyz(&nominal.world_from_cam),
             detections: detections.into_iter().map(|(d, _)| d).collect(),
         };
-        (obs, flags)
+        (obs, labels)
     }
 }
 
@@ -391,9 +494,16 @@ pub(crate) fn decimate(
 pub fn simulate(sc: &Scenario, mut progress: impl FnMut(u64)) -> SimOutput {
     let mut rng = ChaCha8Rng::seed_from_u64(derive_seed(sc.seed, 1));
     let fine = trajectory::generate(&sc.trajectory, sc.start_time_ns, sc.duration_s, &mut rng);
+    let extra_fine: Vec<TruthSeries> = sc
+        .extra_targets
+        .iter()
+        .zip(1u32..)
+        .map(|(t, id)| targets::fine_truth(sc, id, t))
+        .collect();
     let mut stats = SimStats::default();
     let mut all: Vec<(i64, usize, ObservationRecord)> = Vec::new();
     let mut false_flags = HashMap::new();
+    let mut detection_targets = HashMap::new();
     let mut cameras = Vec::new();
     let mut done = 0u64;
     for (i, cam) in sc.cameras.iter().enumerate() {
@@ -406,8 +516,11 @@ pub fn simulate(sc: &Scenario, mut progress: impl FnMut(u64)) -> SimOutput {
         let dt = 1.0 / cam.frame_rate_hz;
         for (k, t_rel, t_ns) in frame_times(sc, cam) {
             let Some(kin) = fine.at(t_ns) else { break };
-            let (obs, flags) = sim.frame(k, t_rel, dt, &kin, &mut stats);
+            let extras: Vec<Option<Kinematics>> = extra_fine.iter().map(|f| f.at(t_ns)).collect();
+            let (obs, labels) = sim.frame(k, t_rel, dt, &kin, &extras, &mut stats);
+            let flags = labels.iter().map(Option::is_none).collect();
             false_flags.insert((cam.id.clone(), t_ns), flags);
+            detection_targets.insert((cam.id.clone(), t_ns), labels);
             let t_arrival_ns = obs.t_capture.plus_seconds(sc.latency_s).ns();
             all.push((
                 t_arrival_ns,
@@ -425,10 +538,18 @@ pub fn simulate(sc: &Scenario, mut progress: impl FnMut(u64)) -> SimOutput {
     }
     progress(done);
     all.sort_by_key(|(t, i, r)| (*t, *i, r.observation.seq));
+    let truth_at_rate =
+        |f: &TruthSeries| decimate(f, sc.start_time_ns, sc.duration_s, sc.truth_rate_hz);
     SimOutput {
-        truth: decimate(&fine, sc.start_time_ns, sc.duration_s, sc.truth_rate_hz),
+        truth: truth_at_rate(&fine),
+        extra_truth: extra_fine
+            .iter()
+            .zip(1u32..)
+            .map(|(f, id)| (id, truth_at_rate(f)))
+            .collect(),
         records: all.into_iter().map(|(_, _, r)| r).collect(),
         false_flags,
+        detection_targets,
         cameras,
         stats,
     }
