@@ -200,6 +200,9 @@ pub fn run_scenario(
         if !sim.extra_truth.is_empty() {
             crate::targets::write_truth_targets(&dir.join("truth-targets.csv"), &sim)?;
         }
+        if !sim.birds.is_empty() {
+            crate::targets::write_truth_birds(&dir.join("truth-birds.csv"), &sim)?;
+        }
     }
     let from_ns = sim.truth.span().map_or(0, |s| s.0) + (sc.warmup_s * 1e9) as i64;
     let mut variants = Vec::new();

@@ -1,6 +1,7 @@
 //! Simulated cameras: poses (fixed, tracking gimbal, mobile), visibility, noisy detections of
 //! the target with image-domain tilt, Markov dropouts and false detections (paper section 5.2);
-//! extra targets (`[[target]]`) are detected with the same model from streams of their own.
+//! extra targets (`[[target]]`) are detected with the same model from streams of their own
+//! (birds with a random tilt and a drawn class: [`targets::TargetKind::Bird`]).
 
 use crate::markov::EpisodeChain;
 use crate::scenario::{CameraConfig, Pointing, Scenario};
@@ -32,7 +33,7 @@ pub struct SimStats {
     pub visible: u64,
     /// True detections emitted (of every target).
     pub true_detections: u64,
-    /// False detections emitted.
+    /// False detections emitted (birds' included).
     pub false_detections: u64,
 }
 
@@ -57,12 +58,15 @@ pub struct SimOutput {
     pub extra_truth: Vec<(u32, TruthSeries)>,
     /// Observations in arrival order.
     pub records: Vec<ObservationRecord>,
-    /// For each observation `(camera, t_capture_ns)`, which detections are false.
+    /// For each observation `(camera, t_capture_ns)`, which detections are false (a bird's
+    /// are).
     pub false_flags: HashMap<(String, i64), Vec<bool>>,
     /// For each observation `(camera, t_capture_ns)`, the target each detection is of (0 the
-    /// main target, 1, 2, … the extra targets; `None` a false detection): for scoring and
-    /// testing multi-target trackers.
+    /// main target, 1, 2, … the extra targets, birds included; `None` a false detection): for
+    /// scoring and testing multi-target trackers.
     pub detection_targets: HashMap<(String, i64), Vec<Option<u32>>>,
+    /// Ids of the extra targets that are birds, in order (empty without birds).
+    pub birds: Vec<u32>,
     /// Per-camera truth.
     pub cameras: Vec<CameraTruth>,
     /// Counts.
@@ -292,6 +296,8 @@ impl Sensor<'_> {
 struct ExtraChannel {
     rng: ChaCha8Rng,
     loss: EpisodeChain,
+    /// A bird's `bird_confusion`; `None` for a UAV.
+    bird: Option<f64>,
 }
 
 struct CameraSim<'a> {
@@ -322,6 +328,7 @@ impl<'a> CameraSim<'a> {
                     targets::CAMERA_STREAM_BASE + index as u64,
                 )),
                 loss: EpisodeChain::new(1.0 - det.true_probability, det.mean_loss_frames),
+                bird: (t.kind == targets::TargetKind::Bird).then_some(t.bird_confusion),
             })
             .collect();
         let shuffle = (!sc.extra_targets.is_empty()).then(|| {
@@ -437,17 +444,31 @@ impl<'a> CameraSim<'a> {
             let lost = ch.loss.step(&mut ch.rng);
             let Some(kin) = kin else { continue };
             let sight = self.sensor.sight(&pose, &kin.p);
-            if sight.visible && !lost {
-                if let Some(d) = self.sensor.detect(&mut ch.rng, &pose, &sight, kin) {
-                    detections.push((d, Some(id)));
+            if !sight.visible || lost {
+                continue;
+            }
+            let d = match ch.bird {
+                None => self.sensor.detect(&mut ch.rng, &pose, &sight, kin),
+                Some(confusion) => {
+                    let ((roll, pitch), b) = (targets::bird_tilt(&mut ch.rng), &sight.b);
+                    let d = self
+                        .sensor
+                        .measure(&mut ch.rng, b.az, b.el, b.range, roll, pitch);
+                    d.map(|d| Detection {
+                        class: targets::bird_class(&mut ch.rng, confusion),
+                        ..d
+                    })
                 }
+            };
+            if let Some(d) = d {
+                detections.push((d, Some(id)));
             }
         }
         if let Some(rng) = self.shuffle.as_mut() {
             detections.shuffle(rng);
         }
         for (_, f) in &detections {
-            if f.is_none() {
+            if f.is_none_or(|id| targets::is_bird(self.sensor.sc, id)) {
                 stats.false_detections += 1;
             } else {
                 stats.true_detections += 1;
@@ -518,7 +539,10 @@ pub fn simulate(sc: &Scenario, mut progress: impl FnMut(u64)) -> SimOutput {
             let Some(kin) = fine.at(t_ns) else { break };
             let extras: Vec<Option<Kinematics>> = extra_fine.iter().map(|f| f.at(t_ns)).collect();
             let (obs, labels) = sim.frame(k, t_rel, dt, &kin, &extras, &mut stats);
-            let flags = labels.iter().map(Option::is_none).collect();
+            let flags = labels
+                .iter()
+                .map(|l| l.is_none_or(|id| targets::is_bird(sc, id)))
+                .collect();
             false_flags.insert((cam.id.clone(), t_ns), flags);
             detection_targets.insert((cam.id.clone(), t_ns), labels);
             let t_arrival_ns = obs.t_capture.plus_seconds(sc.latency_s).ns();
@@ -550,6 +574,10 @@ pub fn simulate(sc: &Scenario, mut progress: impl FnMut(u64)) -> SimOutput {
         records: all.into_iter().map(|(_, _, r)| r).collect(),
         false_flags,
         detection_targets,
+        birds: (1u32..)
+            .take(sc.extra_targets.len())
+            .filter(|id| targets::is_bird(sc, *id))
+            .collect(),
         cameras,
         stats,
     }

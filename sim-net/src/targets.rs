@@ -1,7 +1,9 @@
 //! Extra targets of a scenario (`[[target]]` tables): each flies its own trajectory, shifted by
 //! an offset and alive between its start and end times, with random streams derived from seeds
 //! of its own so that the main target's streams, and so a scenario without extra targets, are
-//! exactly as they were before extra targets existed.
+//! exactly as they were before extra targets existed. An extra target of kind `bird` moves
+//! like any target but is a moving false detection: a bird-like image tilt, the class `bird`
+//! (or, with probability `bird_confusion`, `uav`), and its truth kept apart from the targets'.
 
 use crate::scenario::{InvalidScenario, Scenario, TrajectoryConfig};
 use crate::simulate::{derive_seed, SimOutput};
@@ -9,7 +11,8 @@ use crate::trajectory;
 use crate::truth::TruthSeries;
 use protocol::files::{CsvWriter, FileError, TruthSample};
 use protocol::observation::MAX_DETECTIONS;
-use rand::SeedableRng;
+use protocol::ObjectClass;
+use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
 use std::path::Path;
@@ -35,12 +38,45 @@ pub const SHUFFLE_STREAM_BASE: u64 = (1 << 32) - 1000;
 /// in one observation's detections.
 pub const MAX_EXTRA_TARGETS: usize = MAX_DETECTIONS - 2;
 
+/// The default [`ExtraTarget::bird_confusion`]: a fifth of a bird's detections are classed
+/// `uav`.
+pub const DEFAULT_BIRD_CONFUSION: f64 = 0.2;
+
+/// A bird's image tilt (roll and pitch, each) is drawn uniformly in ± this (deg) for every
+/// detection: a flapping bird's box has no thrust direction to follow.
+pub const BIRD_TILT_MAX_DEG: f64 = 45.0;
+
+/// What an extra target is (`kind` of a `[[target]]` table).
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum TargetKind {
+    /// A UAV: a target to track and score (the default).
+    #[default]
+    Uav,
+    /// A bird: a moving false detection, not a target for scoring.
+    Bird,
+}
+
+fn default_bird_confusion() -> f64 {
+    DEFAULT_BIRD_CONFUSION
+}
+
 /// One more target of a scenario (a `[[target]]` table), detected by the cameras with the same
-/// detection model, noise and tilt truth as the main target. Its id is its position in the
-/// list plus one (the main target is target 0).
+/// detection model, noise and tilt truth as the main target (a bird: see [`TargetKind::Bird`]).
+/// Its id is its position in the list plus one (the main target is target 0).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct ExtraTarget {
+    /// A UAV (the default) or a bird. A bird's detections carry [`ObjectClass::Bird`] (with
+    /// probability `1 − bird_confusion`, else [`ObjectClass::Uav`]) and a random image tilt
+    /// (uniform in ±[`BIRD_TILT_MAX_DEG`] for roll and pitch, instead of the thrust model);
+    /// its truth goes to `truth-birds.csv`, not `truth-targets.csv`.
+    #[serde(default)]
+    pub kind: TargetKind,
+    /// For a bird, the probability (0..=1) that a detection of it is classed `uav`; ignored
+    /// for a UAV.
+    #[serde(default = "default_bird_confusion")]
+    pub bird_confusion: f64,
     /// Its motion, generated like the main target's (its own random stream).
     #[serde(default)]
     pub trajectory: TrajectoryConfig,
@@ -96,6 +132,10 @@ impl ExtraTarget {
             self.end_s.is_none_or(|e| e.is_finite() && e > self.start_s),
             "target.end_s (> start_s)",
         )?;
+        check(
+            (0.0..=1.0).contains(&self.bird_confusion),
+            "target.bird_confusion (0..=1)",
+        )?;
         Ok(())
     }
 }
@@ -146,15 +186,66 @@ pub fn fine_truth(sc: &Scenario, id: u32, target: &ExtraTarget) -> TruthSeries {
     TruthSeries::new(samples)
 }
 
+/// Whether target `id` of `sc` (0 the main one, 1, 2, … the extra ones) is a bird.
+pub fn is_bird(sc: &Scenario, id: u32) -> bool {
+    id > 0
+        && sc
+            .extra_targets
+            .get(id as usize - 1)
+            .is_some_and(|t| t.kind == TargetKind::Bird)
+}
+
+/// One bird detection's image tilt `(roll, pitch)` (rad), each uniform in
+/// ±[`BIRD_TILT_MAX_DEG`], drawn from the bird's stream (roll first).
+pub fn bird_tilt(rng: &mut impl Rng) -> (f64, f64) {
+    let m = BIRD_TILT_MAX_DEG.to_radians();
+    let roll = rng.random_range(-m..=m);
+    let pitch = rng.random_range(-m..=m);
+    (roll, pitch)
+}
+
+/// One bird detection's class, drawn from the bird's stream: [`ObjectClass::Uav`] with
+/// probability `confusion`, else [`ObjectClass::Bird`].
+pub fn bird_class(rng: &mut impl Rng, confusion: f64) -> ObjectClass {
+    if rng.random::<f64>() < confusion {
+        ObjectClass::Uav
+    } else {
+        ObjectClass::Bird
+    }
+}
+
 /// Writes the truth of every target of a simulation, the main one as target 0 and the extra
-/// ones under their ids, to a truth CSV with a `target_id` column (rows in time order, then
-/// target order), so that multi-target scoring has them all in one file.
+/// UAVs under their ids (birds left out: see [`write_truth_birds`]), to a truth CSV with a
+/// `target_id` column (rows in time order, then target order), so that multi-target scoring
+/// has them all in one file.
 pub fn write_truth_targets(path: &Path, sim: &SimOutput) -> Result<(), FileError> {
     let mut rows: Vec<(i64, u32, &TruthSample)> =
         sim.truth.samples().iter().map(|s| (s.t_ns, 0, s)).collect();
-    for (id, series) in &sim.extra_truth {
+    for (id, series) in sim
+        .extra_truth
+        .iter()
+        .filter(|(id, _)| !sim.birds.contains(id))
+    {
         rows.extend(series.samples().iter().map(|s| (s.t_ns, *id, s)));
     }
+    write_rows(path, rows)
+}
+
+/// Writes the truth of a simulation's birds under their target ids, in the format of
+/// [`write_truth_targets`] (a header only without birds).
+pub fn write_truth_birds(path: &Path, sim: &SimOutput) -> Result<(), FileError> {
+    let mut rows: Vec<(i64, u32, &TruthSample)> = Vec::new();
+    for (id, series) in sim
+        .extra_truth
+        .iter()
+        .filter(|(id, _)| sim.birds.contains(id))
+    {
+        rows.extend(series.samples().iter().map(|s| (s.t_ns, *id, s)));
+    }
+    write_rows(path, rows)
+}
+
+fn write_rows(path: &Path, mut rows: Vec<(i64, u32, &TruthSample)>) -> Result<(), FileError> {
     rows.sort_by_key(|(t, id, _)| (*t, *id));
     let mut w = CsvWriter::truth_targets(path)?;
     for (_, id, s) in rows {
