@@ -5,9 +5,12 @@ use crate::scenario::Scenario;
 use crate::score::{score, Score};
 use crate::simulate::{simulate, SimOutput, SimStats};
 use fusion_center::filter::CameraCounters;
+use fusion_center::gospa::{GospaError, GospaParams};
 use fusion_center::replay::{replay, ReplayOptions, ReplayOutput};
+use fusion_center::score::targets::{score_targets, TargetsScore};
 use fusion_center::{GateDecision, StepOutcome};
 use indicatif::{ProgressBar, ProgressStyle};
+use protocol::files::TrackRow;
 use protocol::files::{write_observations, CsvWriter, FileError};
 use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
@@ -39,6 +42,9 @@ pub struct VariantResult {
     pub attitude_rms_deg: Vec<(String, f64)>,
     /// The replay itself (estimates, counters).
     pub replay: ReplayOutput,
+    /// GOSPA, ID switches and per-target errors against every UAV target, for a scenario with
+    /// extra targets (`[[target]]`); `None` for one target.
+    pub targets: Option<TargetsScore>,
 }
 
 /// Result of a whole run.
@@ -87,6 +93,14 @@ pub enum RunError {
     /// Drawing the figures failed.
     #[error(transparent)]
     Plot(#[from] crate::plots::PlotError),
+    /// The multi-target score failed (a non-finite prediction).
+    #[error("multi-target score of variant `{variant}`: {source}")]
+    Targets {
+        /// Variant name.
+        variant: String,
+        /// What is wrong.
+        source: GospaError,
+    },
 }
 
 /// A progress bar (hidden unless `show`): the harness's long jobs all look alike.
@@ -205,6 +219,7 @@ pub fn run_scenario(
         }
     }
     let from_ns = sim.truth.span().map_or(0, |s| s.0) + (sc.warmup_s * 1e9) as i64;
+    let uav_truths = (!sim.extra_truth.is_empty()).then(|| crate::targets::target_truths(&sim));
     let mut variants = Vec::new();
     let pb = bar(sc.variants.len() as u64, show_progress, "filters");
     for v in &sc.variants {
@@ -237,7 +252,28 @@ pub fn run_scenario(
                 (id.clone(), (ss / n).sqrt())
             })
             .collect();
+        let targets = match &uav_truths {
+            Some(truths) => {
+                let tracks: Vec<TrackRow> = rows
+                    .iter()
+                    .map(|&row| TrackRow {
+                        track_id: None,
+                        row,
+                    })
+                    .collect();
+                Some(
+                    score_targets(truths, &tracks, from_ns, &GospaParams::default()).map_err(
+                        |source| RunError::Targets {
+                            variant: v.name.clone(),
+                            source,
+                        },
+                    )?,
+                )
+            }
+            None => None,
+        };
         variants.push(VariantResult {
+            targets,
             name: v.name.clone(),
             score: score(&sim.truth, &rows, from_ns),
             false_detections: false_stats(&sim, &out),
@@ -360,6 +396,32 @@ pub fn format_table(r: &RunReport) -> String {
             None => String::new(),
         };
         let _ = writeln!(s, "  {:<22} {}{}", v.name, cams.join("  "), extra);
+    }
+    if let Some(t) = r.variants.iter().find_map(|v| v.targets.as_ref()) {
+        let n = t.targets.len();
+        let _ = writeln!(
+            s,
+            "\nMulti-target ({n} UAV targets; the fusion center tracks one; GOSPA c = 10 m, p = 2, per estimate time):"
+        );
+        let _ = writeln!(
+            s,
+            "  {:<22} {:>10} {:>8} {:>8} {:>8} {:>12}",
+            "variant", "GOSPA (m)", "missed", "false", "ID sw.", "target 0 (m)"
+        );
+        for v in &r.variants {
+            let Some(t) = &v.targets else { continue };
+            let main = t.targets.iter().find(|x| x.target == 0);
+            let _ = writeln!(
+                s,
+                "  {:<22} {:>10.3} {:>8} {:>8} {:>8} {:>12.3}",
+                v.name,
+                t.gospa.mean_d().unwrap_or(f64::NAN),
+                t.gospa.total_missed(),
+                t.gospa.total_false(),
+                t.id_switches,
+                main.map_or(f64::NAN, |m| m.score.mean)
+            );
+        }
     }
     s
 }

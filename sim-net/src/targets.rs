@@ -231,6 +231,19 @@ pub fn write_truth_targets(path: &Path, sim: &SimOutput) -> Result<(), FileError
     write_rows(path, rows)
 }
 
+/// The truth of a simulation's UAV targets by id (the main target 0 and the extra ones, birds
+/// left out): what a multi-target score compares tracks with.
+pub fn target_truths(sim: &SimOutput) -> std::collections::BTreeMap<u32, TruthSeries> {
+    std::iter::once((0, sim.truth.clone()))
+        .chain(
+            sim.extra_truth
+                .iter()
+                .filter(|(id, _)| !sim.birds.contains(id))
+                .cloned(),
+        )
+        .collect()
+}
+
 /// Writes the truth of a simulation's birds under their target ids, in the format of
 /// [`write_truth_targets`] (a header only without birds).
 pub fn write_truth_birds(path: &Path, sim: &SimOutput) -> Result<(), FileError> {

@@ -318,3 +318,37 @@ fn kind_and_bird_confusion_are_parsed_and_checked() {
     assert!(Scenario::parse(&with("kind = \"bird\"\nbird_confusion = 1.5")).is_err());
     assert!(Scenario::parse(&with("bird_confusion = -0.1")).is_err());
 }
+
+/// `sim-net run`'s report scores every variant against every UAV target when the scenario has
+/// extra targets (the single-target tracker follows one: the other is missed at every step),
+/// and leaves the single-target report as it was.
+#[test]
+fn run_prints_the_multi_target_table_only_with_extra_targets() {
+    let sc = load("crossing-3m.toml", 20.0);
+    let report = sim_net::run::run_scenario(&sc, None, false).unwrap();
+    for v in &report.variants {
+        let t = v.targets.as_ref().expect("a multi-target score");
+        assert_eq!(t.targets.len(), 2);
+        let steps = t.gospa.steps();
+        assert!(steps > 500, "{steps}");
+        // One target followed within a metre, the other missed: GOSPA near c/√2 = 7.07 m.
+        assert!(
+            t.gospa.total_missed() >= steps - 5,
+            "{}",
+            t.gospa.total_missed()
+        );
+        let mean = t.gospa.mean_d().unwrap();
+        assert!((7.07..7.3).contains(&mean), "{}: {mean}", v.name);
+        // Target 0's error through the unnamed track equals the single-target score.
+        assert_eq!(t.targets[0].score, v.score);
+    }
+    let table = sim_net::run::format_table(&report);
+    assert!(table.contains("Multi-target (2 UAV targets"), "{table}");
+
+    let default = multi_dir().join("../default.toml");
+    let mut single = Scenario::load(&default).unwrap();
+    single.duration_s = 15.0;
+    let report = sim_net::run::run_scenario(&single, None, false).unwrap();
+    assert!(report.variants.iter().all(|v| v.targets.is_none()));
+    assert!(!sim_net::run::format_table(&report).contains("Multi-target"));
+}
