@@ -211,3 +211,50 @@ fn the_lockout_keeps_the_two_camera_flight_on_track() {
         );
     }
 }
+
+/// The accuracy issue's acceptance, on the whole suite as `sim-net suite` runs it (300 s per
+/// flight, tune included) and as the README's table prints it: the default tilt filter and the
+/// truth-free tuning within 5 % of the oracle on every flight; tilt ≥ 45 % better than the
+/// baseline (E_cum) on every aggressive flight (acceleration RMS ≥ 4 m/s²) and better on the
+/// gentle one; and the table's tilt and tuned means to the digit printed.
+#[test]
+fn the_whole_suite_meets_the_accuracy_acceptance_as_the_readme_prints_it() {
+    let rows = sim_net::suite::run_suite(&suite_dir(), &SuiteOptions::default(), |_| {}).unwrap();
+    // README, "Accuracy on flights the defaults were not tuned on" (2026-12-23).
+    let readme: [(&str, f64, f64); 9] = [
+        ("close-six-10hz", 0.188, 0.188),
+        ("long-range-narrow", 1.222, 1.222),
+        ("mobile-high-elevation", 0.154, 0.154),
+        ("patrol-moderate", 0.135, 0.135),
+        ("physical-drag-bias", 0.236, 0.236),
+        ("poor-detection", 0.477, 0.476),
+        ("racing-aggressive", 0.399, 0.377),
+        ("survey-gentle", 0.168, 0.148),
+        ("two-cameras-mixed", 0.481, 0.474),
+    ];
+    assert_eq!(rows.len(), readme.len());
+    for (row, (name, tilt, tuned)) in rows.iter().zip(readme) {
+        assert_eq!(row.scenario, name);
+        let tuned_mean = row.tuned.as_ref().map_or(f64::NAN, |t| t.mean);
+        assert!(
+            (row.tilt.mean - tilt).abs() <= 0.0005,
+            "{name}: tilt {}",
+            row.tilt.mean
+        );
+        assert!(
+            (tuned_mean - tuned).abs() <= 0.0005,
+            "{name}: tuned {tuned_mean}"
+        );
+        assert!(row.tilt_vs_oracle_percent() <= 5.0, "{name}: {row:?}");
+        assert!(
+            row.tuned_vs_oracle_percent().is_some_and(|p| p <= 5.0),
+            "{name}: {row:?}"
+        );
+        if row.accel_rms_mps2 >= 4.0 {
+            assert!(row.tilt_gain_percent() >= 45.0, "{name}: {row:?}");
+        }
+        if row.accel_rms_mps2 < 1.0 {
+            assert!(row.tilt.e_cum < row.baseline.e_cum, "{name}: {row:?}");
+        }
+    }
+}
