@@ -168,6 +168,23 @@ impl Default for TrajectoryConfig {
     }
 }
 
+impl TrajectoryConfig {
+    /// Checks the values the trajectory generator cannot work with (the main target's and
+    /// every extra target's); `names` are the error messages for the segment lengths, the
+    /// attitude time constant and the geofence, in that order.
+    pub(crate) fn validate(&self, names: [&'static str; 3]) -> Result<(), InvalidScenario> {
+        let checks = [
+            self.segment_min_s > 0.0 && self.segment_max_s >= self.segment_min_s,
+            self.attitude_time_constant_s > 0.0,
+            self.geofence_half_extent.iter().all(|h| *h > 0.0),
+        ];
+        match checks.iter().zip(names).find(|(ok, _)| !**ok) {
+            Some((_, what)) => Err(InvalidScenario::OutOfRange(what)),
+            None => Ok(()),
+        }
+    }
+}
+
 /// Measurement noise of every camera.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
@@ -450,19 +467,11 @@ impl Scenario {
         check(self.start_time_ns > 0, "start_time_ns")?;
         check(!self.cameras.is_empty(), "camera (at least one)")?;
         check(!self.variants.is_empty(), "variant (at least one)")?;
-        let t = &self.trajectory;
-        check(
-            t.segment_min_s > 0.0 && t.segment_max_s >= t.segment_min_s,
+        self.trajectory.validate([
             "trajectory.segment_*_s",
-        )?;
-        check(
-            t.attitude_time_constant_s > 0.0,
             "trajectory.attitude_time_constant_s",
-        )?;
-        check(
-            t.geofence_half_extent.iter().all(|h| *h > 0.0),
             "trajectory.geofence_half_extent",
-        )?;
+        ])?;
         let n = &self.noise;
         check(
             n.pixel_sigma > 0.0 && n.range_sigma_percent > 0.0,

@@ -107,19 +107,11 @@ impl ExtraTarget {
                 Err(InvalidScenario::OutOfRange(what))
             }
         };
-        let t = &self.trajectory;
-        check(
-            t.segment_min_s > 0.0 && t.segment_max_s >= t.segment_min_s,
+        self.trajectory.validate([
             "target.trajectory.segment_*_s",
-        )?;
-        check(
-            t.attitude_time_constant_s > 0.0,
             "target.trajectory.attitude_time_constant_s",
-        )?;
-        check(
-            t.geofence_half_extent.iter().all(|h| *h > 0.0),
             "target.trajectory.geofence_half_extent",
-        )?;
+        ])?;
         check(
             self.offset_m.iter().all(|x| x.is_finite()),
             "target.offset_m",

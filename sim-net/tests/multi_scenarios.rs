@@ -382,3 +382,23 @@ fn the_single_target_tracker_on_the_multi_target_flights_reads_as_the_readme_say
         "{e_cum} {without_birds}"
     );
 }
+
+/// The main target's and an extra target's trajectories are checked alike, each error naming
+/// its own table.
+#[test]
+fn a_bad_trajectory_is_an_error_naming_its_table() {
+    let mut sc = load("crossing-3m.toml", 20.0);
+    sc.extra_targets[0].trajectory.attitude_time_constant_s = 0.0;
+    let e = sc.validate().unwrap_err().to_string();
+    assert!(
+        e.contains("target.trajectory.attitude_time_constant_s"),
+        "{e}"
+    );
+    let mut sc = load("crossing-3m.toml", 20.0);
+    sc.trajectory.geofence_half_extent[2] = 0.0;
+    let e = sc.validate().unwrap_err().to_string();
+    assert!(
+        e.contains("trajectory.geofence_half_extent") && !e.contains("target."),
+        "{e}"
+    );
+}
