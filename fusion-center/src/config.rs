@@ -538,6 +538,9 @@ pub struct FusionConfig {
     pub snapshot: SnapshotConfig,
     /// The filter.
     pub filter: FilterConfig,
+    /// Track management of the multi-target tracker (`fusion-center replay --multi`); each
+    /// of its tracks runs `filter`.
+    pub multi: crate::multi::MultiConfig,
 }
 
 /// Where and how often the fusion center saves its state, so that a restarted process carries
@@ -618,6 +621,7 @@ impl Default for FusionConfig {
             clock: crate::clock::ClockConfig::default(),
             snapshot: SnapshotConfig::default(),
             filter: FilterConfig::default(),
+            multi: crate::multi::MultiConfig::default(),
         }
     }
 }
@@ -675,6 +679,7 @@ impl FusionConfig {
     /// signing key parses (exactly as the fusion center parses them at start).
     pub fn validate(&self) -> Result<(), InvalidConfig> {
         self.filter.validate()?;
+        self.multi.validate()?;
         self.clock.validate()?;
         if !(self.snapshot.every_s.is_finite() && self.snapshot.every_s > 0.0) {
             return Err(InvalidConfig::Range {

@@ -84,33 +84,7 @@ impl Initialiser {
         let window = cfg.confirm_window_s;
         self.candidates
             .retain(|c| t.seconds_since(c.t) <= window && t.seconds_since(c.t) >= 0.0);
-        let sigma_att = cfg.sigma_attitude_deg.to_radians();
-        let new: Vec<Candidate> = detections
-            .iter()
-            .map(|d| {
-                let sigma_angle = (d.az.sigma.max(d.el.sigma).powi(2) + sigma_att.powi(2)).sqrt();
-                let point = d.range.map(|r| {
-                    let va = d.az.sigma.powi(2) + sigma_att.powi(2);
-                    let ve = d.el.sigma.powi(2) + sigma_att.powi(2);
-                    point_from_detection(
-                        pose,
-                        d.az.value,
-                        d.el.value,
-                        r.value,
-                        [va, ve, r.sigma.powi(2)],
-                    )
-                });
-                Candidate {
-                    camera,
-                    t,
-                    pose: *pose,
-                    az: d.az.value,
-                    el: d.el.value,
-                    sigma_angle,
-                    point,
-                }
-            })
-            .collect();
+        let new = candidates_of(cfg, camera, t, pose, detections);
         for c_new in &new {
             let other_camera_required = cfg.require_second_camera && cameras_seen > 1;
             for old in self.candidates.iter().rev() {
@@ -130,6 +104,128 @@ impl Initialiser {
         let excess = self.candidates.len().saturating_sub(MAX_CANDIDATES);
         self.candidates.drain(..excess);
         None
+    }
+}
+
+/// One candidate per detection of one frame.
+fn candidates_of(
+    cfg: &InitConfig,
+    camera: usize,
+    t: CaptureTime,
+    pose: &CameraPose,
+    detections: &[Detection],
+) -> Vec<Candidate> {
+    let sigma_att = cfg.sigma_attitude_deg.to_radians();
+    detections
+        .iter()
+        .map(|d| {
+            let sigma_angle = (d.az.sigma.max(d.el.sigma).powi(2) + sigma_att.powi(2)).sqrt();
+            let point = d.range.map(|r| {
+                let va = d.az.sigma.powi(2) + sigma_att.powi(2);
+                let ve = d.el.sigma.powi(2) + sigma_att.powi(2);
+                point_from_detection(
+                    pose,
+                    d.az.value,
+                    d.el.value,
+                    r.value,
+                    [va, ve, r.sigma.powi(2)],
+                )
+            });
+            Candidate {
+                camera,
+                t,
+                pose: *pose,
+                az: d.az.value,
+                el: d.el.value,
+                sigma_angle,
+                point,
+            }
+        })
+        .collect()
+}
+
+/// A birth of the multi-target tracker ([`Initialiser::offer_all`]).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub(crate) struct Birth {
+    /// The fix at the new detection's time.
+    pub fix: InitialFix,
+    /// Index of the new detection (in the offered slice) that confirmed it.
+    pub detection: usize,
+    /// Either detection had a range.
+    pub ranged: bool,
+}
+
+impl Initialiser {
+    /// [`Initialiser::offer`] for several targets: every detection that confirms a pending
+    /// candidate of another camera gives a birth, and only the two candidates used are
+    /// consumed; the other detections become candidates.
+    pub fn offer_all(
+        &mut self,
+        cfg: &InitConfig,
+        camera: usize,
+        t: CaptureTime,
+        pose: &CameraPose,
+        detections: &[Detection],
+    ) -> Vec<Birth> {
+        let window = cfg.confirm_window_s;
+        self.candidates
+            .retain(|c| t.seconds_since(c.t) <= window && t.seconds_since(c.t) >= 0.0);
+        let mut births = Vec::new();
+        for (k, c_new) in candidates_of(cfg, camera, t, pose, detections)
+            .into_iter()
+            .enumerate()
+        {
+            // Of the candidates that agree, the one that agrees best (review item: the newest
+            // one that agreed paired bearing-only rays of different targets into ghosts, whose
+            // two cameras then kept them alive).
+            let found = self
+                .candidates
+                .iter()
+                .enumerate()
+                .filter(|(_, old)| old.camera != camera)
+                .filter_map(|(i, old)| {
+                    let fix = confirm(cfg, old, &c_new)?;
+                    let misfit = misfit(old, &fix.p) + misfit(&c_new, &fix.p);
+                    Some((misfit, i, old.point.is_some(), fix))
+                })
+                .min_by(|a, b| a.0.total_cmp(&b.0))
+                .map(|(_, i, ranged, fix)| (i, ranged, fix));
+            match found {
+                Some((i, old_ranged, fix)) => {
+                    self.candidates.remove(i);
+                    births.push(Birth {
+                        fix,
+                        detection: k,
+                        ranged: old_ranged || c_new.point.is_some(),
+                    });
+                }
+                None => self.candidates.push(c_new),
+            }
+        }
+        let excess = self.candidates.len().saturating_sub(MAX_CANDIDATES);
+        self.candidates.drain(..excess);
+        births
+    }
+}
+
+/// How far a fix lies from what a candidate measured: the squared Mahalanobis distance from
+/// its point, or for a bare bearing the squared angle off its ray in units of its angular
+/// standard deviation.
+fn misfit(c: &Candidate, p: &Vector3<f64>) -> f64 {
+    match &c.point {
+        Some((q, cov)) => {
+            let d = p - q;
+            match cov.try_inverse() {
+                Some(inv) => d.dot(&(inv * d)),
+                None => d.norm_squared() / cov.trace().max(1e-12),
+            }
+        }
+        None => {
+            let (o, dir) = ray(&c.pose, c.az, c.el);
+            let to = p - o;
+            let ang = angle_between(&dir, &to);
+            (ang / c.sigma_angle.max(1e-12)).powi(2)
+        }
     }
 }
 

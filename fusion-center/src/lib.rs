@@ -21,6 +21,7 @@ pub mod layout;
 #[cfg(feature = "service")]
 pub mod live;
 pub mod motion;
+pub mod multi;
 pub mod observe;
 #[cfg(feature = "service")]
 pub mod record;

@@ -54,6 +54,11 @@ enum Command {
         /// Also report the paper's self-consistency error for baseline and tilt.
         #[arg(long)]
         self_consistency: bool,
+        /// Track several targets (the `[multi]` track manager over one filter per track):
+        /// the estimates CSV gets a `track_id` column, one row per confirmed track after
+        /// every frame; `sim-net score --truth truth-targets.csv` scores it.
+        #[arg(long, conflicts_with_all = ["mcap", "self_consistency"])]
+        multi: bool,
     },
     /// Choose the process-noise settings from recorded observations alone (no ground truth)
     /// and write a complete fusion.toml with them.
@@ -305,6 +310,7 @@ fn main() -> Result<()> {
             horizon,
             config,
             self_consistency,
+            multi,
         } => {
             // Without --config/--no-tilt/--horizon a recording replays with the configuration
             // it carries.
@@ -333,6 +339,9 @@ fn main() -> Result<()> {
                 self_consistency,
             };
             let obs = records.iter().map(|r| &r.observation);
+            if multi {
+                return replay_multi_command(obs, &cfg, opts, &out);
+            }
             let result = replay(obs, &cfg.filter, opts)?;
             let mut w = CsvWriter::estimates(&out)?;
             for s in &result.steps {
@@ -359,6 +368,53 @@ fn main() -> Result<()> {
             println!("wrote {}", out.display());
         }
     }
+    Ok(())
+}
+
+/// `fusion-center replay --multi`: the multi-target tracker over the observations, its rows
+/// with their track IDs written, its counters printed.
+fn replay_multi_command<'a>(
+    observations: impl IntoIterator<Item = &'a protocol::Observation>,
+    cfg: &FusionConfig,
+    opts: ReplayOptions,
+    out: &Path,
+) -> Result<()> {
+    let result =
+        fusion_center::multi::replay::replay_multi(observations, &cfg.filter, &cfg.multi, opts)?;
+    let mut w = CsvWriter::estimate_tracks(out)?;
+    for r in &result.rows {
+        w.write_estimate_track(r.track_id.unwrap_or(u32::MAX), &r.row)?;
+    }
+    w.finish()?;
+    let c = result.counters;
+    let confirmed: Vec<String> = result
+        .lives
+        .iter()
+        .filter(|l| l.confirmed_ns.is_some())
+        .map(|l| l.id.to_string())
+        .collect();
+    println!(
+        "multi-target: {} frames, {} detections ({} fused), {} births ({} refused), {} confirmed \
+         (tracks {}), {} tentative and {} confirmed deaths ({} merged); {} too late, {} \
+         duplicates, {} refused",
+        c.frames,
+        c.detections,
+        c.fused,
+        c.births,
+        c.births_refused,
+        c.confirmations,
+        confirmed.join(", "),
+        c.tentative_deaths,
+        c.confirmed_deaths,
+        c.merged,
+        result.too_late,
+        result.duplicates,
+        result.refused.len()
+    );
+    for (camera, e) in result.refused.iter().take(5) {
+        println!("  refused from {camera}: {e}");
+    }
+    println!("wrote {}", out.display());
     Ok(())
 }
 

@@ -91,6 +91,68 @@ fn replay_writes_estimates_and_honours_flags() {
     let _ = std::fs::remove_dir_all(&dir);
 }
 
+/// `replay --multi`: one target gives one confirmed track whose ID is on every row, the
+/// velocity is found, the counters are printed; `--multi` with `--self-consistency` and a bad
+/// `[multi]` value are refused with the field named.
+#[test]
+fn replay_multi_writes_track_ids() {
+    let dir = tmpdir("replay-multi");
+    let obs = dir.join("obs.csv");
+    write_observations(&obs);
+    let est = dir.join("tracks.csv");
+    let out = bin()
+        .args(["replay", "--multi", "--observations"])
+        .arg(&obs)
+        .arg("--out")
+        .arg(&est)
+        .output()
+        .unwrap();
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    assert!(
+        out.status.success(),
+        "{stdout}\n{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    assert!(
+        stdout.contains("multi-target: 600 frames") && stdout.contains("1 confirmed"),
+        "{stdout}"
+    );
+    let rows = protocol::files::read_estimate_tracks(&est).unwrap();
+    assert!(rows.len() > 500, "{} rows", rows.len());
+    let ids: std::collections::BTreeSet<_> = rows.iter().map(|r| r.track_id).collect();
+    assert_eq!(ids.len(), 1, "{ids:?}");
+    assert!(ids.iter().all(Option::is_some));
+    let last = rows.last().unwrap().row;
+    assert!((last.v[0] - 3.0).abs() < 0.3, "velocity {:?}", last.v);
+
+    let out = bin()
+        .args(["replay", "--multi", "--self-consistency", "--observations"])
+        .arg(&obs)
+        .arg("--out")
+        .arg(&est)
+        .output()
+        .unwrap();
+    assert!(!out.status.success());
+
+    let cfg = dir.join("fusion.toml");
+    std::fs::write(&cfg, "[multi]\nconfirm_hits = 0\n").unwrap();
+    let out = bin()
+        .args(["replay", "--multi", "--observations"])
+        .arg(&obs)
+        .arg("--out")
+        .arg(&est)
+        .arg("--config")
+        .arg(&cfg)
+        .output()
+        .unwrap();
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        !out.status.success() && stderr.contains("multi.confirm_hits"),
+        "{stderr}"
+    );
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
 #[test]
 fn malformed_and_missing_inputs_give_clear_errors() {
     let dir = tmpdir("bad");

@@ -7,6 +7,7 @@ pub mod demo;
 pub mod figures;
 pub mod impair;
 pub mod markov;
+pub mod multirun;
 pub mod plots;
 pub mod proxy;
 pub mod render;

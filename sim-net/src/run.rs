@@ -45,6 +45,8 @@ pub struct VariantResult {
     /// GOSPA, ID switches and per-target errors against every UAV target, for a scenario with
     /// extra targets (`[[target]]`); `None` for one target.
     pub targets: Option<TargetsScore>,
+    /// The multi-target tracker on the same observations, for a scenario with extra targets.
+    pub multi: Option<crate::multirun::MultiResult>,
 }
 
 /// Result of a whole run.
@@ -60,6 +62,8 @@ pub struct RunReport {
     pub tau_s: f64,
     /// Warm-up excluded from scoring (s).
     pub warmup_s: f64,
+    /// Capture time of the scenario's start (ns): table times are seconds after it.
+    pub start_ns: i64,
     /// Number of cameras.
     pub n_cameras: usize,
     /// What the cameras produced.
@@ -272,8 +276,22 @@ pub fn run_scenario(
             }
             None => None,
         };
+        let multi = match &uav_truths {
+            Some(truths) => Some(crate::multirun::run_multi(
+                &sim, &cfg, &sc.multi, truths, from_ns, &v.name,
+            )?),
+            None => None,
+        };
+        if let (Some(dir), Some(m)) = (out_dir, &multi) {
+            let mut w = CsvWriter::estimate_tracks(&dir.join(format!("tracks-{}.csv", v.name)))?;
+            for r in &m.replay.rows {
+                w.write_estimate_track(r.track_id.unwrap_or(u32::MAX), &r.row)?;
+            }
+            w.finish()?;
+        }
         variants.push(VariantResult {
             targets,
+            multi,
             name: v.name.clone(),
             score: score(&sim.truth, &rows, from_ns),
             false_detections: false_stats(&sim, &out),
@@ -289,6 +307,7 @@ pub fn run_scenario(
         seed: sc.seed,
         tau_s: sc.filter.tau_s,
         warmup_s: sc.warmup_s,
+        start_ns: sc.start_time_ns,
         n_cameras: sc.cameras.len(),
         sim: sim.stats,
         variants,
@@ -423,5 +442,6 @@ pub fn format_table(r: &RunReport) -> String {
             );
         }
     }
+    s.push_str(&crate::multirun::format_multi_table(r));
     s
 }

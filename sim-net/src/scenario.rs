@@ -56,6 +56,9 @@ pub struct Scenario {
     /// (`trajectory`, id 0); none by default, and then the simulation is what it was before.
     #[serde(default, rename = "target", skip_serializing_if = "Vec::is_empty")]
     pub extra_targets: Vec<ExtraTarget>,
+    /// Track management of the multi-target tracker, run on scenarios with extra targets.
+    #[serde(default)]
+    pub multi: fusion_center::multi::MultiConfig,
 }
 
 fn default_duration() -> f64 {

@@ -1,0 +1,305 @@
+//! The per-camera block step of [`Tracker`]: the predicted observation of one camera's block,
+//! the gate statistic of every detection, and the update with the most plausible one. The
+//! multi-target tracker ([`crate::multi`]) reads the same gate statistics through
+//! [`Tracker::gate_costs`] to associate detections with tracks.
+
+use super::*;
+
+/// One camera frame's predicted observation and every detection's gate statistic.
+struct Prepared<const NS: usize> {
+    pitch_abs: bool,
+    stats: crate::update::BlockStats<NS>,
+    candidates: Vec<(Vec<ComponentMeasurement>, Masked)>,
+    /// Per detection: its index, `d²` and geometric dof.
+    scored: Vec<(usize, f64, f64)>,
+}
+
+/// A detection's gate statistic against the track ([`Tracker::gate_costs`]).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct GateCost {
+    /// Mahalanobis `d²` of its geometric components (with the widening); `+inf` when it
+    /// cannot be computed.
+    pub d2: f64,
+    /// Geometric degrees of freedom (2 for a bearing, 3 with range).
+    pub dof: usize,
+    /// The gate's decision for it.
+    pub decision: GateDecision,
+}
+
+impl Tracker {
+    /// The gate statistic of each of `obs`'s detections against the track at `obs`'s capture
+    /// time, without updating: the track is predicted to that time (as [`Tracker::process`]
+    /// would), and the camera is registered. Empty when there is no track, the camera cannot
+    /// be added, or the observation is older than the track. Every detection is taken as
+    /// fused (the caller filters classes).
+    pub fn gate_costs(&mut self, obs: &Observation) -> Vec<GateCost> {
+        if !self.target_valid || self.t.is_some_and(|t| obs.t_capture < t) {
+            return Vec::new();
+        }
+        let Ok(c) = self.ensure_camera(&obs.camera) else {
+            return Vec::new();
+        };
+        self.predict_to(obs.t_capture);
+        let prepared = match self.layout.block_indices(c).len() {
+            12 => self
+                .prepare_block::<12>(c, obs)
+                .map(|p| p.costs(&self.thresholds)),
+            13 => self
+                .prepare_block::<13>(c, obs)
+                .map(|p| p.costs(&self.thresholds)),
+            14 => self
+                .prepare_block::<14>(c, obs)
+                .map(|p| p.costs(&self.thresholds)),
+            15 => self
+                .prepare_block::<15>(c, obs)
+                .map(|p| p.costs(&self.thresholds)),
+            _ => None,
+        };
+        prepared.unwrap_or_default()
+    }
+
+    pub(super) fn update(&mut self, c: usize, obs: &Observation) -> StepReport {
+        match self.layout.block_indices(c).len() {
+            12 => self.update_block::<12>(c, obs),
+            13 => self.update_block::<13>(c, obs),
+            14 => self.update_block::<14>(c, obs),
+            15 => self.update_block::<15>(c, obs),
+            _ => {
+                self.cameras[c].counters.numeric_failures += 1;
+                StepReport {
+                    camera: c,
+                    outcome: StepOutcome::NumericFailure,
+                    innovation: Vec::new(),
+                    components: Vec::new(),
+                    log_likelihood: None,
+                }
+            }
+        }
+    }
+
+    /// Camera `c`'s predicted observation and the gate statistic of every detection; `None`
+    /// (counted) when the sigma-point statistics fail.
+    fn prepare_block<const NS: usize>(
+        &mut self,
+        c: usize,
+        obs: &Observation,
+    ) -> Option<Prepared<NS>> {
+        let pose = obs.nominal_pose();
+        let use_tilt = self.cfg.use_tilt;
+        let with_tilt = use_tilt
+            && obs
+                .detections
+                .iter()
+                .any(|d| d.roll.is_some() || d.pitch.is_some() || d.pitch_abs.is_some());
+        let pitch_abs = with_tilt && pitch_magnitude_mode(&obs.detections);
+        let ctx = BlockContext {
+            pose: &pose,
+            with_tilt,
+            has_drag: self.layout.drag().is_some(),
+            has_bias: self.layout.has_bias(),
+            pitch_abs,
+            pitch_abs_sigma: obs
+                .detections
+                .iter()
+                .find_map(|d| d.pitch_abs.or(d.pitch).map(|m| m.sigma))
+                .unwrap_or(0.0),
+            ukf: &self.cfg.ukf,
+        };
+        let stats = self
+            .layout
+            .block_indices(c)
+            .try_into()
+            .ok()
+            .and_then(|idx: [usize; NS]| block_stats::<NS>(&self.x, &self.p, idx, &ctx));
+        let Some(stats) = stats else {
+            self.cameras[c].counters.numeric_failures += 1;
+            return None;
+        };
+        if stats.repaired {
+            self.counters.repaired_factorisations += 1;
+        }
+        // Paper eq. (Ppos), with the time since the *track's* last accepted update (review
+        // item): while other cameras keep the track, one camera's gap says nothing about the
+        // target, and widening by it let false detections metres off through; when the whole
+        // track went unconfirmed, the white-jerk covariance understates how far a maneuvering
+        // target may be, and the widening re-acquires it.
+        // A locked-out camera (`lockout_frames` hard rejections in a row while the track went
+        // on) widens with its own gap instead: the paper's eq. (Ppos) proper.
+        let lockout = self.cfg.gate.lockout_frames;
+        let locked_out = lockout > 0 && self.cameras[c].rejection_streak >= lockout;
+        let widen_from = if locked_out {
+            self.cameras[c].last_valid.or(self.last_accepted)
+        } else {
+            self.last_accepted
+        };
+        let widen_dt = widen_from
+            .map_or(self.cfg.gate.widen_cap_s, |t| {
+                obs.t_capture.seconds_since(t)
+            })
+            .clamp(0.0, self.cfg.gate.widen_cap_s);
+        let candidates: Vec<(Vec<ComponentMeasurement>, Masked)> = obs
+            .detections
+            .iter()
+            .map(|d| {
+                let comps = components(d, use_tilt, pitch_abs);
+                let masked = Masked::new(&comps);
+                (comps, masked)
+            })
+            .collect();
+        // The most plausible detection: the smallest χ² tail probability of its d² for its own
+        // dof (review item: comparing d² across detections with and without range favoured
+        // the one with fewer components); d² breaks ties and is the rule for one dof count.
+        let scored: Vec<(usize, f64, f64)> = candidates
+            .iter()
+            .enumerate()
+            .map(|(k, (_, m))| {
+                let d2 = gate_d2(&stats, m, &self.cfg.gate, widen_dt, &pose);
+                (k, d2, m.geometric_dof() as f64)
+            })
+            .collect();
+        Some(Prepared {
+            pitch_abs,
+            stats,
+            candidates,
+            scored,
+        })
+    }
+
+    /// Gating and update of camera `c`'s block (`NS` block states): predict the observation
+    /// once, gate every detection's geometric sub-block, fuse the most plausible one.
+    fn update_block<const NS: usize>(&mut self, c: usize, obs: &Observation) -> StepReport {
+        let mut report = StepReport {
+            camera: c,
+            outcome: StepOutcome::NumericFailure,
+            innovation: Vec::new(),
+            components: Vec::new(),
+            log_likelihood: None,
+        };
+        let Some(Prepared {
+            pitch_abs,
+            stats,
+            candidates,
+            scored,
+        }) = self.prepare_block::<NS>(c, obs)
+        else {
+            return report;
+        };
+        let mixed_dof = scored.windows(2).any(|w| w[0].2 != w[1].2);
+        let plausibility = |d2: f64, dof: f64| {
+            if mixed_dof {
+                statrs::distribution::ChiSquared::new(dof)
+                    .map(|c| statrs::distribution::ContinuousCDF::cdf(&c, d2))
+                    .unwrap_or(1.0)
+            } else {
+                0.0
+            }
+        };
+        let (best, d2, _) = scored
+            .iter()
+            .map(|&(k, d2, dof)| (k, d2, plausibility(d2, dof)))
+            .fold((0, f64::INFINITY, f64::INFINITY), |acc, (k, d2, p)| {
+                if !d2.is_finite() {
+                    acc
+                } else if p < acc.2 || (p == acc.2 && d2 < acc.1) {
+                    (k, d2, p)
+                } else {
+                    acc
+                }
+            });
+        let (comps, masked) = &candidates[best];
+        report.log_likelihood = log_likelihood(&stats, masked);
+        let decision = self.thresholds.decide(d2, masked.geometric_dof());
+        if decision == GateDecision::Reject {
+            if let (Some(last), false) = (self.last_accepted, pitch_abs) {
+                self.adaptation
+                    .rejected(&self.cfg.process.adaptive, obs.t_capture, last);
+            }
+            self.cameras[c].counters.rejected += 1;
+            self.cameras[c].rejection_streak = self.cameras[c].rejection_streak.saturating_add(1);
+            report.outcome = StepOutcome::Rejected { d2 };
+            return report;
+        }
+        let inflation = if decision == GateDecision::Soft {
+            self.cfg.gate.soft_inflation
+        } else {
+            1.0
+        };
+        // The tilt components are gated on their own (1 dof each, the hard threshold): an
+        // outlier roll or pitch is left out while the bearing is still fused.
+        let mut masked = *masked;
+        let nu_all = masked.innovation(&stats.zbar);
+        let (_, hard_1dof) = self.thresholds.for_dof(1);
+        for k in 3..5 {
+            if masked.present[k] {
+                let var = stats.s[(k, k)] + inflation * masked.sigma[k] * masked.sigma[k];
+                let within = nu_all[k] * nu_all[k] <= hard_1dof * var;
+                if !within {
+                    masked.present[k] = false;
+                    masked.value[k] = 0.0;
+                    masked.sigma[k] = 1.0;
+                    self.cameras[c].counters.tilt_rejected += 1;
+                }
+            }
+        }
+        let masked = &masked;
+        let Some(applied) = kalman_update(&mut self.x, &mut self.p, &stats, masked, inflation)
+        else {
+            self.cameras[c].counters.numeric_failures += 1;
+            return report;
+        };
+        let nu = applied.nu;
+        // Soft-gated updates count too: at a maneuver's onset they are the evidence. A
+        // magnitude-only pitch is left out: its folded, sign-ambiguous correction is far from
+        // the Gaussian the matching assumes, and fed to it the scale ran away (the default
+        // scenario with |pitch| cameras diverged); such blocks keep the PSD in force.
+        if !pitch_abs {
+            self.adaptation.observe(
+                &self.cfg.process.adaptive,
+                obs.t_capture,
+                applied.acc_correction,
+                applied.acc_correction_var,
+            );
+        }
+        if let Some(d) = self.layout.drag() {
+            // Rotor drag is dissipative: k_d < 0 has no physical meaning, and an estimate
+            // pushed below 0 by noise would tilt the predicted thrust against the velocity.
+            self.x[d] = self.x[d].max(0.0);
+        }
+        let fused: Vec<&ComponentMeasurement> = comps
+            .iter()
+            .filter(|m| masked.present[m.component.slot()])
+            .collect();
+        report.innovation = fused.iter().map(|m| nu[m.component.slot()]).collect();
+        report.components = fused.iter().map(|m| m.component).collect();
+        let counters = &mut self.cameras[c].counters;
+        match decision {
+            GateDecision::Soft => counters.soft += 1,
+            _ => counters.accepted += 1,
+        }
+        self.cameras[c].last_valid = Some(obs.t_capture);
+        self.cameras[c].rejection_streak = 0;
+        self.last_accepted = Some(obs.t_capture);
+        report.outcome = StepOutcome::Fused {
+            detection: best,
+            d2,
+            decision,
+        };
+        report
+    }
+}
+
+impl<const NS: usize> Prepared<NS> {
+    fn costs(&self, thresholds: &GateThresholds) -> Vec<GateCost> {
+        self.scored
+            .iter()
+            .map(|&(_, d2, dof)| {
+                let dof = dof as usize;
+                GateCost {
+                    d2: if d2.is_finite() { d2 } else { f64::INFINITY },
+                    dof,
+                    decision: thresholds.decide(d2, dof),
+                }
+            })
+            .collect()
+    }
+}

@@ -1,0 +1,117 @@
+//! Settings of the multi-target tracker (`[multi]` in `fusion.toml`).
+
+use crate::config::InvalidConfig;
+use serde::{Deserialize, Serialize};
+
+/// How a camera frame's detections are given to the tracks.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Association {
+    /// Global nearest neighbour: the one assignment of least total `d² / γ_hard`.
+    #[default]
+    Gnn,
+    /// Nearest-neighbour JPDA ([`jpda`]): each track takes the detection of the highest
+    /// joint-event marginal probability; clusters of more than
+    /// [`jpda::MAX_CLUSTER_TRACKS`] tracks fall back to GNN.
+    JpdaNn,
+}
+
+/// Track management of the multi-target tracker.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct MultiConfig {
+    /// Hits (frames with a fused detection) among the last `confirm_window` frames that confirm
+    /// a tentative track (M of M-of-N).
+    pub confirm_hits: usize,
+    /// Frames a tentative track is judged over (N of M-of-N); any camera's frame counts.
+    pub confirm_window: usize,
+    /// Distinct cameras that must each have given a tentative track
+    /// [`CONFIRM_HITS_PER_CAMERA`] fused detections among its last `confirm_window` frames
+    /// before it is confirmed (capped at the number of cameras seen).
+    pub confirm_cameras: usize,
+    /// The same for a track fused from bearings alone (no detection with range): two rays of
+    /// different targets meet at a ghost point that those two cameras keep confirming, but a
+    /// third camera's ray does not pass through it.
+    pub confirm_cameras_bearing_only: usize,
+    /// A tentative track without a hit for this long dies (s).
+    pub tentative_timeout_s: f64,
+    /// A confirmed track without a hit for this long dies (s). Shorter than the single
+    /// filter's `init.lost_after_s`: a target that left must not coast on as a false track.
+    pub confirmed_timeout_s: f64,
+    /// Most tracks (tentative and confirmed) held; births beyond it are refused and counted.
+    pub max_tracks: usize,
+    /// A new track takes the anchor track's camera states (see the module text).
+    pub share_camera_states: bool,
+    /// `gnn` (the default) or `jpda_nn`.
+    pub association: Association,
+    /// Two tracks whose position and velocity agree within the χ² (6 dof) gate of this
+    /// probability, on their summed covariance, follow one target: after `merge_after_s` of
+    /// that, the younger one dies (duplicates appear when a track drifted out of its target's
+    /// gate and the target was born again).
+    pub merge_probability: f64,
+    /// How long two tracks must agree before the younger dies (s).
+    pub merge_after_s: f64,
+}
+
+impl Default for MultiConfig {
+    fn default() -> Self {
+        Self {
+            confirm_hits: 12,
+            confirm_window: 24,
+            confirm_cameras: 2,
+            confirm_cameras_bearing_only: 3,
+            tentative_timeout_s: 0.5,
+            confirmed_timeout_s: 1.0,
+            max_tracks: 64,
+            share_camera_states: true,
+            association: Association::Gnn,
+            merge_probability: 0.99,
+            merge_after_s: 0.5,
+        }
+    }
+}
+
+impl MultiConfig {
+    /// Checks the ranges: `1 ≤ confirm_hits ≤ confirm_window`, `confirm_cameras ≥ 1`,
+    /// positive finite timeouts, `max_tracks ≥ 1`, a merge probability in (0, 1).
+    pub fn validate(&self) -> Result<(), InvalidConfig> {
+        let checks = [
+            (
+                "multi.confirm_hits",
+                "in 1..=confirm_window",
+                self.confirm_hits >= 1 && self.confirm_hits <= self.confirm_window,
+            ),
+            ("multi.confirm_cameras", ">= 1", self.confirm_cameras >= 1),
+            (
+                "multi.confirm_cameras_bearing_only",
+                ">= 1",
+                self.confirm_cameras_bearing_only >= 1,
+            ),
+            (
+                "multi.tentative_timeout_s",
+                "finite and > 0",
+                self.tentative_timeout_s.is_finite() && self.tentative_timeout_s > 0.0,
+            ),
+            (
+                "multi.confirmed_timeout_s",
+                "finite and > 0",
+                self.confirmed_timeout_s.is_finite() && self.confirmed_timeout_s > 0.0,
+            ),
+            ("multi.max_tracks", ">= 1", self.max_tracks >= 1),
+            (
+                "multi.merge_probability",
+                "in (0, 1)",
+                self.merge_probability > 0.0 && self.merge_probability < 1.0,
+            ),
+            (
+                "multi.merge_after_s",
+                "finite and >= 0",
+                self.merge_after_s.is_finite() && self.merge_after_s >= 0.0,
+            ),
+        ];
+        match checks.iter().find(|c| !c.2) {
+            Some((field, rule, _)) => Err(InvalidConfig::Range { field, rule }),
+            None => Ok(()),
+        }
+    }
+}
