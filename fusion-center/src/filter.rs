@@ -63,6 +63,20 @@ pub enum StateError {
     },
 }
 
+/// `obs` may follow a filter at `last`: [`StepError::OutOfOrder`] when it is older.
+pub(crate) fn in_capture_order(
+    last: Option<CaptureTime>,
+    obs: &Observation,
+) -> Result<(), StepError> {
+    match last {
+        Some(t) if obs.t_capture < t => Err(StepError::OutOfOrder {
+            t: obs.t_capture.ns(),
+            filter_t: t.ns(),
+        }),
+        _ => Ok(()),
+    }
+}
+
 #[derive(Debug, Clone)]
 struct CameraSlot {
     id: CameraId,
@@ -332,14 +346,7 @@ impl Tracker {
     /// [`Tracker::process`] on an observation whose detections are all of fused classes.
     fn process_fused(&mut self, obs: &Observation) -> Result<StepReport, StepError> {
         obs.validate()?;
-        if let Some(t) = self.t {
-            if obs.t_capture < t {
-                return Err(StepError::OutOfOrder {
-                    t: obs.t_capture.ns(),
-                    filter_t: t.ns(),
-                });
-            }
-        }
+        in_capture_order(self.t, obs)?;
         let c = self.ensure_camera(&obs.camera)?;
         self.note_pose(c, obs);
         self.cameras[c].counters.observations += 1;

@@ -10,8 +10,83 @@
 
 use crate::estimator::Estimator;
 use crate::filter::{StepError, StepOutcome, StepReport};
-use protocol::{CameraId, Observation, TrackEstimate};
+use crate::multi::{MultiStep, MultiTracker};
+use protocol::{CameraId, CaptureTime, Observation, TrackEstimate};
 use std::collections::{BTreeMap, VecDeque};
+
+/// What the roll-back history needs of a tracker: the single-target [`Estimator`] or the
+/// multi-target [`MultiTracker`].
+pub trait Rewindable: Clone {
+    /// One observation's result.
+    type Report: Clone + std::fmt::Debug + PartialEq;
+    /// What the tracker publishes after an observation.
+    type Published: Clone;
+    /// Processes one observation in capture order.
+    fn process(&mut self, obs: &Observation) -> Result<Self::Report, StepError>;
+    /// Time of the last processed observation.
+    fn time(&self) -> Option<CaptureTime>;
+    /// What to publish now, if anything.
+    fn published(&self) -> Option<Self::Published>;
+    /// The accounting bucket of a result.
+    fn bucket(result: &Result<Self::Report, StepError>) -> Bucket;
+    /// Memory one checkpoint (a clone) takes, roughly (bytes).
+    fn checkpoint_bytes(&self) -> usize;
+}
+
+impl Rewindable for Estimator {
+    type Report = StepReport;
+    type Published = TrackEstimate;
+    fn process(&mut self, obs: &Observation) -> Result<StepReport, StepError> {
+        Estimator::process(self, obs)
+    }
+    fn time(&self) -> Option<CaptureTime> {
+        Estimator::time(self)
+    }
+    fn published(&self) -> Option<TrackEstimate> {
+        self.estimate()
+    }
+    fn bucket(result: &Result<StepReport, StepError>) -> Bucket {
+        Bucket::of(result)
+    }
+    fn checkpoint_bytes(&self) -> usize {
+        let n = self.state().len();
+        self.model_count() * (n * n + 4 * n) * std::mem::size_of::<f64>() + 4096
+    }
+}
+
+impl Rewindable for MultiTracker {
+    type Report = MultiStep;
+    /// Every confirmed track's `(ID, estimate)` (empty while none is).
+    type Published = Vec<(u32, TrackEstimate)>;
+    fn process(&mut self, obs: &Observation) -> Result<MultiStep, StepError> {
+        MultiTracker::process(self, obs)
+    }
+    fn time(&self) -> Option<CaptureTime> {
+        MultiTracker::time(self)
+    }
+    fn published(&self) -> Option<Self::Published> {
+        Some(self.estimates())
+    }
+    /// A processed frame entered the timeline (the tracks gate its detections one by one, so
+    /// there is no frame-wide gate decision); a refused one is invalid.
+    fn bucket(result: &Result<MultiStep, StepError>) -> Bucket {
+        match result {
+            Ok(_) => Bucket::Fused,
+            Err(_) => Bucket::Invalid,
+        }
+    }
+    fn checkpoint_bytes(&self) -> usize {
+        let per_track: usize = self
+            .tracks()
+            .iter()
+            .map(|t| {
+                let n = t.tracker().state().len();
+                (n * n + 4 * n) * std::mem::size_of::<f64>() + 1024
+            })
+            .sum();
+        per_track + 4096
+    }
+}
 
 type Key = (i64, CameraId, u64);
 
@@ -26,16 +101,16 @@ fn key(o: &Observation) -> Key {
 
 /// What happened to one observation offered to the history.
 #[derive(Debug, Clone, PartialEq)]
-pub enum Ingest {
+pub enum Ingest<R = StepReport> {
     /// Applied at the end of the timeline.
-    Applied(Result<StepReport, StepError>),
+    Applied(Result<R, StepError>),
     /// Inserted into the past: the tracker was rolled back and `replayed` observations
     /// (this one included) were applied again.
     Replayed {
         /// Observations re-applied.
         replayed: usize,
         /// The inserted observation's own result.
-        result: Result<StepReport, StepError>,
+        result: Result<R, StepError>,
     },
     /// Older than the horizon (or than the oldest checkpoint): dropped.
     TooLate,
@@ -81,28 +156,28 @@ pub struct HistoryCounters {
     pub duplicates: u64,
 }
 
-struct Entry {
+struct Entry<P> {
     key: Key,
     obs: Observation,
     bucket: Bucket,
-    /// The track right after this observation, as of its latest (re)application.
-    estimate: Option<TrackEstimate>,
+    /// What was published right after this observation, as of its latest (re)application.
+    estimate: Option<P>,
 }
 
-/// The roll-back history around a tracker.
-pub struct History {
+/// The roll-back history around a tracker (the single-target [`Estimator`] by default).
+pub struct History<T: Rewindable = Estimator> {
     horizon_ns: i64,
     checkpoint_every: usize,
     checkpoint_budget: usize,
-    tracker: Estimator,
+    tracker: T,
     /// Applied observations in capture order; `entries[i]` has absolute index `base + i`.
-    entries: VecDeque<Entry>,
+    entries: VecDeque<Entry<T::Published>>,
     base: u64,
     /// `(absolute index, tracker before applying that entry)`, ascending.
-    checkpoints: VecDeque<(u64, Estimator)>,
+    checkpoints: VecDeque<(u64, T)>,
     counters: HistoryCounters,
     /// Final estimates of entries that left the window, not yet taken.
-    finalized: Vec<TrackEstimate>,
+    finalized: Vec<T::Published>,
     /// Buckets of entries that left the window, per camera.
     committed: BTreeMap<CameraId, [u64; 3]>,
 }
@@ -115,11 +190,23 @@ fn bucket_index(b: Bucket) -> usize {
     }
 }
 
-impl History {
+impl History<Estimator> {
     /// A history of `horizon_s` seconds of capture time around `tracker`, with a checkpoint
     /// every `checkpoint_every` observations.
     pub fn new(tracker: impl Into<Estimator>, horizon_s: f64, checkpoint_every: usize) -> Self {
-        let tracker = tracker.into();
+        Self::around(tracker.into(), horizon_s, checkpoint_every)
+    }
+
+    /// Continues from `tracker` (a restored snapshot): the window and its checkpoints are
+    /// emptied, the counters kept.
+    pub fn restart_from(&mut self, tracker: impl Into<Estimator>) {
+        self.restart_with(tracker.into());
+    }
+}
+
+impl<T: Rewindable> History<T> {
+    /// [`History::new`] around any [`Rewindable`] tracker (the multi-target one).
+    pub fn around(tracker: T, horizon_s: f64, checkpoint_every: usize) -> Self {
         Self {
             horizon_ns: (horizon_s.max(0.0) * 1e9) as i64,
             checkpoint_every: checkpoint_every.max(1),
@@ -134,10 +221,8 @@ impl History {
         }
     }
 
-    /// Continues from `tracker` (a restored snapshot): the window and its checkpoints are
-    /// emptied, the counters kept.
-    pub fn restart_from(&mut self, tracker: impl Into<Estimator>) {
-        let tracker = tracker.into();
+    /// [`History::restart_from`] for any [`Rewindable`] tracker.
+    pub fn restart_with(&mut self, tracker: T) {
         for e in self.entries.drain(..) {
             self.committed.entry(e.key.1).or_insert([0; 3])[bucket_index(e.bucket)] += 1;
             self.finalized.extend(e.estimate);
@@ -149,9 +234,7 @@ impl History {
 
     /// Checkpoints the budget allows for the current state size.
     fn max_checkpoints(&self) -> usize {
-        let n = self.tracker.state().len();
-        let bytes =
-            self.tracker.model_count() * (n * n + 4 * n) * std::mem::size_of::<f64>() + 4096;
+        let bytes = self.tracker.checkpoint_bytes().max(1);
         (self.checkpoint_budget / bytes).max(4)
     }
 
@@ -184,7 +267,7 @@ impl History {
     }
 
     /// The tracker after everything applied so far.
-    pub fn tracker(&self) -> &Estimator {
+    pub fn tracker(&self) -> &T {
         &self.tracker
     }
 
@@ -219,7 +302,7 @@ impl History {
     }
 
     /// Offers one observation (in arrival order).
-    pub fn push(&mut self, obs: Observation) -> Ingest {
+    pub fn push(&mut self, obs: Observation) -> Ingest<T::Report> {
         let k = key(&obs);
         let Some(newest) = self.newest().cloned() else {
             if self.tracker.time().is_some_and(|t| k.0 < t.ns()) {
@@ -276,8 +359,8 @@ impl History {
                 self.checkpoints.push_back((abs_i, self.tracker.clone()));
             }
             let r = self.tracker.process(&self.entries[i].obs);
-            self.entries[i].bucket = Bucket::of(&r);
-            self.entries[i].estimate = self.tracker.estimate();
+            self.entries[i].bucket = T::bucket(&r);
+            self.entries[i].estimate = self.tracker.published();
             if i == pos {
                 result = Some(r);
             }
@@ -292,7 +375,7 @@ impl History {
         }
     }
 
-    fn append(&mut self, k: Key, obs: Observation) -> Ingest {
+    fn append(&mut self, k: Key, obs: Observation) -> Ingest<T::Report> {
         let abs = self.base + self.entries.len() as u64;
         let due = self
             .checkpoints
@@ -306,8 +389,8 @@ impl History {
         self.entries.push_back(Entry {
             key: k,
             obs,
-            bucket: Bucket::of(&r),
-            estimate: self.tracker.estimate(),
+            bucket: T::bucket(&r),
+            estimate: self.tracker.published(),
         });
         self.prune();
         Ingest::Applied(r)
@@ -341,13 +424,13 @@ impl History {
     /// Takes the final estimates of observations that left the window: the track after each
     /// observation once no late arrival can change it any more (equal to the capture-ordered
     /// run), in capture order.
-    pub fn take_finalized(&mut self) -> Vec<TrackEstimate> {
+    pub fn take_finalized(&mut self) -> Vec<T::Published> {
         std::mem::take(&mut self.finalized)
     }
 
     /// [`History::take_finalized`] plus the current estimates of everything still in the
     /// window (at shutdown).
-    pub fn take_all_estimates(&mut self) -> Vec<TrackEstimate> {
+    pub fn take_all_estimates(&mut self) -> Vec<T::Published> {
         let mut out = self.take_finalized();
         out.extend(self.entries.iter().filter_map(|e| e.estimate.clone()));
         out

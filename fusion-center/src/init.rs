@@ -70,6 +70,13 @@ impl Initialiser {
         self.candidates.clear();
     }
 
+    /// Forgets the candidates older than the confirmation window at `t` (or newer than `t`).
+    fn forget_stale(&mut self, cfg: &InitConfig, t: CaptureTime) {
+        let window = cfg.confirm_window_s;
+        self.candidates
+            .retain(|c| t.seconds_since(c.t) <= window && t.seconds_since(c.t) >= 0.0);
+    }
+
     /// Offers one frame's detections. Returns a fix when one of them confirms a pending
     /// candidate; otherwise the detections become candidates.
     pub fn offer(
@@ -81,9 +88,7 @@ impl Initialiser {
         pose: &CameraPose,
         detections: &[Detection],
     ) -> Option<InitialFix> {
-        let window = cfg.confirm_window_s;
-        self.candidates
-            .retain(|c| t.seconds_since(c.t) <= window && t.seconds_since(c.t) >= 0.0);
+        self.forget_stale(cfg, t);
         let new = candidates_of(cfg, camera, t, pose, detections);
         for c_new in &new {
             let other_camera_required = cfg.require_second_camera && cameras_seen > 1;
@@ -167,9 +172,7 @@ impl Initialiser {
         pose: &CameraPose,
         detections: &[Detection],
     ) -> Vec<Birth> {
-        let window = cfg.confirm_window_s;
-        self.candidates
-            .retain(|c| t.seconds_since(c.t) <= window && t.seconds_since(c.t) >= 0.0);
+        self.forget_stale(cfg, t);
         let mut births = Vec::new();
         for (k, c_new) in candidates_of(cfg, camera, t, pose, detections)
             .into_iter()

@@ -195,14 +195,7 @@ impl MultiTracker {
     /// classes outside `fused_classes` are left out first.
     pub fn process(&mut self, obs: &Observation) -> Result<MultiStep, StepError> {
         obs.validate()?;
-        if let Some(t) = self.t {
-            if obs.t_capture < t {
-                return Err(StepError::OutOfOrder {
-                    t: obs.t_capture.ns(),
-                    filter_t: t.ns(),
-                });
-            }
-        }
+        crate::filter::in_capture_order(self.t, obs)?;
         let camera = match self.camera_ids.iter().position(|c| c == &obs.camera) {
             Some(c) => c,
             None if self.camera_ids.len() >= self.cfg.max_cameras => {

@@ -11,7 +11,7 @@ use crate::recorder_thread::{verdict, Item, RecorderThread};
 use crate::snapshot::{Snapshot, SnapshotWriter};
 use anyhow::Context as _;
 use protocol::files::{CsvWriter, EstimateRow, ObservationRecord};
-use protocol::keys::{obs_subscription, status_key, track_key};
+use protocol::keys::{obs_subscription, status_key, track_key, tracks_key};
 use protocol::status::FusionStatus;
 use protocol::transport::ZenohArgs;
 use std::path::PathBuf;
@@ -219,7 +219,9 @@ pub fn run(opts: ServiceOptions) -> anyhow::Result<FusionStatus> {
     // them: back-pressure rather than loss); the receive task checks it.
     let (raw_tx, raw) = flume::bounded(RECEIVE_QUEUE);
     let in_flight = Arc::new(AtomicUsize::new(0));
-    let (subscriber, track_pub, status_pub, json_pubs) = runtime.block_on(async {
+    let tracks_topic = tracks_key(&site);
+    let multi_enabled = opts.config.multi.enabled;
+    let (subscriber, track_pub, status_pub, json_pubs, tracks_pub) = runtime.block_on(async {
         let subscriber = session
             .declare_subscriber(obs_subscription(&site))
             .callback(io::stamp(raw_tx, in_flight.clone()))
@@ -263,7 +265,21 @@ pub fn run(opts: ServiceOptions) -> anyhow::Result<FusionStatus> {
         } else {
             None
         };
-        anyhow::Ok((subscriber, track, status, json))
+        // The multi-target tracker's track lists, when it runs.
+        let tracks = match multi_enabled {
+            true => Some(
+                session
+                    .declare_publisher(tracks_topic.clone())
+                    .encoding(protocol::wire::Payload::TrackList.encoding())
+                    .congestion_control(CongestionControl::Drop)
+                    .priority(Priority::InteractiveHigh)
+                    .express(true)
+                    .await
+                    .map_err(|e| anyhow::anyhow!("declaring the tracks publisher: {e}"))?,
+            ),
+            false => None,
+        };
+        anyhow::Ok((subscriber, track, status, json, tracks))
     })?;
     let recorder = match &opts.record {
         Some(p) => Some(
@@ -323,7 +339,7 @@ pub fn run(opts: ServiceOptions) -> anyhow::Result<FusionStatus> {
     // here): their updates supersede the current one's track.
     let queued = || in_flight.load(Ordering::SeqCst) > 0;
     let filter = &opts.config.filter;
-    tracing::info!(site = %site, node = %opts.node, model = ?filter.process.model, "fusion center running");
+    tracing::info!(site = %site, node = %opts.node, model = ?filter.process.model, multi = multi_enabled, "fusion center running");
     if filter.process.model == crate::config::ManeuverModel::Imm
         && filter.max_cameras > IMM_CAMERAS_HINT
     {
@@ -443,6 +459,7 @@ pub fn run(opts: ServiceOptions) -> anyhow::Result<FusionStatus> {
             }
         }
         let duplicate = outcome == SampleOutcome::Duplicate;
+        let processed = matches!(outcome, SampleOutcome::Processed(_));
         let mut to_publish = None;
         match outcome {
             SampleOutcome::Invalid(msg) => {
@@ -461,6 +478,14 @@ pub fn run(opts: ServiceOptions) -> anyhow::Result<FusionStatus> {
         if to_publish.is_none() && flush {
             // The queue drained (or a coalescing bound was reached) after deferred updates.
             to_publish = fusion.track();
+        }
+        // The multi-target list follows the same coalescing as the single track.
+        if let Some(tp) = tracks_pub.as_ref() {
+            if (processed && !fusion.defer_track) || flush {
+                if let Some(list) = fusion.tracks() {
+                    publish("tracks", &list, tp, None, &mut encode_failures)?;
+                }
+            }
         }
         if let Some(track) = to_publish {
             deferred = 0;

@@ -82,6 +82,52 @@ fn arrival_order(
     timed.into_iter().map(|(_, i)| obs[i].clone()).collect()
 }
 
+/// The multi-target tracker rolls back the same way: any arrival order within the horizon
+/// gives the capture-ordered run's tracks (IDs, births, confirmations and counters included),
+/// and the published track lists of every observation, once final, are the sorted run's.
+#[test]
+fn the_multi_target_tracker_rolls_back_to_the_sorted_run() {
+    use fusion_center::multi::{MultiConfig, MultiTracker};
+    let obs = observations(150, 1);
+    let new = || MultiTracker::new(FilterConfig::default(), MultiConfig::default()).unwrap();
+    let mut sorted: Vec<&Observation> = obs.iter().collect();
+    sorted.sort_by_key(|o| (o.t_capture, o.camera.clone(), o.seq));
+    let mut reference = new();
+    let mut published = Vec::new();
+    for o in sorted {
+        let _ = reference.process(o);
+        published.push(reference.estimates());
+    }
+    assert!(
+        !reference.estimates().is_empty(),
+        "the flight gives a confirmed track"
+    );
+    for seed in 0..3u64 {
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(200 + seed);
+        let mut h = History::around(new(), 2.0, 1 + seed as usize * 4);
+        for o in arrival_order(&obs, &mut rng, 0.2, 0.1) {
+            let r = h.push(o);
+            assert!(!matches!(r, Ingest::TooLate | Ingest::Duplicate), "{r:?}");
+        }
+        assert!(h.counters().rollbacks > 10, "the shuffle caused roll-backs");
+        assert_eq!(h.tracker().counters(), reference.counters(), "seed {seed}");
+        let ids = |m: &MultiTracker| m.tracks().iter().map(|t| t.id()).collect::<Vec<_>>();
+        assert_eq!(ids(h.tracker()), ids(&reference), "seed {seed}");
+        let all = h.take_all_estimates();
+        assert_eq!(all.len(), published.len(), "seed {seed}");
+        for (k, (a, b)) in all.iter().zip(&published).enumerate() {
+            assert_eq!(a.len(), b.len(), "seed {seed}, observation {k}");
+            for ((ia, ea), (ib, eb)) in a.iter().zip(b) {
+                assert_eq!(ia, ib);
+                let d = (0..3)
+                    .map(|i| (ea.pred_position[i] - eb.pred_position[i]).abs())
+                    .fold(0.0, f64::max);
+                assert!(d <= 1e-9, "seed {seed}, observation {k}: {d} m");
+            }
+        }
+    }
+}
+
 #[test]
 fn random_shuffles_within_the_horizon_equal_the_sorted_run() {
     let obs = observations(150, 1);

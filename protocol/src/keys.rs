@@ -1,5 +1,5 @@
 //! Zenoh key expressions (DESIGN.md): `tiltfuse/<site>/obs/<camera>`, `tiltfuse/<site>/track`,
-//! `tiltfuse/<site>/status/<node>`.
+//! `tiltfuse/<site>/tracks` (multi-target), `tiltfuse/<site>/status/<node>`.
 
 /// Key of one camera's observations.
 pub fn obs_key(site: &str, camera: &str) -> String {
@@ -14,6 +14,11 @@ pub fn obs_subscription(site: &str) -> String {
 /// Key of the fused track.
 pub fn track_key(site: &str) -> String {
     format!("tiltfuse/{site}/track")
+}
+
+/// Key of the multi-target tracker's track list ([`crate::TrackList`]).
+pub fn tracks_key(site: &str) -> String {
+    format!("tiltfuse/{site}/tracks")
 }
 
 /// Key of a mobile camera's carrier pose samples (odometry + gimbal).

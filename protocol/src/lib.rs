@@ -23,7 +23,7 @@ pub mod wire;
 
 pub use ids::{CameraId, CaptureTime, Seq};
 pub use observation::{Detection, Measured, ObjectClass, Observation, ValidationError};
-pub use track::TrackEstimate;
+pub use track::{IdentifiedTrack, TrackEstimate, TrackList};
 
 /// Standard gravity (m/s²), positive down in the NED world frame.
 pub const GRAVITY: f64 = 9.80665;

@@ -18,3 +18,23 @@ pub struct TrackEstimate {
     /// Covariance of the predicted position, row-major 3×3.
     pub pred_covariance: [f64; 9],
 }
+
+/// One confirmed track of the multi-target tracker, with its ID (stable for the track's life,
+/// never reused).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct IdentifiedTrack {
+    /// Track ID.
+    pub id: u32,
+    /// Its estimate and prediction.
+    pub estimate: TrackEstimate,
+}
+
+/// Every confirmed track of the multi-target tracker after one frame, on
+/// `tiltfuse/<site>/tracks` (the fusion center with `[multi] enabled = true`).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct TrackList {
+    /// Capture time of the last applied observation (ns); every track is predicted to it.
+    pub t_ns: i64,
+    /// The confirmed tracks, in birth order (empty: no confirmed track).
+    pub tracks: Vec<IdentifiedTrack>,
+}

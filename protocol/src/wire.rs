@@ -21,6 +21,8 @@ pub enum Payload {
     SignedObservation,
     /// A [`TrackEstimate`] on `tiltfuse/<site>/track`.
     Track,
+    /// A [`crate::TrackList`] on `tiltfuse/<site>/tracks` (multi-target tracking).
+    TrackList,
     /// A fusion center's `crate::status::FusionStatus` on `tiltfuse/<site>/status/<node>`.
     FusionStatus,
     /// An edge node's `crate::status::EdgeStatus` on the same key space.
@@ -37,6 +39,7 @@ impl Payload {
             Payload::Observation => "tiltfuse.Observation",
             Payload::SignedObservation => "tiltfuse.SignedObservation",
             Payload::Track => "tiltfuse.TrackEstimate",
+            Payload::TrackList => "tiltfuse.TrackList",
             Payload::FusionStatus => "tiltfuse.FusionStatus",
             Payload::EdgeStatus => "tiltfuse.EdgeStatus",
         }
@@ -54,6 +57,7 @@ impl Payload {
             Payload::Observation,
             Payload::SignedObservation,
             Payload::Track,
+            Payload::TrackList,
             Payload::FusionStatus,
             Payload::EdgeStatus,
         ]
@@ -118,6 +122,11 @@ pub fn decode_track(bytes: &[u8]) -> Result<TrackEstimate, DecodeError> {
     decode(bytes)
 }
 
+/// Decodes a multi-target track list.
+pub fn decode_track_list(bytes: &[u8]) -> Result<crate::TrackList, DecodeError> {
+    decode(bytes)
+}
+
 #[cfg(test)]
 mod tests {
     #[test]
@@ -134,6 +143,7 @@ mod tests {
             Payload::Observation,
             Payload::SignedObservation,
             Payload::Track,
+            Payload::TrackList,
             Payload::FusionStatus,
             Payload::EdgeStatus,
         ] {

@@ -20,6 +20,10 @@ pub enum Association {
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct MultiConfig {
+    /// The live service also runs the multi-target tracker and publishes its confirmed tracks
+    /// on `tiltfuse/<site>/tracks` (`protocol::TrackList`); `fusion-center replay --multi` and
+    /// `sim-net` run it whatever this says.
+    pub enabled: bool,
     /// Hits (frames with a fused detection) among the last `confirm_window` frames that confirm
     /// a tentative track (M of M-of-N).
     pub confirm_hits: usize,
@@ -56,6 +60,7 @@ pub struct MultiConfig {
 impl Default for MultiConfig {
     fn default() -> Self {
         Self {
+            enabled: false,
             confirm_hits: 12,
             confirm_window: 24,
             confirm_cameras: 2,

@@ -8,6 +8,7 @@ use crate::config::{FusionConfig, InvalidConfig};
 use crate::estimator::Estimator;
 use crate::filter::{StateError, StepOutcome};
 use crate::history::{History, Ingest};
+use crate::multi::MultiTracker;
 use crate::snapshot::Snapshot;
 use crate::GateDecision;
 use protocol::keys::camera_of_obs_key;
@@ -216,6 +217,9 @@ pub struct Fusion {
     clock: ClockConfig,
     clocks: BTreeMap<String, ClockMonitor>,
     pub(super) history: History,
+    /// The multi-target tracker beside the single-target filter (`[multi] enabled`), with its
+    /// own roll-back history over the same observations.
+    pub(super) multi: Option<History<MultiTracker>>,
     counters: BTreeMap<String, Counters>,
     latency: Latency,
     /// Gate decision of the last processed observation, for the recording.
@@ -292,6 +296,14 @@ impl Fusion {
             node: node.to_string(),
             max_future_ns: (max_future_s * 1e9) as i64,
             history: History::new(tracker, cfg.reorder_horizon_s, CHECKPOINT_EVERY),
+            multi: match cfg.multi.enabled {
+                true => Some(History::around(
+                    MultiTracker::new(cfg.filter.clone(), cfg.multi.clone())?,
+                    cfg.reorder_horizon_s,
+                    CHECKPOINT_EVERY,
+                )),
+                false => None,
+            },
             counters: BTreeMap::new(),
             latency: Latency {
                 processing_us: VecDeque::new(),
@@ -407,6 +419,12 @@ impl Fusion {
         }
         c.last_capture_ns = c.last_capture_ns.max(obs.t_capture.ns());
         let ingest = self.history.push(obs.clone());
+        if let Some(m) = self.multi.as_mut() {
+            // Same timeline, same verdicts on duplicates and late arrivals; its final lists
+            // are not kept (the published ones are what a client gets).
+            let _ = m.push(obs.clone());
+            m.take_finalized();
+        }
         let outcome = match &ingest {
             Ingest::Duplicate => {
                 c.duplicate += 1;
@@ -466,6 +484,25 @@ impl Fusion {
     /// The current track (state, covariance, τ-ahead prediction), if one exists.
     pub fn track(&self) -> Option<protocol::TrackEstimate> {
         self.history.tracker().estimate()
+    }
+
+    /// The multi-target tracker's confirmed tracks, when it runs (`[multi] enabled`) and has
+    /// processed a frame.
+    pub fn tracks(&self) -> Option<protocol::TrackList> {
+        let m = self.multi.as_ref()?.tracker();
+        Some(protocol::TrackList {
+            t_ns: m.time()?.ns(),
+            tracks: m
+                .estimates()
+                .into_iter()
+                .map(|(id, estimate)| protocol::IdentifiedTrack { id, estimate })
+                .collect(),
+        })
+    }
+
+    /// The multi-target tracker, when it runs.
+    pub fn multi_tracker(&self) -> Option<&MultiTracker> {
+        self.multi.as_ref().map(|m| m.tracker())
     }
 
     /// Records the latency of a published track.

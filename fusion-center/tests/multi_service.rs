@@ -1,0 +1,112 @@
+//! The multi-target tracker in the service (`[multi] enabled = true`): beside the single
+//! track, the confirmed tracks of two targets with stable IDs, out of order as in order, and
+//! off by default.
+
+use fusion_center::config::FusionConfig;
+use fusion_center::service::{Fusion, SampleOutcome};
+use nalgebra::Vector3;
+use protocol::geometry::bearing_range;
+use protocol::{Detection, Measured, ObjectClass, Observation};
+
+mod common;
+use common::observations;
+
+/// A second target hovering 10 m from the circle's centre, seen by every camera in every
+/// frame (exact bearing and range): the frames of `observations` with one more detection.
+fn two_targets() -> Vec<Observation> {
+    let hover = Vector3::new(8.0, -6.0, -26.0);
+    observations(150, 4)
+        .into_iter()
+        .map(|mut o| {
+            let b = bearing_range(&o.nominal_pose().cam_from_world(&hover));
+            o.detections.push(Detection {
+                az: Measured::new(b.az, 1e-3),
+                el: Measured::new(b.el, 1e-3),
+                range: Some(Measured::new(b.range, 1.0)),
+                roll: None,
+                pitch: None,
+                pitch_abs: None,
+                confidence: 0.9,
+                class: ObjectClass::Uav,
+            });
+            o
+        })
+        .collect()
+}
+
+/// `(arrival ns, key, payload)`: 40–90 ms of delay, so that cameras overtake each other.
+fn samples(obs: &[Observation]) -> Vec<(i64, String, Vec<u8>)> {
+    let mut s: Vec<_> = obs
+        .iter()
+        .enumerate()
+        .map(|(i, o)| {
+            let arrival = o.t_capture.ns() + 40_000_000 + (i as i64 * 7_919_003) % 50_000_000;
+            let key = protocol::keys::obs_key("default", o.camera.as_str());
+            (arrival, key, protocol::wire::encode(o).unwrap())
+        })
+        .collect();
+    s.sort_by_key(|x| x.0);
+    s
+}
+
+fn multi_config() -> FusionConfig {
+    let mut cfg = FusionConfig::default();
+    cfg.multi.enabled = true;
+    cfg
+}
+
+/// Two targets give two confirmed tracks whose IDs do not change once both are confirmed; the
+/// list is the same whether the samples arrive in capture order or overtake each other (the
+/// multi-target tracker rolls back with the single filter); the single track is still there.
+#[test]
+fn the_service_publishes_every_confirmed_track_with_its_id() {
+    let obs = two_targets();
+    let run = |samples: &[(i64, String, Vec<u8>)]| {
+        let mut fusion = Fusion::new(&multi_config(), "multi", 5.0).unwrap();
+        let mut ids_seen = Vec::new();
+        for (t, key, raw) in samples {
+            let (outcome, _) = fusion.handle(key, raw, *t);
+            assert!(
+                matches!(outcome, SampleOutcome::Processed(_)),
+                "{outcome:?}"
+            );
+            let list = fusion.tracks().expect("the multi-target tracker runs");
+            if list.tracks.len() == 2 {
+                ids_seen.push(list.tracks.iter().map(|t| t.id).collect::<Vec<_>>());
+            }
+        }
+        assert!(
+            fusion.track().is_some(),
+            "the single track is still published"
+        );
+        (fusion.tracks().unwrap(), ids_seen)
+    };
+    let mut in_order = samples(&obs);
+    in_order.sort_by_key(|(_, _, raw)| {
+        protocol::wire::decode_observation(raw)
+            .unwrap()
+            .t_capture
+            .ns()
+    });
+    let (list, ids) = run(&in_order);
+    assert_eq!(list.tracks.len(), 2, "{list:?}");
+    assert!(ids.len() > 300, "two tracks at {} frames", ids.len());
+    assert!(ids.windows(2).all(|w| w[0] == w[1]), "IDs changed");
+    let hover = Vector3::new(8.0, -6.0, -26.0);
+    assert!(list.tracks.iter().any(|t| {
+        let p = Vector3::from(t.estimate.state[..3].try_into().unwrap_or([0.0; 3]));
+        (p - hover).norm() < 1.0
+    }));
+    let (shuffled, _) = run(&samples(&obs));
+    assert_eq!(shuffled, list, "out of order differs from in order");
+    // The wire form decodes back.
+    let bytes = protocol::wire::encode(&list).unwrap();
+    assert_eq!(protocol::wire::decode_track_list(&bytes).unwrap(), list);
+}
+
+/// Off by default: no list, no multi-target tracker.
+#[test]
+fn the_multi_target_tracker_is_off_by_default() {
+    let fusion = Fusion::new(&FusionConfig::default(), "single", 5.0).unwrap();
+    assert!(fusion.tracks().is_none() && fusion.multi_tracker().is_none());
+}

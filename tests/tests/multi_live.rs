@@ -1,0 +1,76 @@
+//! The live fusion center with `[multi] enabled = true`: three virtual cameras fly
+//! `crossing-3m` (two UAVs) over Zenoh, and a subscriber of `tiltfuse/<site>/tracks` decodes
+//! track lists of both targets, each with its own ID, the IDs stable through the crossing.
+
+use integration_tests::{binary, free_port, repo, tmpdir, STEP};
+use std::collections::BTreeSet;
+use std::process::{Command, Stdio};
+use std::sync::{Arc, Mutex};
+use std::time::Instant;
+use zenoh::Wait as _;
+
+#[test]
+fn the_live_fusion_center_publishes_both_targets_with_stable_ids() {
+    let dir = tmpdir("multi-live");
+    let config = dir.join("fusion.toml");
+    std::fs::write(&config, "[multi]\nenabled = true\n").unwrap();
+    let port = free_port();
+    let endpoint = format!("tcp/127.0.0.1:{port}");
+    let mut fusion = Command::new(binary("fusion-center"))
+        .args(["run", "--listen", &endpoint, "--no-multicast-scouting"])
+        .arg("--config")
+        .arg(&config)
+        .args(["--exit-when-idle", "3", "--duration", "120"])
+        .stdout(Stdio::null())
+        .stderr(Stdio::null())
+        .spawn()
+        .expect("starting fusion-center");
+    integration_tests::wait_for_port("fusion-center", port, STEP);
+    let session = protocol::transport::ZenohArgs::loopback(&[], std::slice::from_ref(&endpoint))
+        .open()
+        .expect("a test session");
+    // Every decoded list: the IDs of its tracks.
+    let lists: Arc<Mutex<Vec<Vec<u32>>>> = Arc::default();
+    let sink = lists.clone();
+    let _sub = session
+        .declare_subscriber(protocol::keys::tracks_key("default"))
+        .callback(move |s| {
+            let encoding = s.encoding().to_string();
+            match protocol::wire::decode_track_list(&s.payload().to_bytes()) {
+                Ok(l) if encoding == protocol::wire::Payload::TrackList.encoding() => sink
+                    .lock()
+                    .unwrap_or_else(|e| e.into_inner())
+                    .push(l.tracks.iter().map(|t| t.id).collect()),
+                other => panic!("undecodable list ({encoding}): {other:?}"),
+            }
+        })
+        .wait()
+        .expect("subscribing to the tracks");
+    let cameras = Command::new(binary("sim-net"))
+        .args(["cameras", "--scenario"])
+        .arg(repo("sim-net/scenarios/multi/crossing-3m.toml"))
+        .args(["--speed", "6", "--wait-for", "fusion"])
+        .args(["--no-multicast-scouting", "--connect", &endpoint])
+        .stdout(Stdio::null())
+        .stderr(Stdio::null())
+        .status()
+        .expect("running sim-net cameras");
+    assert!(cameras.success());
+    let deadline = Instant::now() + STEP;
+    while fusion.try_wait().ok().flatten().is_none() && Instant::now() < deadline {
+        std::thread::sleep(std::time::Duration::from_millis(100));
+    }
+    let _ = fusion.kill();
+    let _ = fusion.wait();
+    let lists = lists.lock().unwrap_or_else(|e| e.into_inner()).clone();
+    let both: Vec<&Vec<u32>> = lists.iter().filter(|l| l.len() == 2).collect();
+    assert!(
+        both.len() > lists.len() / 2,
+        "{} of {} lists hold two tracks",
+        both.len(),
+        lists.len()
+    );
+    let ids: BTreeSet<&Vec<u32>> = both.iter().copied().collect();
+    assert_eq!(ids.len(), 1, "the pair of IDs changed: {ids:?}");
+    let _ = std::fs::remove_dir_all(&dir);
+}
