@@ -267,16 +267,31 @@ pub fn run(opts: ServiceOptions) -> anyhow::Result<FusionStatus> {
         };
         // The multi-target tracker's track lists, when it runs.
         let tracks = match multi_enabled {
-            true => Some(
-                session
+            true => {
+                let wire = session
                     .declare_publisher(tracks_topic.clone())
                     .encoding(protocol::wire::Payload::TrackList.encoding())
                     .congestion_control(CongestionControl::Drop)
                     .priority(Priority::InteractiveHigh)
                     .express(true)
                     .await
-                    .map_err(|e| anyhow::anyhow!("declaring the tracks publisher: {e}"))?,
-            ),
+                    .map_err(|e| anyhow::anyhow!("declaring the tracks publisher: {e}"))?;
+                let json = match opts.json {
+                    true => Some(
+                        session
+                            .declare_publisher(format!("{tracks_topic}/json"))
+                            .encoding(zenoh::bytes::Encoding::APPLICATION_JSON)
+                            .congestion_control(CongestionControl::Drop)
+                            .priority(Priority::InteractiveHigh)
+                            .await
+                            .map_err(|e| {
+                                anyhow::anyhow!("declaring the JSON tracks publisher: {e}")
+                            })?,
+                    ),
+                    false => None,
+                };
+                Some((wire, json))
+            }
             false => None,
         };
         anyhow::Ok((subscriber, track, status, json, tracks))
@@ -480,10 +495,10 @@ pub fn run(opts: ServiceOptions) -> anyhow::Result<FusionStatus> {
             to_publish = fusion.track();
         }
         // The multi-target list follows the same coalescing as the single track.
-        if let Some(tp) = tracks_pub.as_ref() {
+        if let Some((wire, json)) = tracks_pub.as_ref() {
             if (processed && !fusion.defer_track) || flush {
                 if let Some(list) = fusion.tracks() {
-                    publish("tracks", &list, tp, None, &mut encode_failures)?;
+                    publish("tracks", &list, wire, json.as_ref(), &mut encode_failures)?;
                 }
             }
         }

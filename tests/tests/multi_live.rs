@@ -1,6 +1,7 @@
 //! The live fusion center with `[multi] enabled = true`: three virtual cameras fly
 //! `crossing-3m` (two UAVs) over Zenoh, and a subscriber of `tiltfuse/<site>/tracks` decodes
-//! track lists of both targets, each with its own ID, the IDs stable through the crossing.
+//! track lists of both targets, each with its own ID, the IDs stable through the crossing; the
+//! JSON topic (`--json`) carries the same lists.
 
 use integration_tests::{binary, free_port, repo, tmpdir, STEP};
 use std::collections::BTreeSet;
@@ -17,7 +18,13 @@ fn the_live_fusion_center_publishes_both_targets_with_stable_ids() {
     let port = free_port();
     let endpoint = format!("tcp/127.0.0.1:{port}");
     let mut fusion = Command::new(binary("fusion-center"))
-        .args(["run", "--listen", &endpoint, "--no-multicast-scouting"])
+        .args([
+            "run",
+            "--listen",
+            &endpoint,
+            "--no-multicast-scouting",
+            "--json",
+        ])
         .arg("--config")
         .arg(&config)
         .args(["--exit-when-idle", "3", "--duration", "120"])
@@ -46,6 +53,23 @@ fn the_live_fusion_center_publishes_both_targets_with_stable_ids() {
         })
         .wait()
         .expect("subscribing to the tracks");
+    // The same lists as JSON (`--json`), following `protocol/schemas/tracks.json`.
+    let json_lists: Arc<Mutex<Vec<Vec<u32>>>> = Arc::default();
+    let json_sink = json_lists.clone();
+    let _json_sub = session
+        .declare_subscriber(format!("{}/json", protocol::keys::tracks_key("default")))
+        .callback(move |s| {
+            let bytes = s.payload().to_bytes();
+            match serde_json::from_slice::<protocol::TrackList>(&bytes) {
+                Ok(l) => json_sink
+                    .lock()
+                    .unwrap_or_else(|e| e.into_inner())
+                    .push(l.tracks.iter().map(|t| t.id).collect()),
+                Err(e) => panic!("undecodable JSON list: {e}"),
+            }
+        })
+        .wait()
+        .expect("subscribing to the JSON tracks");
     let cameras = Command::new(binary("sim-net"))
         .args(["cameras", "--scenario"])
         .arg(repo("sim-net/scenarios/multi/crossing-3m.toml"))
@@ -72,5 +96,9 @@ fn the_live_fusion_center_publishes_both_targets_with_stable_ids() {
     );
     let ids: BTreeSet<&Vec<u32>> = both.iter().copied().collect();
     assert_eq!(ids.len(), 1, "the pair of IDs changed: {ids:?}");
+    let json = json_lists.lock().unwrap_or_else(|e| e.into_inner()).clone();
+    let json_both: BTreeSet<&Vec<u32>> = json.iter().filter(|l| l.len() == 2).collect();
+    assert!(json.len() > lists.len() / 2, "{} JSON lists", json.len());
+    assert_eq!(json_both, ids, "the JSON lists name other tracks");
     let _ = std::fs::remove_dir_all(&dir);
 }

@@ -113,6 +113,41 @@ pub(super) fn track_schema() -> Value {
     })
 }
 
+/// The multi-target tracker's list (`protocol::TrackList`): every confirmed track with its ID
+/// and its estimate as in [`track_schema`]. Published for clients of the JSON topic
+/// `tiltfuse/<site>/tracks/json`; not a recorded channel yet.
+#[cfg(test)]
+fn track_list_schema() -> Value {
+    let mut estimate = track_schema();
+    if let Some(o) = estimate.as_object_mut() {
+        o.remove("$schema");
+    }
+    json!({
+        "$schema": JSON_SCHEMA_DIALECT,
+        "title": "tiltfuse.TrackList",
+        "description": concat!(
+            "Every confirmed track of the multi-target tracker after one frame, ",
+            "in birth order (non-finite numbers appear as null)",
+        ),
+        "type": "object",
+        "properties": {
+            "t_ns": integer("Capture time of the last applied observation (ns)"),
+            "tracks": {
+                "type": "array",
+                "items": {
+                    "type": "object",
+                    "properties": {
+                        "id": integer("Track ID: stable for the track's life, never reused"),
+                        "estimate": estimate,
+                    },
+                    "required": ["id", "estimate"],
+                },
+            },
+        },
+        "required": ["t_ns", "tracks"],
+    })
+}
+
 pub(super) fn status_schema() -> Value {
     json!({
         "$schema": JSON_SCHEMA_DIALECT,
@@ -532,6 +567,7 @@ mod tests {
         vec![
             ("observation.json", observation_schema()),
             ("track.json", track_schema()),
+            ("tracks.json", track_list_schema()),
             ("status.json", status_schema()),
         ]
     }
@@ -592,6 +628,22 @@ mod tests {
                 class: protocol::ObjectClass::Uav,
             }],
         };
+        let list = protocol::TrackList {
+            t_ns: 1,
+            tracks: vec![protocol::IdentifiedTrack {
+                id: 7,
+                estimate: track.clone(),
+            }],
+        };
+        let schema = track_list_schema();
+        let json = serde_json::to_value(&list).unwrap();
+        assert_eq!(keys(&json), keys(&schema["properties"]));
+        let item = &schema["properties"]["tracks"]["items"];
+        assert_eq!(keys(&json["tracks"][0]), keys(&item["properties"]));
+        assert_eq!(
+            keys(&json["tracks"][0]["estimate"]),
+            keys(&item["properties"]["estimate"]["properties"])
+        );
         let schema = observation_schema();
         let json = serde_json::to_value(&obs).unwrap();
         assert_eq!(keys(&json), keys(&schema["properties"]));
