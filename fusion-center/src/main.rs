@@ -108,6 +108,10 @@ enum Command {
         /// Write the corrected track (each estimate once no late observation can change it).
         #[arg(long)]
         corrected_out: Option<PathBuf>,
+        /// Write every published multi-target track list (`[multi] enabled = true`) to this
+        /// estimates CSV with a `track_id` column: one row per confirmed track and list.
+        #[arg(long)]
+        tracks_out: Option<PathBuf>,
         /// Write every valid received observation (arrival order) to this observations CSV.
         #[arg(long)]
         observations_out: Option<PathBuf>,
@@ -263,6 +267,7 @@ fn main() -> Result<()> {
             record_rotate,
             estimates_out,
             corrected_out,
+            tracks_out,
             observations_out,
             summary_out,
             max_future_s,
@@ -275,6 +280,10 @@ fn main() -> Result<()> {
             if no_tilt {
                 cfg.filter.use_tilt = false;
             }
+            anyhow::ensure!(
+                tracks_out.is_none() || cfg.multi.enabled,
+                "--tracks-out needs the multi-target tracker: `[multi] enabled = true`"
+            );
             if zenoh.listen.is_empty() && zenoh.connect.is_empty() && zenoh.zenoh_config.is_none() {
                 zenoh.listen.push(DEFAULT_LISTEN.to_string());
             }
@@ -288,6 +297,7 @@ fn main() -> Result<()> {
                 estimates_out,
                 corrected_out,
                 observations_out,
+                tracks_out,
                 summary_out,
                 max_future_s,
                 duration_s: duration,

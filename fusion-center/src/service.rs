@@ -29,7 +29,8 @@ pub struct ServiceOptions {
     pub zenoh: ZenohArgs,
     /// Node name (status key).
     pub node: String,
-    /// Track key; defaults to `tiltfuse/<site>/track`.
+    /// Track key; defaults to `tiltfuse/<site>/track`. When given, the multi-target list goes
+    /// on `<track key>/tracks` instead of `tiltfuse/<site>/tracks`.
     pub track_key: Option<String>,
     /// MCAP recording.
     pub record: Option<PathBuf>,
@@ -43,6 +44,9 @@ pub struct ServiceOptions {
     pub corrected_out: Option<PathBuf>,
     /// Observations CSV of every valid received observation, in arrival order.
     pub observations_out: Option<PathBuf>,
+    /// Estimates CSV with a `track_id` column of every published multi-target track list
+    /// (`[multi] enabled`): one row per confirmed track and list.
+    pub tracks_out: Option<PathBuf>,
     /// JSON summary written at exit.
     pub summary_out: Option<PathBuf>,
     /// Observations captured more than this far in the future of the local clock are invalid (s).
@@ -219,7 +223,12 @@ pub fn run(opts: ServiceOptions) -> anyhow::Result<FusionStatus> {
     // them: back-pressure rather than loss); the receive task checks it.
     let (raw_tx, raw) = flume::bounded(RECEIVE_QUEUE);
     let in_flight = Arc::new(AtomicUsize::new(0));
-    let tracks_topic = tracks_key(&site);
+    // Beside a track key of its own (a second fusion center on the same site), the list goes
+    // under it too, so that the two do not publish on one key.
+    let tracks_topic = opts
+        .track_key
+        .as_ref()
+        .map_or_else(|| tracks_key(&site), |k| format!("{k}/tracks"));
     let multi_enabled = opts.config.multi.enabled;
     let (subscriber, track_pub, status_pub, json_pubs, tracks_pub) = runtime.block_on(async {
         let subscriber = session
@@ -324,6 +333,11 @@ pub fn run(opts: ServiceOptions) -> anyhow::Result<FusionStatus> {
         .observations_out
         .as_deref()
         .map(CsvWriter::observations)
+        .transpose()?;
+    let mut tracks_csv = opts
+        .tracks_out
+        .as_deref()
+        .map(CsvWriter::estimate_tracks)
         .transpose()?;
     // The tasks: the checks, the timers.
     let intake = fusion.intake();
@@ -499,6 +513,11 @@ pub fn run(opts: ServiceOptions) -> anyhow::Result<FusionStatus> {
             if (processed && !fusion.defer_track) || flush {
                 if let Some(list) = fusion.tracks() {
                     publish("tracks", &list, wire, json.as_ref(), &mut encode_failures)?;
+                    if let Some(w) = tracks_csv.as_mut() {
+                        for t in &list.tracks {
+                            w.write_estimate_track(t.id, &EstimateRow::from(&t.estimate))?;
+                        }
+                    }
                 }
             }
         }
@@ -621,6 +640,9 @@ pub fn run(opts: ServiceOptions) -> anyhow::Result<FusionStatus> {
         w.finish()?;
     }
     if let Some(w) = observations {
+        w.finish()?;
+    }
+    if let Some(w) = tracks_csv {
         w.finish()?;
     }
     if let Some(p) = &opts.summary_out {

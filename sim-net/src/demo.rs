@@ -7,9 +7,13 @@ use crate::impair::ImpairmentConfig;
 use crate::scenario::Scenario;
 use crate::score::{score, Score};
 use crate::simulate::simulate;
+use crate::targets::TargetKind;
 use anyhow::Context;
+use fusion_center::gospa::GospaParams;
+use fusion_center::multi::replay::replay_multi;
 use fusion_center::replay::{replay, ReplayOptions};
-use protocol::files::{read_estimates, read_observations, CsvWriter};
+use fusion_center::score::targets::{score_targets, TargetsScore};
+use protocol::files::{read_estimate_tracks, read_estimates, read_observations, CsvWriter};
 use protocol::pacing::{Pacer, Stop};
 use protocol::status::FusionStatus;
 use protocol::transport::ZenohArgs;
@@ -48,6 +52,19 @@ pub struct DemoVariant {
     pub replayed: Score,
     /// The fusion center's final status.
     pub status: FusionStatus,
+    /// On a scenario with extra targets: the multi-target tracker's published lists and the
+    /// in-process multi-target replay of the same received observations, scored against
+    /// every UAV target.
+    pub multi: Option<DemoMulti>,
+}
+
+/// The multi-target part of one variant's results.
+#[derive(Debug, Clone)]
+pub struct DemoMulti {
+    /// The published track lists (`--tracks-out`).
+    pub live: TargetsScore,
+    /// The in-process replay of the received observations.
+    pub replayed: TargetsScore,
 }
 
 /// The demo's results.
@@ -81,6 +98,15 @@ pub fn sibling_fusion_center() -> anyhow::Result<PathBuf> {
     )
 }
 
+/// The scenario has targets besides the main one: the fusion centers run the multi-target
+/// tracker too.
+fn is_multi(opts: &DemoOptions) -> bool {
+    opts.scenario
+        .extra_targets
+        .iter()
+        .any(|t| t.kind == TargetKind::Uav)
+}
+
 fn spawn_fusion(opts: &DemoOptions, name: &str, port: u16) -> anyhow::Result<Child> {
     let out = &opts.out;
     let mut cmd = Command::new(&opts.fusion_center);
@@ -106,6 +132,12 @@ fn spawn_fusion(opts: &DemoOptions, name: &str, port: u16) -> anyhow::Result<Chi
         .arg(out.join(format!("summary-{name}.json")))
         .stdout(Stdio::null())
         .stderr(Stdio::inherit());
+    if is_multi(opts) {
+        cmd.arg("--config")
+            .arg(out.join(MULTI_CONFIG))
+            .arg("--tracks-out")
+            .arg(out.join(format!("tracks-{name}.csv")));
+    }
     if name == "baseline" {
         cmd.arg("--no-tilt")
             .args(["--track-key", "tiltfuse/default/track/baseline"]);
@@ -124,6 +156,18 @@ pub fn run_demo(opts: &DemoOptions) -> anyhow::Result<DemoReport> {
         // A clear error now rather than a fusion center that exits at start.
         std::net::TcpListener::bind(addr)
             .with_context(|| format!("--foxglove {addr}: cannot listen there"))?;
+    }
+    if is_multi(opts) {
+        let config = fusion_center::config::FusionConfig {
+            multi: fusion_center::multi::MultiConfig {
+                enabled: true,
+                ..opts.scenario.multi.clone()
+            },
+            ..Default::default()
+        };
+        let path = opts.out.join(MULTI_CONFIG);
+        std::fs::write(&path, toml::to_string_pretty(&config)?)
+            .with_context(|| format!("writing {}", path.display()))?;
     }
     let names = ["baseline", "tilt"];
     let ports = [free_port()?, free_port()?];
@@ -183,7 +227,26 @@ pub fn run_demo(opts: &DemoOptions) -> anyhow::Result<DemoReport> {
         let rows: Vec<_> = re.steps.iter().map(|s| s.row).collect();
         let summary = std::fs::read_to_string(opts.out.join(format!("summary-{name}.json")))
             .with_context(|| format!("reading the {name} fusion center's summary"))?;
+        let multi = match is_multi(opts) {
+            true => {
+                let truths = crate::targets::target_truths(&sim);
+                let params = GospaParams::default();
+                let live = read_estimate_tracks(&opts.out.join(format!("tracks-{name}.csv")))?;
+                let re = replay_multi(
+                    received.iter().map(|r| &r.observation),
+                    &cfg,
+                    &opts.scenario.multi,
+                    ReplayOptions::default(),
+                )?;
+                Some(DemoMulti {
+                    live: score_targets(&truths, &live, from_ns, &params)?,
+                    replayed: score_targets(&truths, &re.rows, from_ns, &params)?,
+                })
+            }
+            false => None,
+        };
         variants.push(DemoVariant {
+            multi,
             name: name.to_string(),
             live: score(&sim.truth, &live_rows, from_ns),
             corrected: score(&sim.truth, &corrected_rows, from_ns),
@@ -302,8 +365,35 @@ pub fn format_demo(r: &DemoReport) -> String {
         "\nLatency at the {} fusion center: arrival → track published p50 {:.0} µs, p99 {:.0} µs; roll-backs {} ({} observations replayed)",
         t.name, t.status.latency_p50_us, t.status.latency_p99_us, t.status.rollbacks, t.status.replayed
     );
+    if r.variants.iter().any(|v| v.multi.is_some()) {
+        let _ = writeln!(
+            s,
+            "\nMulti-target tracker (tiltfuse/<site>/tracks as published, and the in-process replay of the same received observations; GOSPA c = 10 m, p = 2):"
+        );
+        let _ = writeln!(
+            s,
+            "  {:<10} {:>11} {:>8} {:>11} {:>8} {:>13}",
+            "variant", "GOSPA live", "ID sw.", "GOSPA rep.", "ID sw.", "targets"
+        );
+        for v in &r.variants {
+            let Some(m) = &v.multi else { continue };
+            let _ = writeln!(
+                s,
+                "  {:<10} {:>11.3} {:>8} {:>11.3} {:>8} {:>13}",
+                v.name,
+                m.live.gospa.mean_d().unwrap_or(f64::NAN),
+                m.live.id_switches,
+                m.replayed.gospa.mean_d().unwrap_or(f64::NAN),
+                m.replayed.id_switches,
+                m.live.targets.len()
+            );
+        }
+    }
     s
 }
+
+/// The fusion centers' configuration on a multi-target scenario (in the output folder).
+const MULTI_CONFIG: &str = "fusion-multi.toml";
 
 /// Reads a scenario from a path or the committed default.
 pub fn default_scenario() -> anyhow::Result<Scenario> {

@@ -185,6 +185,11 @@ enum Command {
     /// The main job: fusion centers (tilt and baseline) and the three virtual cameras over Zenoh
     /// on loopback with the default impairment; prints the table, loss accounting, latencies.
     Demo {
+        /// Scenario TOML (default: the built-in default scenario). One with extra targets
+        /// (`[[target]]`) also runs the multi-target tracker in both fusion centers and prints
+        /// its table.
+        #[arg(long)]
+        scenario: Option<PathBuf>,
         /// Override the scenario duration (s).
         #[arg(long)]
         duration: Option<f64>,
@@ -427,13 +432,17 @@ fn main() -> Result<()> {
             }
         }
         Command::Demo {
+            scenario,
             duration,
             speed,
             impairment,
             out,
             foxglove,
         } => {
-            let mut sc = sim_net::demo::default_scenario()?;
+            let mut sc = match &scenario {
+                Some(p) => Scenario::load(p)?,
+                None => sim_net::demo::default_scenario()?,
+            };
             if let Some(d) = duration {
                 sc.duration_s = d;
             }

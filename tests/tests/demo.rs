@@ -1,12 +1,13 @@
 //! The whole system over Zenoh on loopback: two fusion centers and three impaired virtual
 //! cameras (`sim-net demo`), checked against the in-process replay and the accounting identity.
 
-use integration_tests::{binary, tmpdir};
+use integration_tests::{binary, heavy_lock, tmpdir};
 use protocol::status::FusionStatus;
 use std::process::Command;
 
 #[test]
 fn demo_over_zenoh_matches_in_process_replay_and_accounts_for_every_message() {
+    let _heavy = heavy_lock();
     let out = tmpdir("demo");
     let run = Command::new(binary("sim-net"))
         .args(["demo", "--duration", "40", "--speed", "8", "--out"])
@@ -132,4 +133,54 @@ fn demo_over_zenoh_matches_in_process_replay_and_accounts_for_every_message() {
         );
     }
     let _ = std::fs::remove_dir_all(&out);
+}
+
+/// `sim-net demo --scenario` on a multi-target flight (`crossing-3m`, impaired links): both
+/// fusion centers run the multi-target tracker over Zenoh, the published track lists score
+/// within 15 % of the in-process multi-target replay of the same received observations
+/// (GOSPA), without an ID switch, and the accounting identity holds.
+#[test]
+fn demo_runs_a_multi_target_scenario_over_zenoh() {
+    let _heavy = heavy_lock();
+    let out = tmpdir("demo-multi");
+    let scenario = integration_tests::repo("sim-net/scenarios/multi/crossing-3m.toml");
+    let run = Command::new(binary("sim-net"))
+        .args(["demo", "--duration", "30", "--speed", "6", "--scenario"])
+        .arg(&scenario)
+        .arg("--out")
+        .arg(&out)
+        .output()
+        .expect("running sim-net demo");
+    let stdout = String::from_utf8_lossy(&run.stdout);
+    assert!(
+        run.status.success(),
+        "{stdout}\n{}",
+        String::from_utf8_lossy(&run.stderr)
+    );
+    for name in ["tilt", "baseline"] {
+        let status: FusionStatus = serde_json::from_str(
+            &std::fs::read_to_string(out.join(format!("summary-{name}.json"))).unwrap(),
+        )
+        .unwrap();
+        integration_tests::assert_accounting_identity(name, &status, 3);
+        let line = stdout
+            .lines()
+            .skip_while(|l| !l.starts_with("Multi-target tracker"))
+            .find(|l| l.trim_start().starts_with(name))
+            .unwrap_or_else(|| panic!("no multi-target row for {name}:\n{stdout}"));
+        let v: Vec<f64> = line
+            .split_whitespace()
+            .skip(1)
+            .map(|x| x.parse().unwrap())
+            .collect();
+        let (live, live_sw, replay, replay_sw, targets) = (v[0], v[1], v[2], v[3], v[4]);
+        assert_eq!((live_sw, replay_sw, targets), (0.0, 0.0, 2.0), "{line}");
+        assert!(
+            live <= 1.15 * replay && replay < 2.0,
+            "{name}: live GOSPA {live} vs replay {replay}"
+        );
+        let rows =
+            protocol::files::read_estimate_tracks(&out.join(format!("tracks-{name}.csv"))).unwrap();
+        assert!(rows.iter().all(|r| r.track_id.is_some()) && rows.len() > 1000);
+    }
 }

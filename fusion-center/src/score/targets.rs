@@ -3,7 +3,8 @@
 //! target's prediction error after assigning tracks to targets.
 //!
 //! The steps are the estimate times (rows with the same `t_ns` form one step: the tracks
-//! published after one fused frame); at each, the predictions are compared with the targets
+//! published after one fused frame; a track with two rows at one time counts with the later);
+//! at each, the predictions are compared with the targets
 //! alive at the prediction time. A time at which no track was written is not a step (the
 //! estimates file cannot say "no track"), so a target unseen for a while is counted missed
 //! only at the steps other tracks make. A step whose prediction time lies outside the truth
@@ -53,7 +54,13 @@ pub fn score_targets(
     params.validate()?;
     let mut steps: BTreeMap<i64, Vec<&TrackRow>> = BTreeMap::new();
     for r in rows.iter().filter(|r| r.row.t_ns >= from_ns) {
-        steps.entry(r.row.t_ns).or_default().push(r);
+        // A track written twice at one time (a live fusion center publishes its list again
+        // after a late arrival changed it) counts once, with its later row.
+        let step = steps.entry(r.row.t_ns).or_default();
+        match step.iter_mut().find(|s| track_of(s) == track_of(r)) {
+            Some(earlier) => *earlier = r,
+            None => step.push(r),
+        }
     }
     let ids: Vec<u32> = truths.keys().copied().collect();
     // The truth file's time range: a prediction beyond it is not scored (as in [`score`]);

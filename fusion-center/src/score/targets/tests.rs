@@ -120,6 +120,24 @@ fn a_ghost_track_is_false_and_a_target_without_track_is_missed() {
     assert!((s.gospa.mean_d().unwrap() - 10.0).abs() < 1e-9);
 }
 
+/// A list published twice at one time (a late arrival changed it) counts each track once,
+/// with its later row: no false track, and the later rows' error.
+#[test]
+fn a_track_written_twice_at_one_time_counts_once_with_its_later_row() {
+    let a = line(0.0, 0.0, 2.0);
+    let truths = BTreeMap::from([(1, a.clone())]);
+    let mut rows = Vec::new();
+    for k in 0..100 {
+        let t = k * S / 10;
+        rows.push(row(&a, t, 3.0, Some(1)));
+        rows.push(row(&a, t, 1.0, Some(1)));
+    }
+    let s = score_targets(&truths, &rows, 0, &params()).unwrap();
+    assert_eq!(s.gospa.steps(), 100);
+    assert_eq!((s.gospa.total_false(), s.gospa.total_missed()), (0, 0));
+    assert!((s.gospa.mean_d().unwrap() - 1.0).abs() < 1e-9);
+}
+
 #[test]
 fn invalid_parameters_are_errors() {
     let truths = BTreeMap::from([(1, line(0.0, 0.0, 1.0))]);
