@@ -190,6 +190,7 @@ pub fn run(opts: ServiceOptions) -> anyhow::Result<FusionStatus> {
     runtime.spawn(io::stop_on_signal(signals, notify.clone()));
     let site = opts.config.site.clone();
     let mut fusion = Fusion::new(&opts.config, &opts.node, opts.max_future_s)?;
+    fusion.defer_multi = true;
     let snapshot_path = &opts.config.snapshot.path;
     let restored = restore_snapshot(&mut fusion, snapshot_path);
     let mut snapshots = (!snapshot_path.as_os_str().is_empty())
@@ -508,19 +509,6 @@ pub fn run(opts: ServiceOptions) -> anyhow::Result<FusionStatus> {
             // The queue drained (or a coalescing bound was reached) after deferred updates.
             to_publish = fusion.track();
         }
-        // The multi-target list follows the same coalescing as the single track.
-        if let Some((wire, json)) = tracks_pub.as_ref() {
-            if (processed && !fusion.defer_track) || flush {
-                if let Some(list) = fusion.tracks() {
-                    publish("tracks", &list, wire, json.as_ref(), &mut encode_failures)?;
-                    if let Some(w) = tracks_csv.as_mut() {
-                        for t in &list.tracks {
-                            w.write_estimate_track(t.id, &EstimateRow::from(&t.estimate))?;
-                        }
-                    }
-                }
-            }
-        }
         if let Some(track) = to_publish {
             deferred = 0;
             last_publish = Instant::now();
@@ -562,6 +550,20 @@ pub fn run(opts: ServiceOptions) -> anyhow::Result<FusionStatus> {
             emit(recorder.as_ref(), live.as_ref(), TOPIC_TRACK, || {
                 Item::Track(t, track)
             })?;
+        }
+        // The multi-target list follows the same coalescing as the single track, after it.
+        if let Some((wire, json)) = tracks_pub.as_ref() {
+            if (processed && !fusion.defer_track) || flush {
+                fusion.advance_multi();
+                if let Some(list) = fusion.tracks() {
+                    publish("tracks", &list, wire, json.as_ref(), &mut encode_failures)?;
+                    if let Some(w) = tracks_csv.as_mut() {
+                        for t in &list.tracks {
+                            w.write_estimate_track(t.id, &EstimateRow::from(&t.estimate))?;
+                        }
+                    }
+                }
+            }
         }
         // Duplicates are left out: the CSV format cannot tell a repeated frame from the
         // rows of one frame (they are counted in the status).

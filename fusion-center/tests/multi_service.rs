@@ -99,6 +99,15 @@ fn the_service_publishes_every_confirmed_track_with_its_id() {
     }));
     let (shuffled, _) = run(&samples(&obs));
     assert_eq!(shuffled, list, "out of order differs from in order");
+    // Deferred (as the service runs it: the single track first), the same list once advanced.
+    let mut deferred = Fusion::new(&multi_config(), "multi", 5.0).unwrap();
+    deferred.defer_multi = true;
+    for (t, key, raw) in &samples(&obs) {
+        deferred.handle(key, raw, *t);
+    }
+    assert!(deferred.tracks().is_none(), "nothing given to it yet");
+    deferred.advance_multi();
+    assert_eq!(deferred.tracks().unwrap(), list);
     // The wire form decodes back.
     let bytes = protocol::wire::encode(&list).unwrap();
     assert_eq!(protocol::wire::decode_track_list(&bytes).unwrap(), list);

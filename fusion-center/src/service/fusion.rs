@@ -230,6 +230,12 @@ pub struct Fusion {
     /// `Processed(None)`); the caller asks [`Fusion::track`] when it publishes. The service
     /// sets it while samples are queued behind the current one (see [`run`]).
     pub defer_track: bool,
+    /// When set, [`Fusion::handle`] leaves the multi-target tracker's update to
+    /// [`Fusion::advance_multi`], so that the service can publish the single track first
+    /// (eight tracks' roll-backs would otherwise delay it).
+    pub defer_multi: bool,
+    /// Observations not yet given to the multi-target tracker (`defer_multi`).
+    pending_multi: Vec<protocol::Observation>,
 }
 
 /// Why a snapshot was not restored ([`Fusion::restore`]).
@@ -300,7 +306,9 @@ impl Fusion {
                 true => Some(History::around(
                     MultiTracker::new(cfg.filter.clone(), cfg.multi.clone())?,
                     cfg.reorder_horizon_s,
-                    CHECKPOINT_EVERY,
+                    // A checkpoint at every frame: a late arrival then replays only the frames
+                    // after it, each worth up to eight tracks' updates.
+                    1,
                 )),
                 false => None,
             },
@@ -312,6 +320,8 @@ impl Fusion {
             last_gate: None,
             camera_positions: BTreeMap::new(),
             defer_track: false,
+            defer_multi: false,
+            pending_multi: Vec::new(),
         })
     }
 
@@ -420,10 +430,12 @@ impl Fusion {
         c.last_capture_ns = c.last_capture_ns.max(obs.t_capture.ns());
         let ingest = self.history.push(obs.clone());
         if let Some(m) = self.multi.as_mut() {
-            // Same timeline, same verdicts on duplicates and late arrivals; its final lists
-            // are not kept (the published ones are what a client gets).
-            let _ = m.push(obs.clone());
-            m.take_finalized();
+            if self.defer_multi {
+                self.pending_multi.push(obs.clone());
+            } else {
+                let _ = m.push(obs.clone());
+                m.take_finalized();
+            }
         }
         let outcome = match &ingest {
             Ingest::Duplicate => {
@@ -498,6 +510,20 @@ impl Fusion {
                 .map(|(id, estimate)| protocol::IdentifiedTrack { id, estimate })
                 .collect(),
         })
+    }
+
+    /// Gives the multi-target tracker the observations handled since the last call (with
+    /// `defer_multi` off, [`Fusion::handle`] gives them at once). Same timeline as the single filter, same
+    /// verdicts on duplicates and late arrivals; its final lists are not kept (the published
+    /// ones are what a client gets).
+    pub fn advance_multi(&mut self) {
+        let Some(m) = self.multi.as_mut() else {
+            return;
+        };
+        for obs in self.pending_multi.drain(..) {
+            let _ = m.push(obs);
+        }
+        m.take_finalized();
     }
 
     /// The multi-target tracker, when it runs.
