@@ -3,11 +3,10 @@
 //! track lists of both targets, each with its own ID, the IDs stable through the crossing; the
 //! JSON topic (`--json`) carries the same lists.
 
-use integration_tests::{binary, free_port, repo, tmpdir, STEP};
+use integration_tests::{binary, free_port, repo, tmpdir, Guarded, STEP};
 use std::collections::BTreeSet;
 use std::process::{Command, Stdio};
 use std::sync::{Arc, Mutex};
-use std::time::Instant;
 use zenoh::Wait as _;
 
 #[test]
@@ -17,21 +16,22 @@ fn the_live_fusion_center_publishes_both_targets_with_stable_ids() {
     std::fs::write(&config, "[multi]\nenabled = true\n").unwrap();
     let port = free_port();
     let endpoint = format!("tcp/127.0.0.1:{port}");
-    let mut fusion = Command::new(binary("fusion-center"))
-        .args([
-            "run",
-            "--listen",
-            &endpoint,
-            "--no-multicast-scouting",
-            "--json",
-        ])
-        .arg("--config")
-        .arg(&config)
-        .args(["--exit-when-idle", "3", "--duration", "120"])
-        .stdout(Stdio::null())
-        .stderr(Stdio::null())
-        .spawn()
-        .expect("starting fusion-center");
+    let mut fusion = Guarded::spawn(
+        Command::new(binary("fusion-center"))
+            .args([
+                "run",
+                "--listen",
+                &endpoint,
+                "--no-multicast-scouting",
+                "--json",
+            ])
+            .arg("--config")
+            .arg(&config)
+            .args(["--exit-when-idle", "3", "--duration", "120"])
+            .stdout(Stdio::null())
+            .stderr(Stdio::null()),
+        "fusion-center",
+    );
     integration_tests::wait_for_port("fusion-center", port, STEP);
     let session = protocol::transport::ZenohArgs::loopback(&[], std::slice::from_ref(&endpoint))
         .open()
@@ -80,12 +80,9 @@ fn the_live_fusion_center_publishes_both_targets_with_stable_ids() {
         .status()
         .expect("running sim-net cameras");
     assert!(cameras.success());
-    let deadline = Instant::now() + STEP;
-    while fusion.try_wait().ok().flatten().is_none() && Instant::now() < deadline {
-        std::thread::sleep(std::time::Duration::from_millis(100));
-    }
-    let _ = fusion.kill();
-    let _ = fusion.wait();
+    // It exits once idle for 3 s (`--exit-when-idle`).
+    fusion.wait_timeout(STEP);
+    fusion.kill();
     let lists = lists.lock().unwrap_or_else(|e| e.into_inner()).clone();
     let both: Vec<&Vec<u32>> = lists.iter().filter(|l| l.len() == 2).collect();
     assert!(
