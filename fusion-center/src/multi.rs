@@ -36,7 +36,7 @@ use crate::filter::{GateCost, StepError, StepOutcome, Tracker};
 use crate::gate::{GateDecision, GateThresholds};
 use crate::init::Initialiser;
 use nalgebra::{DMatrix, Vector3};
-use protocol::{CameraId, CaptureTime, Observation, TrackEstimate};
+use protocol::{CameraId, CaptureTime, Detection, Observation, TrackEstimate};
 use serde::{Deserialize, Serialize};
 use std::collections::{BTreeMap, BTreeSet, VecDeque};
 
@@ -242,10 +242,7 @@ impl MultiTracker {
                     Support::OtherClass
                 }
                 Some(j) => {
-                    let single = Observation {
-                        detections: vec![obs.detections[*j].clone()],
-                        ..obs.clone()
-                    };
+                    let single = with_one(obs, &obs.detections[*j]);
                     let fused = self.tracks[k]
                         .tracker
                         .process(&single)
@@ -442,10 +439,7 @@ impl MultiTracker {
                     tracker.take_camera_states(&anchor.tracker)?;
                 }
             }
-            let single = Observation {
-                detections: vec![detections[b.detection].clone()],
-                ..obs.clone()
-            };
+            let single = with_one(obs, &detections[b.detection]);
             tracker.start_from_fix(&b.fix, &single)?;
             let id = self.next_id;
             self.next_id = self.next_id.wrapping_add(1).max(1);
@@ -484,6 +478,19 @@ impl MultiTracker {
                 step.confirmed.push(tr.id);
             }
         }
+    }
+}
+
+/// `obs`'s frame with `detection` as its only detection, without copying the frame's other
+/// detections first (a track's update, and a birth, take one detection of the frame).
+fn with_one(obs: &Observation, detection: &Detection) -> Observation {
+    Observation {
+        camera: obs.camera.clone(),
+        seq: obs.seq,
+        t_capture: obs.t_capture,
+        cam_position: obs.cam_position,
+        world_from_cam: obs.world_from_cam,
+        detections: vec![detection.clone()],
     }
 }
 
