@@ -1,6 +1,6 @@
 //! The live view in Foxglove: `fusion-center run --foxglove ADDR:PORT` serves the recording's
-//! JSON channels ([`live_channels`]: observations, refused samples, track, status, gate
-//! decisions, the `foxglove.SceneUpdate` scene and the configuration) over the Foxglove
+//! JSON channels ([`live_channels`]: observations, refused samples, track, multi-target track
+//! list, status, gate decisions, the `foxglove.SceneUpdate` scenes and the configuration) over the Foxglove
 //! WebSocket protocol (subprotocol `foxglove.sdk.v1`, see [`SUBPROTOCOL`]) with the `foxglove`
 //! crate. Topics, schemas and messages are the recording's own ([`crate::record::view`]), so a
 //! live connection and a recording opened in Foxglove look the same.
@@ -66,6 +66,28 @@ struct Served {
     channel: Arc<RawChannel>,
 }
 
+/// Declares every [`live_channels`] channel in `ctx`.
+fn declare_channels(ctx: &Arc<Context>) -> anyhow::Result<Vec<Served>> {
+    let mut served = Vec::new();
+    for c in live_channels() {
+        let channel = ctx
+            .channel_builder(c.topic)
+            .message_encoding(view::MESSAGE_ENCODING)
+            .schema(Schema::new(
+                c.schema_name,
+                view::SCHEMA_ENCODING,
+                c.schema.to_string().into_bytes(),
+            ))
+            .build_raw()
+            .with_context(|| format!("declaring the live channel {}", c.topic))?;
+        served.push(Served {
+            topic: c.topic,
+            channel,
+        });
+    }
+    Ok(served)
+}
+
 /// Sends the configuration to each client that subscribes to its channel.
 struct ConfigOnSubscribe {
     channel: Arc<RawChannel>,
@@ -118,23 +140,7 @@ impl LiveView {
         runtime: Option<&tokio::runtime::Handle>,
     ) -> anyhow::Result<Self> {
         let ctx = Context::new();
-        let mut served = Vec::new();
-        for c in live_channels() {
-            let channel = ctx
-                .channel_builder(c.topic)
-                .message_encoding(view::MESSAGE_ENCODING)
-                .schema(Schema::new(
-                    c.schema_name,
-                    view::SCHEMA_ENCODING,
-                    c.schema.to_string().into_bytes(),
-                ))
-                .build_raw()
-                .with_context(|| format!("declaring the live channel {}", c.topic))?;
-            served.push(Served {
-                topic: c.topic,
-                channel,
-            });
-        }
+        let served = declare_channels(&ctx)?;
         let config_channel = served
             .iter()
             .find(|s| s.topic == TOPIC_CONFIG)
@@ -273,6 +279,14 @@ fn feed(rx: Receiver<Item>, served: &[Served], dropped: &AtomicU64) -> LiveSumma
                 crate::record::TOPIC_SCENE,
                 view::scene_json(*t, *target, *pred, cams),
             )),
+            Item::Tracks(t, list) => {
+                Some((*t, crate::record::TOPIC_TRACKS, view::tracks_json(list)))
+            }
+            Item::TrackScene(t, list) => Some((
+                *t,
+                crate::record::TOPIC_TRACK_SCENE,
+                view::track_scene_json(*t, list),
+            )),
             Item::Observation(..) | Item::Config(..) | Item::Flush => None,
         };
         if let Some((t, topic, data)) = encoded {
@@ -319,10 +333,39 @@ mod tests {
             TOPIC_GATE,
             TOPIC_SCENE,
             TOPIC_CONFIG,
+            TOPIC_TRACKS,
+            TOPIC_TRACK_SCENE,
         ] {
             assert!(topics.contains(&t), "{t} missing from {topics:?}");
         }
         assert!(!topics.contains(&TOPIC_IMPAIRMENT));
+    }
+
+    /// The multi-target items go to their own channels, encoded as the recorder does.
+    #[test]
+    fn track_list_items_go_to_their_channels() {
+        let ctx = Context::new();
+        let served = declare_channels(&ctx).unwrap();
+        let estimate = protocol::TrackEstimate {
+            t_ns: 1,
+            state: [1.0, 2.0, -30.0, 0.0, 0.0, 0.0, 0.0, 0.0, f64::NAN],
+            covariance: vec![0.0; 81],
+            pred_t_ns: 2,
+            pred_position: [1.5, 2.0, -30.0],
+            pred_covariance: [0.0; 9],
+        };
+        let list = protocol::TrackList {
+            t_ns: 1,
+            tracks: vec![protocol::IdentifiedTrack { id: 4, estimate }],
+        };
+        let (tx, rx) = sync_channel(4);
+        tx.send(Item::Tracks(10, list.clone())).unwrap();
+        tx.send(Item::TrackScene(10, list)).unwrap();
+        drop(tx);
+        let summary = feed(rx, &served, &AtomicU64::new(0));
+        assert_eq!(summary.encode_failures, 0);
+        // Counted as sent only when the topic has a live channel.
+        assert_eq!(summary.sent, 2, "{summary:?}");
     }
 
     /// A server on a port already in use fails at start, naming the address.

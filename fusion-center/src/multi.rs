@@ -37,7 +37,6 @@ use crate::gate::{GateDecision, GateThresholds};
 use crate::init::Initialiser;
 use nalgebra::{DMatrix, Vector3};
 use protocol::{CameraId, CaptureTime, Detection, Observation, TrackEstimate};
-use serde::{Deserialize, Serialize};
 use std::collections::{BTreeMap, BTreeSet, VecDeque};
 
 mod config;
@@ -46,37 +45,9 @@ pub mod replay;
 mod track;
 
 pub use config::{Association, MultiConfig};
+pub use protocol::status::MultiCounters;
 use track::Support;
 pub use track::{Track, TrackStatus, CONFIRM_HITS_PER_CAMERA};
-
-/// Counters of the track manager.
-#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize)]
-pub struct MultiCounters {
-    /// Camera frames processed.
-    pub frames: u64,
-    /// Detections of fused classes seen.
-    pub detections: u64,
-    /// Detections fused into a track.
-    pub fused: u64,
-    /// Detections inside no track's gate, offered to the birth pool.
-    pub birth_offers: u64,
-    /// Tentative tracks started.
-    pub births: u64,
-    /// Births refused because `max_tracks` tracks were held.
-    pub births_refused: u64,
-    /// Tentative tracks confirmed.
-    pub confirmations: u64,
-    /// Tentative tracks that died unconfirmed.
-    pub tentative_deaths: u64,
-    /// Confirmed tracks that died.
-    pub confirmed_deaths: u64,
-    /// Tracks that died as duplicates of an older track (also counted as deaths).
-    pub merged: u64,
-    /// Association stages decided by nearest-neighbour JPDA (`association = "jpda_nn"`).
-    pub jpda_stages: u64,
-    /// Stages `jpda_nn` left to GNN because a cluster was too large to enumerate.
-    pub jpda_fallbacks: u64,
-}
 
 /// What one camera frame did.
 #[derive(Debug, Clone, PartialEq)]

@@ -12,7 +12,8 @@
 //!   verification), refused samples with their reason ([`TOPIC_OBS_REJECTED`]), tracks, gate
 //!   decisions, status and harness impairment events go on JSON channels with real JSON
 //!   Schemas, and a `foxglove.SceneUpdate` channel draws the target, its prediction and the
-//!   cameras, so Foxglove opens the file directly.
+//!   cameras, so Foxglove opens the file directly. The multi-target track list goes on
+//!   [`TOPIC_TRACKS`] (JSON) and is drawn on [`TOPIC_TRACK_SCENE`].
 //!
 //! Crash safety: chunks are closed (and the file buffer flushed) at least every
 //! [`ChunkPolicy::max_age`] (1 s by default) or every [`ChunkPolicy::target_bytes`] (256 KiB by
@@ -31,10 +32,9 @@ use mcap::records::MessageHeader;
 use mcap::sans_io::LinearReaderOptions;
 use mcap::{McapError, WriteOptions, Writer};
 use protocol::wire::{decode_track, encode, SCHEMA_VERSION};
-use protocol::{Observation, TrackEstimate};
+use protocol::{Observation, TrackEstimate, TrackList};
 use serde::{Deserialize, Serialize};
 use serde_json::{json, Value};
-use std::borrow::Cow;
 use std::collections::{BTreeMap, HashMap};
 use std::fs::File;
 use std::io::{BufReader, BufWriter, Read, Seek, SeekFrom, Write};
@@ -67,6 +67,10 @@ pub const TOPIC_GATE: &str = "/tiltfuse/gate";
 pub const TOPIC_IMPAIRMENT: &str = "/tiltfuse/impairment";
 /// `foxglove.SceneUpdate` messages (JSON) drawing target, prediction and cameras.
 pub const TOPIC_SCENE: &str = "/tiltfuse/scene";
+/// The multi-target tracker's published track lists as JSON (`tiltfuse.TrackList`).
+pub const TOPIC_TRACKS: &str = "/tiltfuse/tracks";
+/// `foxglove.SceneUpdate` messages (JSON) drawing every track of the multi-target list.
+pub const TOPIC_TRACK_SCENE: &str = "/tiltfuse/scene/tracks";
 /// The recording process's resolved configuration (JSON, written first), so a replay needs
 /// no separate config file.
 pub const TOPIC_CONFIG: &str = "/tiltfuse/config";
@@ -202,6 +206,8 @@ struct Channels {
     impairment: u16,
     scene: u16,
     config: u16,
+    tracks: u16,
+    track_scene: u16,
 }
 
 /// Writes an MCAP file with zstd chunks and JSON-schema channels (Foxglove opens it).
@@ -256,30 +262,6 @@ fn mcap_error(path: &Path, err: McapError) -> RecordError {
     match err {
         McapError::Io(source) => io_error(path, source),
         other => RecordError::Mcap(format!("{}: {other}", path.display())),
-    }
-}
-
-/// Removes `null` object members recursively (array elements are kept so indices stay put).
-/// Absent optional fields are then omitted instead of `null`, which keeps the JSON Schemas
-/// simple (`"type": "object"` rather than a type union).
-fn strip_null_members(value: &mut Value) {
-    match value {
-        Value::Object(map) => {
-            map.retain(|_, v| !v.is_null());
-            map.values_mut().for_each(strip_null_members);
-        }
-        Value::Array(items) => items.iter_mut().for_each(strip_null_members),
-        _ => {}
-    }
-}
-
-/// Wraps a value that is not a JSON object as `{"value": …}`, because the status and
-/// impairment schemas (and Foxglove's topic tree) describe objects.
-fn as_object(value: &Value) -> Cow<'_, Value> {
-    if value.is_object() {
-        Cow::Borrowed(value)
-    } else {
-        Cow::Owned(json!({ "value": value }))
     }
 }
 
@@ -486,6 +468,25 @@ impl Recorder {
         self.write(self.channels.scene, log_time_ns, &data)
     }
 
+    /// The multi-target tracker's list as published, as JSON on [`TOPIC_TRACKS`] (schema
+    /// `tiltfuse.TrackList`; non-finite numbers appear as `null`, as in [`Recorder::track`]).
+    pub fn tracks(&mut self, log_time_ns: u64, list: &TrackList) -> Result<(), RecordError> {
+        let data = tracks_json(list).map_err(|e| self.json_error(TOPIC_TRACKS, e))?;
+        self.write(self.channels.tracks, log_time_ns, &data)
+    }
+
+    /// A `foxglove.SceneUpdate` of the multi-target list on [`TOPIC_TRACK_SCENE`], frame id
+    /// [`SCENE_FRAME`]: first a deletion of every earlier entity (so ended tracks vanish), then
+    /// per track an entity `track/<id>` with a sphere at its position and a semi-transparent
+    /// one at its prediction (both in a colour fixed by the ID), a label `#<id>` above it, and
+    /// metadata `track_id`. A track with a non-finite position is left out (a non-finite
+    /// prediction only loses its sphere).
+    pub fn track_scene(&mut self, log_time_ns: u64, list: &TrackList) -> Result<(), RecordError> {
+        let data = track_scene_json(log_time_ns, list)
+            .map_err(|e| self.json_error(TOPIC_TRACK_SCENE, e))?;
+        self.write(self.channels.track_scene, log_time_ns, &data)
+    }
+
     /// Closes the open chunk (if any), writes it out and flushes the file buffer to the OS, so
     /// everything recorded so far survives the process being killed. Called automatically per
     /// the [`ChunkPolicy`]; call it from a periodic tick too if messages can stop arriving for
@@ -609,6 +610,8 @@ pub use error::RecordError;
 // ---------------------------------------------------------------------------------------------
 mod schema;
 use schema::*;
+mod scene;
+use scene::*;
 
 pub mod view;
 use view::*;

@@ -7,7 +7,7 @@ use crate::record::{
     ChunkPolicy, GateRecord, RecordError, RejectedRecord, RotateAt, RotatingRecorder,
 };
 use crate::service::SampleOutcome;
-use protocol::{Observation, TrackEstimate};
+use protocol::{Observation, TrackEstimate, TrackList};
 use std::path::Path;
 use std::sync::mpsc::{sync_channel, SyncSender};
 use std::thread::JoinHandle;
@@ -33,6 +33,12 @@ pub enum Item {
     Gate(u64, GateRecord),
     /// A 3-D scene update: target, prediction, cameras.
     Scene(u64, [f64; 3], [f64; 3], Vec<(String, [f64; 3])>),
+    /// A published multi-target track list (recorded as JSON on
+    /// [`crate::record::TOPIC_TRACKS`]).
+    Tracks(u64, TrackList),
+    /// A 3-D scene update of a multi-target track list, drawn on
+    /// [`crate::record::TOPIC_TRACK_SCENE`] (see [`crate::record::Recorder::track_scene`]).
+    TrackScene(u64, TrackList),
     /// The resolved configuration (JSON), recorded once at start.
     Config(u64, serde_json::Value),
     /// Close the current chunk.
@@ -73,6 +79,8 @@ impl RecorderThread {
                         Item::Status(t, v) => rec.status(t, &v)?,
                         Item::Gate(t, g) => rec.gate(t, &g)?,
                         Item::Scene(t, target, pred, cams) => rec.scene(t, target, pred, &cams)?,
+                        Item::Tracks(t, list) => rec.tracks(t, &list)?,
+                        Item::TrackScene(t, list) => rec.track_scene(t, &list)?,
                         Item::Config(t, v) => rec.config(t, &v)?,
                         Item::Flush => rec.flush_chunk()?,
                     }

@@ -6,6 +6,7 @@ use crate::config::FusionConfig;
 use crate::live::LiveView;
 use crate::record::{
     TOPIC_GATE, TOPIC_OBS, TOPIC_OBS_REJECTED, TOPIC_SCENE, TOPIC_STATUS, TOPIC_TRACK,
+    TOPIC_TRACKS, TOPIC_TRACK_SCENE,
 };
 use crate::recorder_thread::{verdict, Item, RecorderThread};
 use crate::snapshot::{Snapshot, SnapshotWriter};
@@ -384,8 +385,10 @@ pub fn run(opts: ServiceOptions) -> anyhow::Result<FusionStatus> {
     let mut encode_failures = EncodeFailures::default();
     let mut idle = IdleTime::default();
     let mut last_idle_tick: Option<Instant> = None;
-    let mut last_scene = Instant::now();
+    let (mut last_scene, mut last_track_scene) = (Instant::now(), Instant::now());
     let (mut deferred, mut last_publish) = (0usize, Instant::now());
+    // Arrival of the oldest processed sample that no published track (list) includes yet.
+    let (mut track_first, mut list_first) = (None::<i64>, None::<i64>);
     loop {
         // Control events first: a stop or a status is not held up by a backlog of samples.
         let received = match control.try_recv() {
@@ -481,6 +484,7 @@ pub fn run(opts: ServiceOptions) -> anyhow::Result<FusionStatus> {
         let gates = recorder.is_some() || live.is_some();
         if fusion.defer_track && outcome == SampleOutcome::Processed(None) {
             deferred += 1;
+            track_first.get_or_insert(arrival);
             if let Some(g) = fusion.last_gate.take().filter(|_| gates) {
                 let t = arrival.max(0) as u64;
                 emit(recorder.as_ref(), live.as_ref(), TOPIC_GATE, || {
@@ -519,8 +523,8 @@ pub fn run(opts: ServiceOptions) -> anyhow::Result<FusionStatus> {
                 json_pubs.as_ref().map(|j| &j.0),
                 &mut encode_failures,
             )?;
-            if let Some(o) = obs.as_ref() {
-                fusion.record_latency(arrival, o.t_capture.ns());
+            if let Some(first) = track_first.take().or(processed.then_some(arrival)) {
+                fusion.record_latency(first, obs.as_ref().map(|o| o.t_capture.ns()));
             }
             if let (true, Some(o)) = (gates, obs.as_ref()) {
                 if let Some(g) = fusion.last_gate.take() {
@@ -553,15 +557,32 @@ pub fn run(opts: ServiceOptions) -> anyhow::Result<FusionStatus> {
         }
         // The multi-target list follows the same coalescing as the single track, after it.
         if let Some((wire, json)) = tracks_pub.as_ref() {
+            if processed && fusion.defer_track && !flush {
+                list_first.get_or_insert(arrival);
+            }
             if (processed && !fusion.defer_track) || flush {
                 fusion.advance_multi();
                 if let Some(list) = fusion.tracks() {
                     publish("tracks", &list, wire, json.as_ref(), &mut encode_failures)?;
+                    if let Some(first) = list_first.take().or(processed.then_some(arrival)) {
+                        fusion.record_list_latency(first);
+                    }
                     if let Some(w) = tracks_csv.as_mut() {
                         for t in &list.tracks {
                             w.write_estimate_track(t.id, &EstimateRow::from(&t.estimate))?;
                         }
                     }
+                    let t = arrival.max(0) as u64;
+                    if last_track_scene.elapsed() >= Duration::from_millis(100) {
+                        last_track_scene = Instant::now();
+                        let scene = list.clone();
+                        emit(recorder.as_ref(), live.as_ref(), TOPIC_TRACK_SCENE, || {
+                            Item::TrackScene(t, scene)
+                        })?;
+                    }
+                    emit(recorder.as_ref(), live.as_ref(), TOPIC_TRACKS, || {
+                        Item::Tracks(t, list)
+                    })?;
                 }
             }
         }

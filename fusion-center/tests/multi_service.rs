@@ -79,6 +79,12 @@ fn the_service_publishes_every_confirmed_track_with_its_id() {
             fusion.track().is_some(),
             "the single track is still published"
         );
+        // The status's multi-target part (schema v5) counts the same tracks.
+        let multi = fusion.status().multi.expect("the multi-target status");
+        assert_eq!((multi.confirmed, multi.tentative), (2, 0), "{multi:?}");
+        assert_eq!(multi.counters, fusion.multi_tracker().unwrap().counters());
+        assert_eq!(multi.counters.frames, samples.len() as u64);
+        assert!(multi.counters.confirmations >= 2, "{multi:?}");
         (fusion.tracks().unwrap(), ids_seen)
     };
     let mut in_order = samples(&obs);
@@ -118,4 +124,5 @@ fn the_service_publishes_every_confirmed_track_with_its_id() {
 fn the_multi_target_tracker_is_off_by_default() {
     let fusion = Fusion::new(&FusionConfig::default(), "single", 5.0).unwrap();
     assert!(fusion.tracks().is_none() && fusion.multi_tracker().is_none());
+    assert_eq!(fusion.status().multi, None);
 }

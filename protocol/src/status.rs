@@ -35,6 +35,54 @@ pub struct CameraStatus {
     pub other_class: u64,
 }
 
+/// Counters of a fusion center's multi-target track manager (`[multi] enabled`) over its
+/// capture-ordered timeline (a roll-back recounts the frames it replays once).
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize)]
+pub struct MultiCounters {
+    /// Camera frames processed.
+    pub frames: u64,
+    /// Detections of fused classes seen.
+    pub detections: u64,
+    /// Detections fused into a track.
+    pub fused: u64,
+    /// Detections inside no track's gate, offered to the birth pool.
+    pub birth_offers: u64,
+    /// Tentative tracks started.
+    pub births: u64,
+    /// Births refused because `max_tracks` tracks were held.
+    pub births_refused: u64,
+    /// Tentative tracks confirmed.
+    pub confirmations: u64,
+    /// Tentative tracks that died unconfirmed.
+    pub tentative_deaths: u64,
+    /// Confirmed tracks that died.
+    pub confirmed_deaths: u64,
+    /// Tracks that died as duplicates of an older track (also counted as deaths).
+    pub merged: u64,
+    /// Association stages decided by nearest-neighbour JPDA (`association = "jpda_nn"`).
+    pub jpda_stages: u64,
+    /// Stages `jpda_nn` left to GNN because a cluster was too large to enumerate.
+    pub jpda_fallbacks: u64,
+}
+
+/// The multi-target tracker's part of a fusion center's status (`[multi] enabled`).
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+pub struct MultiStatus {
+    /// Confirmed tracks held now (the ones the track list carries).
+    pub confirmed: u32,
+    /// Tentative tracks held now.
+    pub tentative: u32,
+    /// The track manager's counters.
+    pub counters: MultiCounters,
+    /// Arrival → track list published, median (µs): from the arrival of the oldest observation
+    /// the list is the first to include.
+    pub latency_p50_us: f64,
+    /// Arrival → track list published, 99th percentile (µs).
+    pub latency_p99_us: f64,
+    /// Track lists published.
+    pub lists: u64,
+}
+
 /// Status of a fusion center.
 #[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
 pub struct FusionStatus {
@@ -50,7 +98,9 @@ pub struct FusionStatus {
     pub rollbacks: u64,
     /// Observations re-applied by roll-backs.
     pub replayed: u64,
-    /// Arrival → track published, median (µs).
+    /// Arrival → track published, median (µs): from the arrival of the oldest observation
+    /// the published track is the first to include (an update coalesced behind later ones
+    /// counts from its own arrival).
     pub latency_p50_us: f64,
     /// Arrival → track published, 99th percentile (µs).
     pub latency_p99_us: f64,
@@ -66,6 +116,9 @@ pub struct FusionStatus {
     /// up the filter; what it misses is counted here).
     #[serde(default)]
     pub live_dropped: u64,
+    /// The multi-target tracker's state and counters, when it runs (schema v5).
+    #[serde(default)]
+    pub multi: Option<MultiStatus>,
 }
 
 /// Status of an edge node (`tiltfuse/<site>/status/edge-<camera>`, once a second).

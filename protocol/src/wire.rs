@@ -9,7 +9,7 @@ use serde::{de::DeserializeOwned, Serialize};
 use thiserror::Error;
 
 /// Current schema version of every tiltfuse payload.
-pub const SCHEMA_VERSION: u8 = 4;
+pub const SCHEMA_VERSION: u8 = 5;
 
 /// The kinds of payload tiltfuse publishes. Each names its Zenoh encoding, so a subscriber
 /// that is not Rust, or a router log, can tell what a sample holds and in which version.
@@ -46,7 +46,7 @@ impl Payload {
     }
 
     /// The Zenoh encoding string: `application/x-postcard;<schema>/v<SCHEMA_VERSION>`, e.g.
-    /// `application/x-postcard;tiltfuse.TrackEstimate/v4`.
+    /// `application/x-postcard;tiltfuse.TrackEstimate/v5`.
     pub fn encoding(self) -> String {
         format!("{POSTCARD_MIME};{}/v{SCHEMA_VERSION}", self.schema_name())
     }

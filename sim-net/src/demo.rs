@@ -365,6 +365,18 @@ pub fn format_demo(r: &DemoReport) -> String {
         "\nLatency at the {} fusion center: arrival → track published p50 {:.0} µs, p99 {:.0} µs; roll-backs {} ({} observations replayed)",
         t.name, t.status.latency_p50_us, t.status.latency_p99_us, t.status.rollbacks, t.status.replayed
     );
+    if let Some(m) = &t.status.multi {
+        let _ = writeln!(
+            s,
+            "  arrival → track list published p50 {:.0} µs, p99 {:.0} µs ({} lists; {} births, {} confirmed, {} deaths)",
+            m.latency_p50_us,
+            m.latency_p99_us,
+            m.lists,
+            m.counters.births,
+            m.counters.confirmations,
+            m.counters.tentative_deaths + m.counters.confirmed_deaths
+        );
+    }
     if r.variants.iter().any(|v| v.multi.is_some()) {
         let _ = writeln!(
             s,

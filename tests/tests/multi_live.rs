@@ -1,7 +1,8 @@
 //! The live fusion center with `[multi] enabled = true`: three virtual cameras fly
 //! `crossing-3m` (two UAVs) over Zenoh, and a subscriber of `tiltfuse/<site>/tracks` decodes
 //! track lists of both targets, each with its own ID, the IDs stable through the crossing; the
-//! JSON topic (`--json`) carries the same lists.
+//! JSON topic (`--json`) carries the same lists. The status counts the lists and the tracks,
+//! and the recording holds every published list.
 
 use integration_tests::{binary, free_port, repo, tmpdir, Guarded, STEP};
 use std::collections::BTreeSet;
@@ -27,6 +28,10 @@ fn the_live_fusion_center_publishes_both_targets_with_stable_ids() {
             ])
             .arg("--config")
             .arg(&config)
+            .arg("--record")
+            .arg(dir.join("fusion.mcap"))
+            .arg("--summary-out")
+            .arg(dir.join("summary.json"))
             .args(["--exit-when-idle", "3", "--duration", "120"])
             .stdout(Stdio::null())
             .stderr(Stdio::null()),
@@ -97,5 +102,38 @@ fn the_live_fusion_center_publishes_both_targets_with_stable_ids() {
     let json_both: BTreeSet<&Vec<u32>> = json.iter().filter(|l| l.len() == 2).collect();
     assert!(json.len() > lists.len() / 2, "{} JSON lists", json.len());
     assert_eq!(json_both, ids, "the JSON lists name other tracks");
+    // The final status: the multi-target part (schema v5) counts what was published.
+    let status: protocol::status::FusionStatus = serde_json::from_str(
+        &std::fs::read_to_string(dir.join("summary.json")).expect("the summary"),
+    )
+    .expect("a status");
+    let multi = status.multi.expect("the multi-target part of the status");
+    assert_eq!(multi.confirmed, 2, "{multi:?}");
+    assert!(multi.counters.confirmations >= 2, "{multi:?}");
+    assert!(
+        multi.lists >= lists.len() as u64,
+        "{} lists counted, {} received",
+        multi.lists,
+        lists.len()
+    );
+    assert!(
+        multi.latency_p50_us > 0.0 && multi.latency_p99_us >= multi.latency_p50_us,
+        "{multi:?}"
+    );
+    // The recording holds every published list, with the same pair of IDs.
+    let recording =
+        fusion_center::record::read_recording(&dir.join("fusion.mcap")).expect("the recording");
+    assert_eq!(recording.track_lists.len() as u64, multi.lists);
+    let recorded: BTreeSet<Vec<u32>> = recording
+        .track_lists
+        .iter()
+        .map(|(_, l)| l.tracks.iter().map(|t| t.id).collect::<Vec<_>>())
+        .filter(|ids| ids.len() == 2)
+        .collect();
+    assert_eq!(
+        recorded.iter().collect::<BTreeSet<_>>(),
+        ids,
+        "the recorded lists name other tracks"
+    );
     let _ = std::fs::remove_dir_all(&dir);
 }

@@ -41,6 +41,7 @@ pub(super) fn add_fixed_channels(writer: &mut Writer<CountingFile>) -> Result<Ch
     let (obs, obs_rejected, track) = (id(TOPIC_OBS), id(TOPIC_OBS_REJECTED), id(TOPIC_TRACK));
     let (status, gate, impairment) = (id(TOPIC_STATUS), id(TOPIC_GATE), id(TOPIC_IMPAIRMENT));
     let (scene, config) = (id(TOPIC_SCENE), id(TOPIC_CONFIG));
+    let (tracks, track_scene) = (id(TOPIC_TRACKS), id(TOPIC_TRACK_SCENE));
     let raw_meta = BTreeMap::from([("schema_version".to_string(), SCHEMA_VERSION.to_string())]);
     let track_raw = writer.add_channel(0, TOPIC_TRACK_RAW, RAW_ENCODING, &raw_meta)?;
     Ok(Channels {
@@ -53,5 +54,7 @@ pub(super) fn add_fixed_channels(writer: &mut Writer<CountingFile>) -> Result<Ch
         impairment,
         scene,
         config,
+        tracks,
+        track_scene,
     })
 }

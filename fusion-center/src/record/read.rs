@@ -1,5 +1,5 @@
-//! Reading a recording back: every raw observation sample with its key, the recorded tracks
-//! and configuration, per-topic counts, and how far a truncated file could be read.
+//! Reading a recording back: every raw observation sample with its key, the recorded tracks,
+//! multi-target track lists and configuration, per-topic counts, and how far a truncated file could be read.
 
 use super::*;
 
@@ -15,6 +15,44 @@ fn split_keyed_envelope(data: &[u8]) -> Option<(String, Vec<u8>)> {
     Some((key.to_string(), raw.to_vec()))
 }
 
+/// The numeric arrays of a track estimate in the JSON of [`TOPIC_TRACKS`], where a
+/// non-finite number was written as `null`.
+const ESTIMATE_ARRAYS: [&str; 4] = ["state", "covariance", "pred_position", "pred_covariance"];
+
+/// Decodes a [`TOPIC_TRACKS`] message. JSON has no NaN or infinity, so the list was recorded
+/// with `null` for those; they come back as NaN (an infinity's sign is lost).
+fn track_list_from_json(data: &[u8]) -> serde_json::Result<TrackList> {
+    let mut value: Value = serde_json::from_slice(data)?;
+    // (track index, array, element index) of every null, read as 0 first, then set to NaN.
+    let mut nulls = Vec::new();
+    if let Some(tracks) = value.get_mut("tracks").and_then(Value::as_array_mut) {
+        for (i, track) in tracks.iter_mut().enumerate() {
+            for (a, name) in ESTIMATE_ARRAYS.iter().enumerate() {
+                let pointer = format!("/estimate/{name}");
+                let Some(xs) = track.pointer_mut(&pointer).and_then(Value::as_array_mut) else {
+                    continue;
+                };
+                for (j, x) in xs.iter_mut().enumerate().filter(|(_, x)| x.is_null()) {
+                    *x = json!(0.0);
+                    nulls.push((i, a, j));
+                }
+            }
+        }
+    }
+    let mut list: TrackList = serde_json::from_value(value)?;
+    for (i, a, j) in nulls {
+        let e = &mut list.tracks[i].estimate;
+        let xs: &mut [f64] = match a {
+            0 => &mut e.state,
+            1 => &mut e.covariance,
+            2 => &mut e.pred_position,
+            _ => &mut e.pred_covariance,
+        };
+        xs[j] = f64::NAN;
+    }
+    Ok(list)
+}
+
 /// What a recording holds, read back in file order (= arrival order).
 #[derive(Debug, Clone, PartialEq, Default)]
 pub struct Recording {
@@ -22,6 +60,9 @@ pub struct Recording {
     pub observations: Vec<(u64, String, Vec<u8>)>,
     /// Recorded tracks, decoded from `/tiltfuse/track_raw`.
     pub tracks: Vec<(u64, TrackEstimate)>,
+    /// Recorded multi-target track lists, decoded from [`TOPIC_TRACKS`] (JSON: a number that
+    /// was not finite comes back as NaN).
+    pub track_lists: Vec<(u64, TrackList)>,
     /// The recording process's configuration from [`TOPIC_CONFIG`] (the first one), if any.
     pub config: Option<Value>,
     /// Number of messages per topic.
@@ -117,6 +158,11 @@ pub fn read_recording(path: &Path) -> Result<Recording, RecordError> {
             TOPIC_TRACK_RAW => {
                 let track = decode_track(&message.data).map_err(|e| decode_error(e.to_string()))?;
                 recording.tracks.push((message.log_time, track));
+            }
+            TOPIC_TRACKS => {
+                let list =
+                    track_list_from_json(&message.data).map_err(|e| decode_error(e.to_string()))?;
+                recording.track_lists.push((message.log_time, list));
             }
             TOPIC_PART if recording.part.is_none() => {
                 let info: PartInfo = serde_json::from_slice(&message.data)

@@ -33,7 +33,7 @@ use super::{
     read_recording, ChunkPolicy, FileSummary, GateRecord, RecordError, Recorder, Recording,
     RejectedRecord, TOPIC_CONFIG, TOPIC_PART,
 };
-use protocol::{Observation, TrackEstimate};
+use protocol::{Observation, TrackEstimate, TrackList};
 use serde::{Deserialize, Serialize};
 use serde_json::{json, Value};
 use std::path::{Path, PathBuf};
@@ -392,6 +392,16 @@ impl RotatingRecorder {
         self.file(log_time_ns)?.track(log_time_ns, track)
     }
 
+    /// [`Recorder::tracks`].
+    pub fn tracks(&mut self, log_time_ns: u64, list: &TrackList) -> Result<(), RecordError> {
+        self.file(log_time_ns)?.tracks(log_time_ns, list)
+    }
+
+    /// [`Recorder::track_scene`].
+    pub fn track_scene(&mut self, log_time_ns: u64, list: &TrackList) -> Result<(), RecordError> {
+        self.file(log_time_ns)?.track_scene(log_time_ns, list)
+    }
+
     /// [`Recorder::status`], after [`Self::rotate_if_due`].
     pub fn status(&mut self, log_time_ns: u64, status: &Value) -> Result<(), RecordError> {
         self.rotate_if_due()?;
@@ -578,6 +588,7 @@ pub fn read_recording_set(paths: &[PathBuf]) -> Result<Recording, RecordError> {
         strip_part_messages(&mut rec, &part.info);
         merged.observations.append(&mut rec.observations);
         merged.tracks.append(&mut rec.tracks);
+        merged.track_lists.append(&mut rec.track_lists);
         if merged.config.is_none() {
             merged.config = rec.config;
         }

@@ -3,6 +3,7 @@
 //! in Foxglove and a live connection show the same topics, schemas and messages.
 
 use super::*;
+use std::borrow::Cow;
 
 /// One JSON channel: topic, schema name and JSON Schema (schema encoding `jsonschema`,
 /// message encoding `json`).
@@ -37,12 +38,42 @@ pub fn json_channels() -> Vec<JsonChannel> {
             rejected_schema(),
         ),
         c(TOPIC_TRACK, "tiltfuse.TrackEstimate", track_schema()),
+        c(TOPIC_TRACKS, "tiltfuse.TrackList", track_list_schema()),
         c(TOPIC_STATUS, "tiltfuse.Status", status_schema()),
         c(TOPIC_GATE, "tiltfuse.GateRecord", gate_schema()),
         c(TOPIC_IMPAIRMENT, "tiltfuse.Impairment", impairment_schema()),
         c(TOPIC_SCENE, "foxglove.SceneUpdate", scene_update_schema()),
+        c(
+            TOPIC_TRACK_SCENE,
+            "foxglove.SceneUpdate",
+            scene_update_schema(),
+        ),
         c(TOPIC_CONFIG, "tiltfuse.Config", config_schema()),
     ]
+}
+
+/// Removes `null` object members recursively (array elements are kept so indices stay put).
+/// Absent optional fields are then omitted instead of `null`, which keeps the JSON Schemas
+/// simple (`"type": "object"` rather than a type union).
+fn strip_null_members(value: &mut Value) {
+    match value {
+        Value::Object(map) => {
+            map.retain(|_, v| !v.is_null());
+            map.values_mut().for_each(strip_null_members);
+        }
+        Value::Array(items) => items.iter_mut().for_each(strip_null_members),
+        _ => {}
+    }
+}
+
+/// Wraps a value that is not a JSON object as `{"value": …}`, because the status and
+/// impairment schemas (and Foxglove's topic tree) describe objects.
+fn as_object(value: &Value) -> Cow<'_, Value> {
+    if value.is_object() {
+        Cow::Borrowed(value)
+    } else {
+        Cow::Owned(json!({ "value": value }))
+    }
 }
 
 /// Serialises `value` as JSON, absent optional members omitted; non-finite numbers become
@@ -66,6 +97,11 @@ pub fn rejected_json(r: &RejectedRecord) -> serde_json::Result<Vec<u8>> {
 /// A published track on [`TOPIC_TRACK`] (non-finite numbers as `null`).
 pub fn track_json(track: &TrackEstimate) -> serde_json::Result<Vec<u8>> {
     serde_json::to_vec(track)
+}
+
+/// A multi-target track list on [`TOPIC_TRACKS`] (non-finite numbers as `null`).
+pub fn tracks_json(list: &TrackList) -> serde_json::Result<Vec<u8>> {
+    serde_json::to_vec(list)
 }
 
 /// A status on [`TOPIC_STATUS`] (a non-object as `{"value": …}`).
@@ -96,4 +132,10 @@ pub fn scene_json(
     cameras: &[(String, [f64; 3])],
 ) -> serde_json::Result<Vec<u8>> {
     stripped(&scene_update(log_time_ns, target, prediction, cameras))
+}
+
+/// A `foxglove.SceneUpdate` of a multi-target track list on [`TOPIC_TRACK_SCENE`]; see
+/// [`Recorder::track_scene`].
+pub fn track_scene_json(log_time_ns: u64, list: &TrackList) -> serde_json::Result<Vec<u8>> {
+    serde_json::to_vec(&track_scene_update(log_time_ns, list))
 }

@@ -97,6 +97,9 @@ impl Counters {
 struct Latency {
     processing_us: VecDeque<f64>,
     age_ms: VecDeque<f64>,
+    /// Arrival → track list published (µs).
+    list_us: VecDeque<f64>,
+    lists: u64,
 }
 
 /// Nearest-rank quantile ([`protocol::stats::quantile`]) of unsorted values; 0 when empty.
@@ -316,6 +319,8 @@ impl Fusion {
             latency: Latency {
                 processing_us: VecDeque::new(),
                 age_ms: VecDeque::new(),
+                list_us: VecDeque::new(),
+                lists: 0,
             },
             last_gate: None,
             camera_positions: BTreeMap::new(),
@@ -531,14 +536,46 @@ impl Fusion {
         self.multi.as_ref().map(|m| m.tracker())
     }
 
-    /// Records the latency of a published track.
-    pub fn record_latency(&mut self, arrival_ns: i64, capture_ns: i64) {
+    /// Records the latency of a published track list: `arrival_ns` is the arrival of the
+    /// oldest observation the list is the first to include.
+    pub fn record_list_latency(&mut self, arrival_ns: i64) {
+        self.latency.lists += 1;
+        push_bounded(
+            &mut self.latency.list_us,
+            (now_ns() - arrival_ns) as f64 * 1e-3,
+        );
+    }
+
+    /// The multi-target tracker's part of the status, when it runs.
+    fn multi_status(&self) -> Option<protocol::status::MultiStatus> {
+        let m = self.multi.as_ref()?.tracker();
+        let confirmed = m
+            .tracks()
+            .iter()
+            .filter(|t| t.status() == crate::multi::TrackStatus::Confirmed)
+            .count() as u32;
+        Some(protocol::status::MultiStatus {
+            confirmed,
+            tentative: m.tracks().len() as u32 - confirmed,
+            counters: m.counters(),
+            latency_p50_us: quantile(&self.latency.list_us, 0.5),
+            latency_p99_us: quantile(&self.latency.list_us, 0.99),
+            lists: self.latency.lists,
+        })
+    }
+
+    /// Records the latency of a published track: `arrival_ns` is the arrival of the oldest
+    /// observation the track is the first to include, `capture_ns` the capture time of the
+    /// sample that released it (when it was an observation).
+    pub fn record_latency(&mut self, arrival_ns: i64, capture_ns: Option<i64>) {
         let t = now_ns();
         push_bounded(
             &mut self.latency.processing_us,
             (t - arrival_ns) as f64 * 1e-3,
         );
-        push_bounded(&mut self.latency.age_ms, (t - capture_ns) as f64 * 1e-6);
+        if let Some(c) = capture_ns {
+            push_bounded(&mut self.latency.age_ms, (t - c) as f64 * 1e-6);
+        }
     }
 
     /// The current status.
@@ -597,6 +634,7 @@ impl Fusion {
             // The service loop fills these in: it owns the snapshot writer and the live view.
             snapshot_failures: 0,
             live_dropped: 0,
+            multi: self.multi_status(),
         }
     }
 }
