@@ -8,11 +8,14 @@ use crate::init::{InitialFix, Initialiser};
 use crate::layout::{StateLayout, ACC, POS, TARGET_DIM, VEL};
 use crate::motion::{propagate, transition};
 use crate::observe::{components, fused_part, pitch_magnitude_mode, ComponentMeasurement};
-use crate::update::{block_stats, gate_d2, kalman_update, log_likelihood, BlockContext, Masked};
+use crate::update::{
+    block_stats, gate_d2, gate_widening, kalman_update, log_likelihood, BlockContext, Masked,
+};
 use nalgebra::{DMatrix, DVector, Matrix3, Vector3};
 use protocol::{CameraId, CaptureTime, Observation, TrackEstimate};
 
 mod block;
+mod cache;
 mod report;
 mod share;
 mod state;
@@ -107,6 +110,8 @@ pub struct Tracker {
     last_accepted: Option<CaptureTime>,
     initialiser: Initialiser,
     counters: TrackerCounters,
+    /// The last gate pass's block statistics ([`Tracker::gate_costs`]), for the update.
+    block_cache: cache::BlockCache,
 }
 
 impl Tracker {
@@ -140,6 +145,7 @@ impl Tracker {
             last_accepted: None,
             initialiser: Initialiser::default(),
             counters: TrackerCounters::default(),
+            block_cache: cache::BlockCache::default(),
         })
     }
 

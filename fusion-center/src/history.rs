@@ -95,6 +95,8 @@ type Key = (i64, CameraId, u64);
 /// (a 2 MB covariance) spaces its checkpoints out instead of holding gigabytes.
 pub const CHECKPOINT_BUDGET_BYTES: usize = 128 << 20;
 
+mod batch;
+
 fn key(o: &Observation) -> Key {
     (o.t_capture.ns(), o.camera.clone(), o.seq.0)
 }

@@ -42,10 +42,12 @@ use std::collections::{BTreeMap, BTreeSet, VecDeque};
 mod config;
 pub mod jpda;
 pub mod replay;
+mod state;
 mod track;
 
 pub use config::{Association, MultiConfig};
 pub use protocol::status::MultiCounters;
+pub use state::{MultiStateError, MultiTrackerState};
 use track::Support;
 pub use track::{Track, TrackStatus, CONFIRM_HITS_PER_CAMERA};
 

@@ -1,5 +1,5 @@
-//! The fusion center's periodic state snapshot: the tracker's estimate and the signing replay
-//! guard, written atomically (temporary file, fsync, rename) so that a process killed at any
+//! The fusion center's periodic state snapshot: the tracker's estimate, the multi-target
+//! tracker's tracks and the signing replay guard, written atomically (temporary file, fsync, rename) so that a process killed at any
 //! moment leaves either the previous snapshot or the new one, never a torn file.
 
 use crate::estimator::EstimatorState;
@@ -9,7 +9,7 @@ use std::io::Write as _;
 use std::path::{Path, PathBuf};
 
 /// First bytes of a snapshot file.
-const MAGIC: &[u8; 8] = b"TFSNAP\0\x04";
+const MAGIC: &[u8; 8] = b"TFSNAP\0\x05";
 
 /// What a restarted fusion center needs to continue.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -22,6 +22,8 @@ pub struct Snapshot {
     pub tracker: EstimatorState,
     /// Newest `(seq, capture time)` of each signing camera (the replay guard).
     pub signed_high: BTreeMap<String, (u64, i64)>,
+    /// The multi-target tracker's tracks, when it runs (`[multi] enabled`; format 5).
+    pub multi: Option<crate::multi::MultiTrackerState>,
 }
 
 /// A snapshot that could not be read or written.
@@ -260,6 +262,7 @@ mod tests {
             written_ns: 5,
             tracker: Estimator::new(FilterConfig::default()).unwrap().to_state(),
             signed_high: BTreeMap::from([("cam1".to_string(), (7, 9))]),
+            multi: None,
         }
     }
 

@@ -241,15 +241,35 @@ pub(crate) fn position_jacobian(pose: &CameraPose, s: &BlockState) -> Matrix3<f6
     j_cam * cam_from_world.matrix()
 }
 
+/// The gate's widening of the bearing/range covariance (paper eq. Ppos): the position
+/// uncertainty `κ·(|v|·Δt + ½|a|·Δt²)` per axis mapped through the position Jacobian; `None`
+/// when there is none (`κ = 0` or no time since the last accepted update). The same for every
+/// detection of a frame, so computed once per frame and track.
+pub(crate) fn gate_widening<const NS: usize>(
+    stats: &BlockStats<NS>,
+    gate: &GateConfig,
+    widen_dt: f64,
+    pose: &CameraPose,
+) -> Option<Matrix3<f64>> {
+    if !(gate.kappa > 0.0 && widen_dt > 0.0) {
+        return None;
+    }
+    let mean = &stats.mean;
+    let sig = Vector3::from_fn(|k, _| {
+        gate.kappa * (mean.v[k].abs() * widen_dt + 0.5 * mean.a[k].abs() * widen_dt * widen_dt)
+    });
+    let jac = position_jacobian(pose, mean);
+    Some(jac * Matrix3::from_diagonal(&sig.component_mul(&sig)) * jac.transpose())
+}
+
 /// Gate statistic `d² = νᵀ R_eff⁻¹ ν` of the geometric sub-block, with
 /// `R_eff = s_R·R₀ + J_p·P_pos·J_pᵀ + ε_R·I + HPHᵀ` (paper eq. Reff plus the filter's own
-/// predicted covariance — defect 4) and eq. (Ppos) widening over `widen_dt` seconds.
+/// predicted covariance — defect 4) and eq. (Ppos) widening (`widening`, from [`gate_widening`]).
 pub(crate) fn gate_d2<const NS: usize>(
     stats: &BlockStats<NS>,
     m: &Masked,
     gate: &GateConfig,
-    widen_dt: f64,
-    pose: &CameraPose,
+    widening: Option<&Matrix3<f64>>,
 ) -> f64 {
     let nu5 = m.innovation(&stats.zbar);
     let nu = Vector3::new(nu5[0], nu5[1], nu5[2]);
@@ -257,13 +277,8 @@ pub(crate) fn gate_d2<const NS: usize>(
     for k in 0..3 {
         r_eff[(k, k)] += gate.s_r * m.sigma[k] * m.sigma[k] + gate.epsilon_r;
     }
-    if gate.kappa > 0.0 && widen_dt > 0.0 {
-        let mean = &stats.mean;
-        let sig = Vector3::from_fn(|k, _| {
-            gate.kappa * (mean.v[k].abs() * widen_dt + 0.5 * mean.a[k].abs() * widen_dt * widen_dt)
-        });
-        let jac = position_jacobian(pose, mean);
-        r_eff += jac * Matrix3::from_diagonal(&sig.component_mul(&sig)) * jac.transpose();
+    if let Some(w) = widening {
+        r_eff += w;
     }
     for k in 0..3 {
         if !m.present[k] {

@@ -128,6 +128,60 @@ fn the_multi_target_tracker_rolls_back_to_the_sorted_run() {
     }
 }
 
+/// Bursts handed over at once (`push_all`, one replay each) end exactly where pushing them one
+/// by one ends, for the multi-target tracker and the single filter: the same tracker, counters
+/// (but roll-backs), verdicts and estimates, with fewer observations re-applied.
+#[test]
+fn bursts_pushed_at_once_equal_pushing_one_by_one() {
+    use fusion_center::multi::{MultiConfig, MultiTracker};
+    let obs = observations(150, 1);
+    let new = || MultiTracker::new(FilterConfig::default(), MultiConfig::default()).unwrap();
+    for seed in 0..3u64 {
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(300 + seed);
+        // Late ones beyond the horizon too (0.3-0.8 s more with a 0.6 s horizon), and repeats.
+        let mut arrivals = arrival_order(&obs, &mut rng, 0.2, 0.1);
+        for i in (0..arrivals.len()).step_by(37) {
+            let again = arrivals[i].clone();
+            arrivals.insert(i + 3, again);
+        }
+        let mut bursts = Vec::new();
+        let mut rest = arrivals.as_slice();
+        while !rest.is_empty() {
+            let n = rng.random_range(1..=12).min(rest.len());
+            bursts.push(rest[..n].to_vec());
+            rest = &rest[n..];
+        }
+        let horizon = 0.6;
+        let mut one = History::around(new(), horizon, 1);
+        let mut all = History::around(new(), horizon, 1);
+        let mut single_one = History::new(estimator(ManeuverModel::Adaptive), horizon, 4);
+        let mut single_all = History::new(estimator(ManeuverModel::Adaptive), horizon, 4);
+        for burst in &bursts {
+            for o in burst {
+                one.push(o.clone());
+                single_one.push(o.clone());
+            }
+            all.push_all(burst.iter().cloned());
+            single_all.push_all(burst.iter().cloned());
+            assert_eq!(all.len(), one.len(), "seed {seed}: window");
+        }
+        let (a, b) = (one.counters(), all.counters());
+        assert!(a.too_late > 0 && a.duplicates > 0, "seed {seed}: {a:?}");
+        assert_eq!((a.too_late, a.duplicates), (b.too_late, b.duplicates));
+        assert!(b.replayed < a.replayed, "seed {seed}: {b:?} vs {a:?}");
+        assert_eq!(all.buckets(), one.buckets(), "seed {seed}");
+        assert_eq!(all.tracker().counters(), one.tracker().counters());
+        assert_eq!(all.tracker().estimates(), one.tracker().estimates());
+        assert_eq!(all.take_all_estimates(), one.take_all_estimates());
+        assert_same(single_all.tracker(), single_one.tracker(), "single");
+        assert_eq!(single_all.buckets(), single_one.buckets(), "seed {seed}");
+        assert_eq!(
+            single_all.take_all_estimates(),
+            single_one.take_all_estimates()
+        );
+    }
+}
+
 #[test]
 fn random_shuffles_within_the_horizon_equal_the_sorted_run() {
     let obs = observations(150, 1);

@@ -126,3 +126,59 @@ fn the_multi_target_tracker_is_off_by_default() {
     assert!(fusion.tracks().is_none() && fusion.multi_tracker().is_none());
     assert_eq!(fusion.status().multi, None);
 }
+
+/// A restarted fusion center continues the multi-target tracks from its snapshot: the same IDs
+/// and, once the restart's frames are through, the tracks of an uninterrupted run (the birth
+/// pool is not kept, so the two may differ only by tentative tracks). A snapshot without
+/// multi-target tracks, or a fusion center with the tracker off, starts them anew.
+#[test]
+fn the_snapshot_carries_the_multi_target_tracks() {
+    let obs = two_targets();
+    let mut in_order = samples(&obs);
+    in_order.sort_by_key(|(_, _, raw)| {
+        protocol::wire::decode_observation(raw)
+            .unwrap()
+            .t_capture
+            .ns()
+    });
+    let mut whole = Fusion::new(&multi_config(), "multi", 5.0).unwrap();
+    for (t, key, raw) in &in_order {
+        whole.handle(key, raw, *t);
+    }
+    let half = in_order.len() / 2;
+    let mut first = Fusion::new(&multi_config(), "multi", 5.0).unwrap();
+    for (t, key, raw) in &in_order[..half] {
+        first.handle(key, raw, *t);
+    }
+    let before = first.tracks().unwrap();
+    assert_eq!(before.tracks.len(), 2, "{before:?}");
+    let snap = first.snapshot();
+    let bytes = snap.encode().unwrap();
+    let snap =
+        fusion_center::snapshot::Snapshot::decode(&bytes, std::path::Path::new("s")).unwrap();
+    assert_eq!(snap.multi.as_ref().map(|m| m.tracks()), Some(2));
+    let mut second = Fusion::new(&multi_config(), "multi", 5.0).unwrap();
+    second.restore(snap.clone()).unwrap();
+    assert_eq!(second.tracks().unwrap(), before, "restored as written");
+    for (t, key, raw) in &in_order[half..] {
+        second.handle(key, raw, *t);
+    }
+    let (a, b) = (second.tracks().unwrap(), whole.tracks().unwrap());
+    let ids = |l: &protocol::TrackList| l.tracks.iter().map(|t| t.id).collect::<Vec<_>>();
+    assert_eq!(ids(&a), ids(&b));
+    assert_eq!(ids(&a), ids(&before), "the restart kept the IDs");
+    for (x, y) in a.tracks.iter().zip(&b.tracks) {
+        let d = (0..3)
+            .map(|k| (x.estimate.state[k] - y.estimate.state[k]).powi(2))
+            .sum::<f64>()
+            .sqrt();
+        assert!(d < 0.05, "track {}: {d} m from the uninterrupted run", x.id);
+    }
+    // Off: the multi-target part is ignored; a single-target snapshot: tracks begin anew.
+    let mut off = Fusion::new(&FusionConfig::default(), "single", 5.0).unwrap();
+    off.restore(snap.clone()).unwrap();
+    assert!(off.tracks().is_none());
+    let mut fresh = Fusion::new(&multi_config(), "multi", 5.0).unwrap();
+    fresh.restore(off.snapshot()).unwrap();
+    assert!(fresh.tracks().is_none_or(|l| l.tracks.is_empty()));
+}

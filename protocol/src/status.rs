@@ -81,6 +81,9 @@ pub struct MultiStatus {
     pub latency_p99_us: f64,
     /// Track lists published.
     pub lists: u64,
+    /// Observations that arrived later than `[multi] reorder_horizon_s` behind the newest
+    /// and were left out of the multi-target tracks (the single track may still hold them).
+    pub too_late: u64,
 }
 
 /// Status of a fusion center.

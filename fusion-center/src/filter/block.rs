@@ -3,10 +3,12 @@
 //! multi-target tracker ([`crate::multi`]) reads the same gate statistics through
 //! [`Tracker::gate_costs`] to associate detections with tracks.
 
+use super::cache::BlockKey;
 use super::*;
 
 /// One camera frame's predicted observation and every detection's gate statistic.
 struct Prepared<const NS: usize> {
+    key: BlockKey,
     pitch_abs: bool,
     stats: crate::update::BlockStats<NS>,
     candidates: Vec<(Vec<ComponentMeasurement>, Masked)>,
@@ -40,22 +42,27 @@ impl Tracker {
             return Vec::new();
         };
         self.predict_to(obs.t_capture);
-        let prepared = match self.layout.block_indices(c).len() {
-            12 => self
-                .prepare_block::<12>(c, obs)
-                .map(|p| p.costs(&self.thresholds)),
-            13 => self
-                .prepare_block::<13>(c, obs)
-                .map(|p| p.costs(&self.thresholds)),
-            14 => self
-                .prepare_block::<14>(c, obs)
-                .map(|p| p.costs(&self.thresholds)),
-            15 => self
-                .prepare_block::<15>(c, obs)
-                .map(|p| p.costs(&self.thresholds)),
+        let costs = match self.layout.block_indices(c).len() {
+            12 => self.gate_block::<12>(c, obs),
+            13 => self.gate_block::<13>(c, obs),
+            14 => self.gate_block::<14>(c, obs),
+            15 => self.gate_block::<15>(c, obs),
             _ => None,
         };
-        prepared.unwrap_or_default()
+        costs.unwrap_or_default()
+    }
+
+    /// [`Tracker::gate_costs`] for a block of `NS` states; the statistics are kept for the
+    /// update with one of the frame's detections that usually follows (see [`cache`]).
+    fn gate_block<const NS: usize>(
+        &mut self,
+        c: usize,
+        obs: &Observation,
+    ) -> Option<Vec<GateCost>> {
+        let p = self.prepare_block::<NS>(c, obs)?;
+        let costs = p.costs(&self.thresholds);
+        self.block_cache.put(p.key, &self.x, &self.p, p.stats);
+        Some(costs)
     }
 
     pub(super) fn update(&mut self, c: usize, obs: &Observation) -> StepReport {
@@ -105,12 +112,16 @@ impl Tracker {
                 .unwrap_or(0.0),
             ukf: &self.cfg.ukf,
         };
-        let stats = self
-            .layout
-            .block_indices(c)
-            .try_into()
-            .ok()
-            .and_then(|idx: [usize; NS]| block_stats::<NS>(&self.x, &self.p, idx, &ctx));
+        let key = BlockKey::new(c, NS, obs, with_tilt, pitch_abs, ctx.pitch_abs_sigma);
+        let stats = match self.block_cache.take::<NS>(&key, &self.x, &self.p) {
+            Some(kept) => Some(kept),
+            None => self
+                .layout
+                .block_indices(c)
+                .try_into()
+                .ok()
+                .and_then(|idx: [usize; NS]| block_stats::<NS>(&self.x, &self.p, idx, &ctx)),
+        };
         let Some(stats) = stats else {
             self.cameras[c].counters.numeric_failures += 1;
             return None;
@@ -149,15 +160,17 @@ impl Tracker {
         // The most plausible detection: the smallest χ² tail probability of its d² for its own
         // dof (review item: comparing d² across detections with and without range favoured
         // the one with fewer components); d² breaks ties and is the rule for one dof count.
+        let widening = gate_widening(&stats, &self.cfg.gate, widen_dt, &pose);
         let scored: Vec<(usize, f64, f64)> = candidates
             .iter()
             .enumerate()
             .map(|(k, (_, m))| {
-                let d2 = gate_d2(&stats, m, &self.cfg.gate, widen_dt, &pose);
+                let d2 = gate_d2(&stats, m, &self.cfg.gate, widening.as_ref());
                 (k, d2, m.geometric_dof() as f64)
             })
             .collect();
         Some(Prepared {
+            key,
             pitch_abs,
             stats,
             candidates,
@@ -176,6 +189,7 @@ impl Tracker {
             log_likelihood: None,
         };
         let Some(Prepared {
+            key: _,
             pitch_abs,
             stats,
             candidates,

@@ -48,6 +48,56 @@ fn gate_costs_agree_with_the_update() {
     }
 }
 
+/// The update that follows a gate pass takes the pass's block statistics: bit for bit the
+/// state, covariance and report of an update that computes them itself. A frame from another
+/// pose, or a state changed in between, computes them anew.
+#[test]
+fn the_update_reuses_the_gate_pass_exactly() {
+    let mut sim = Sim::new(true, 1);
+    let target = |k: usize| Vector3::new(0.0, 3.0 * t_of(k), -30.0);
+    let mut tr = Tracker::new(FilterConfig::default()).unwrap();
+    let n = frames_for(3.0);
+    for k in 0..n {
+        tr.process(&sim.frame(k, &uavs(&[target(k)]))).unwrap();
+    }
+    let bits = |t: &Tracker| {
+        let mut v: Vec<u64> = t.state().iter().map(|x| x.to_bits()).collect();
+        v.extend(t.covariance().iter().map(|x| x.to_bits()));
+        v
+    };
+    for k in n..n + 6 {
+        let far = target(k) + Vector3::new(0.0, 50.0, 0.0);
+        let both = sim.frame(k, &uavs(&[target(k), far]));
+        let one = with_one(&both, &both.detections[0]);
+        let mut fresh = tr.clone();
+        let plain = fresh.process(&one).unwrap();
+        assert_eq!(fresh.block_cache_hits(), 0);
+        let mut cached = tr.clone();
+        cached.gate_costs(&both);
+        let reused = cached.process(&one).unwrap();
+        assert_eq!(cached.block_cache_hits(), 1, "frame {k}");
+        assert_eq!(reused, plain);
+        assert_eq!(bits(&cached), bits(&fresh));
+        // Another pose: computed anew.
+        let mut moved = one.clone();
+        moved.cam_position[0] += 0.5;
+        let mut a = tr.clone();
+        a.gate_costs(&both);
+        a.process(&moved).unwrap();
+        assert_eq!(a.block_cache_hits(), 0);
+        // A state changed between the pass and the update (predicted 1 ms on).
+        let mut b = tr.clone();
+        b.gate_costs(&both);
+        let later = Observation {
+            t_capture: protocol::CaptureTime(one.t_capture.ns() + 1_000_000),
+            ..one.clone()
+        };
+        b.process(&later).unwrap();
+        assert_eq!(b.block_cache_hits(), 0, "a stale entry was used");
+        tr.process(&one).unwrap();
+    }
+}
+
 /// Two targets 40 m apart seen with range: from 1.5 s on exactly two confirmed tracks whose
 /// IDs never change, each within 2 m of its target (1 m after 5 s); few births, no death.
 #[test]

@@ -86,7 +86,7 @@ impl Track {
 }
 
 /// What one frame gave a track.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 pub(super) enum Support {
     /// A detection of a fused class from this camera (multi-tracker index), fused.
     Fused(usize),

@@ -253,6 +253,9 @@ pub enum RestoreError {
     /// The tracker state in it does not fit its own configuration.
     #[error("its tracker state does not fit: {0}")]
     State(#[from] StateError),
+    /// Its multi-target tracks do not fit this tracker.
+    #[error("its multi-target tracks do not fit: {0}")]
+    Multi(#[from] crate::multi::MultiStateError),
 }
 
 /// Why one sample was refused: the counter it went to and a message naming the key.
@@ -308,7 +311,7 @@ impl Fusion {
             multi: match cfg.multi.enabled {
                 true => Some(History::around(
                     MultiTracker::new(cfg.filter.clone(), cfg.multi.clone())?,
-                    cfg.reorder_horizon_s,
+                    cfg.multi.reorder_horizon_s,
                     // A checkpoint at every frame: a late arrival then replays only the frames
                     // after it, each worth up to eight tracks' updates.
                     1,
@@ -479,6 +482,7 @@ impl Fusion {
             written_ns: now_ns(),
             tracker: self.history.tracker().to_state(),
             signed_high: self.signed_high.clone(),
+            multi: self.multi.as_ref().map(|m| m.tracker().to_state()),
         }
     }
 
@@ -493,7 +497,16 @@ impl Fusion {
             return Err(RestoreError::OtherConfig);
         }
         let tracker = Estimator::from_state(snap.tracker)?;
+        // The multi-target tracks (checked before anything is replaced); a snapshot without
+        // them, or a tracker that is off, starts the multi-target tracks anew.
+        let multi = match (self.multi.as_ref(), snap.multi) {
+            (Some(m), Some(state)) => Some(m.tracker().restored(state)?),
+            _ => None,
+        };
         self.history.restart_from(tracker);
+        if let (Some(h), Some(m)) = (self.multi.as_mut(), multi) {
+            h.restart_with(m);
+        }
         self.signed_high = snap.signed_high;
         Ok(())
     }
@@ -525,9 +538,8 @@ impl Fusion {
         let Some(m) = self.multi.as_mut() else {
             return;
         };
-        for obs in self.pending_multi.drain(..) {
-            let _ = m.push(obs);
-        }
+        // One replay for a burst of late arrivals (what the single track coalesced).
+        m.push_all(self.pending_multi.drain(..));
         m.take_finalized();
     }
 
@@ -548,7 +560,8 @@ impl Fusion {
 
     /// The multi-target tracker's part of the status, when it runs.
     fn multi_status(&self) -> Option<protocol::status::MultiStatus> {
-        let m = self.multi.as_ref()?.tracker();
+        let history = self.multi.as_ref()?;
+        let m = history.tracker();
         let confirmed = m
             .tracks()
             .iter()
@@ -561,6 +574,7 @@ impl Fusion {
             latency_p50_us: quantile(&self.latency.list_us, 0.5),
             latency_p99_us: quantile(&self.latency.list_us, 0.99),
             lists: self.latency.lists,
+            too_late: history.counters().too_late,
         })
     }
 
