@@ -6,11 +6,9 @@ use crate::config::FusionConfig;
 use crate::live::LiveView;
 use crate::record::{
     TOPIC_GATE, TOPIC_OBS, TOPIC_OBS_REJECTED, TOPIC_SCENE, TOPIC_STATUS, TOPIC_TRACK,
-    TOPIC_TRACKS, TOPIC_TRACK_SCENE,
 };
-use crate::recorder_thread::{verdict, Item, RecorderThread};
-use crate::snapshot::{Snapshot, SnapshotWriter};
-use anyhow::Context as _;
+use crate::recorder_thread::{verdict, Item};
+use crate::snapshot::SnapshotWriter;
 use protocol::files::{CsvWriter, EstimateRow, ObservationRecord};
 use protocol::keys::{obs_subscription, status_key, track_key, tracks_key};
 use protocol::status::FusionStatus;
@@ -87,81 +85,18 @@ fn now_ns() -> i64 {
     protocol::CaptureTime::now().ns()
 }
 
-/// Published values that could not be encoded (counted, logged; none is sent truncated).
-#[derive(Debug, Default)]
-struct EncodeFailures {
-    count: u64,
-}
-
-impl EncodeFailures {
-    fn note(&mut self, what: &str, e: &dyn std::fmt::Display) {
-        self.count += 1;
-        if self.count <= 10 || self.count.is_power_of_two() {
-            tracing::error!(count = self.count, "{what} not published: {e}");
-        }
-    }
-}
-
-/// Publishes `value` in its wire encoding on `wire` and, with `--json`, as JSON on `json`. A
-/// value that cannot be encoded is counted and logged (nothing truncated is sent); a failed
-/// put stops the service. The puts never wait for the network (`CongestionControl::Drop`).
-fn publish<T: serde::Serialize>(
-    what: &str,
-    value: &T,
-    wire: &zenoh::pubsub::Publisher<'_>,
-    json: Option<&zenoh::pubsub::Publisher<'_>>,
-    failures: &mut EncodeFailures,
-) -> anyhow::Result<()> {
-    use zenoh::Wait;
-    match protocol::wire::encode(value) {
-        Ok(bytes) => wire
-            .put(bytes)
-            .wait()
-            .map_err(|e| anyhow::anyhow!("publishing the {what}: {e}"))?,
-        Err(e) => failures.note(what, &e),
-    }
-    if let Some(json) = json {
-        match serde_json::to_vec(value) {
-            Ok(bytes) => json
-                .put(bytes)
-                .wait()
-                .map_err(|e| anyhow::anyhow!("publishing the JSON {what}: {e}"))?,
-            Err(e) => failures.note(what, &e),
-        }
-    }
-    Ok(())
-}
-
-/// Hands an item to the recorder (lossless: blocks while its queue is full) and, when a
-/// Foxglove client is subscribed to `topic`, to the live view (never blocks). The item is made
-/// only when one of them takes it.
-fn emit(
-    recorder: Option<&RecorderThread>,
-    live: Option<&LiveView>,
-    topic: &str,
-    item: impl FnOnce() -> Item,
-) -> Result<(), crate::record::RecordError> {
-    match (recorder, live.filter(|l| l.wants(topic))) {
-        (None, None) => Ok(()),
-        (None, Some(l)) => {
-            l.offer(item());
-            Ok(())
-        }
-        (Some(r), None) => r.send(item()),
-        (Some(r), Some(l)) => {
-            let item = item();
-            l.offer(item.clone());
-            r.send(item)
-        }
-    }
-}
-
 mod fusion;
 mod idle;
 mod io;
+mod lists;
+mod output;
+mod restore;
 pub use fusion::{Fusion, Intake, Prepared, RejectReason, Rejection, RestoreError, SampleOutcome};
 use idle::IdleTime;
 use io::{Control, Input, Notify};
+use output::{emit, publish, EncodeFailures};
+pub use restore::{config_from_recording, recorded_config, snapshot_from_recording};
+use restore::{restore_snapshot, snapshot_failures};
 
 /// Cameras beyond which the service suggests the single adaptive filter over the IMM bank.
 const IMM_CAMERAS_HINT: usize = 16;
@@ -191,7 +126,6 @@ pub fn run(opts: ServiceOptions) -> anyhow::Result<FusionStatus> {
     runtime.spawn(io::stop_on_signal(signals, notify.clone()));
     let site = opts.config.site.clone();
     let mut fusion = Fusion::new(&opts.config, &opts.node, opts.max_future_s)?;
-    fusion.defer_multi = true;
     let snapshot_path = &opts.config.snapshot.path;
     let restored = restore_snapshot(&mut fusion, snapshot_path);
     let mut snapshots = (!snapshot_path.as_os_str().is_empty())
@@ -385,224 +319,224 @@ pub fn run(opts: ServiceOptions) -> anyhow::Result<FusionStatus> {
     let mut encode_failures = EncodeFailures::default();
     let mut idle = IdleTime::default();
     let mut last_idle_tick: Option<Instant> = None;
-    let (mut last_scene, mut last_track_scene) = (Instant::now(), Instant::now());
+    let mut last_scene = Instant::now();
     let (mut deferred, mut last_publish) = (0usize, Instant::now());
-    // Arrival of the oldest processed sample that no published track (list) includes yet.
-    let (mut track_first, mut list_first) = (None::<i64>, None::<i64>);
-    loop {
-        // Control events first: a stop or a status is not held up by a backlog of samples.
-        let received = match control.try_recv() {
-            Err(_) => match input.recv() {
-                Ok(Input::Sample(r)) => r,
-                Ok(Input::Wake) => continue,
-                Ok(Input::Closed) | Err(_) => anyhow::bail!("subscriber closed"),
-            },
-            Ok(event) => match event {
-                Control::Stop(why) => {
-                    tracing::info!("stopping ({why})");
-                    break;
-                }
-                Control::IdleTick(t) => {
-                    let elapsed =
-                        last_idle_tick.map_or(Duration::ZERO, |t0| t.saturating_duration_since(t0));
-                    last_idle_tick = Some(t);
-                    idle.waited(elapsed, io::IDLE_TICK);
-                    if let (Some(limit), Some(s)) = (opts.exit_when_idle_s, idle.seconds()) {
-                        if s >= limit {
-                            tracing::info!("stopping (nothing arrived for {s:.2} s)");
-                            break;
-                        }
-                    }
-                    continue;
-                }
-                Control::Snapshot => {
-                    if let Some(w) = snapshots.as_mut() {
-                        w.offer(&fusion.snapshot());
-                    }
-                    continue;
-                }
-                Control::Status => {
-                    if let Some(r) = recorder.as_ref() {
-                        // Input may pause: close the chunk so a killed process loses at most a second.
-                        r.send(Item::Flush)?;
-                    }
-                    let mut status = fusion.status();
-                    status.snapshot_failures = snapshots.as_ref().map_or(0, snapshot_failures);
-                    status.live_dropped = live.as_ref().map_or(0, LiveView::dropped);
-                    if recorder.is_some() || live.as_ref().is_some_and(|l| l.wants(TOPIC_STATUS)) {
-                        let value = serde_json::to_value(&status)?;
-                        let t = now_ns().max(0) as u64;
-                        emit(recorder.as_ref(), live.as_ref(), TOPIC_STATUS, || {
-                            Item::Status(t, value)
-                        })?;
-                    }
-                    publish(
-                        "status",
-                        &status,
-                        &status_pub,
-                        json_pubs.as_ref().map(|j| &j.1),
-                        &mut encode_failures,
-                    )?;
-                    continue;
-                }
-            },
+    // Arrival of the oldest processed sample that no published track includes yet.
+    let mut track_first = None::<i64>;
+    // The multi-target tracker runs on a thread of its own (`lists`), fed after each sample.
+    let multi_history = fusion.take_multi();
+    let tracks_csv = tracks_csv.take();
+    let (multi_status, multi_state) = std::thread::scope(|scope| -> anyhow::Result<_> {
+        let lists = match (multi_history, tracks_pub.as_ref()) {
+            (Some(history), Some((wire, json))) => Some(lists::Lists::start(
+                scope,
+                history,
+                lists::ListOutputs {
+                    wire,
+                    json: json.as_ref(),
+                    recorder: recorder.as_ref(),
+                    live: live.as_ref(),
+                    csv: tracks_csv,
+                },
+            )?),
+            _ => None,
         };
-        in_flight.fetch_sub(1, Ordering::SeqCst);
-        let Received {
-            arrival,
-            key,
-            payload,
-            prepared,
-        } = received;
-        idle.sample();
-        // The raw payload first, before anything can lose it; the verdict after the checks
-        // (the payload is decoded once, by the receive task, after its signature is verified).
-        let live_verdict = live
-            .as_ref()
-            .is_some_and(|l| l.wants(TOPIC_OBS) || l.wants(TOPIC_OBS_REJECTED));
-        let verdict_of = (recorder.is_some() || live_verdict)
-            .then(|| (key.clone(), prepared.camera().to_string()));
-        if let Some(r) = recorder.as_ref() {
-            r.send(Item::Observation(arrival.max(0) as u64, key, payload))?;
-        }
-        // Samples queued behind this one: their updates supersede its track, so publish
-        // only the newest (at least every OUTPUT_COALESCE_MAX updates or 10 ms).
-        fusion.defer_track = queued()
-            && deferred < OUTPUT_COALESCE_MAX
-            && last_publish.elapsed() < OUTPUT_COALESCE_AGE;
-        let (outcome, obs) = fusion.handle_prepared(prepared, arrival);
-        if let Some((key, camera)) = verdict_of {
-            let t = arrival.max(0) as u64;
-            if let Some(item) = verdict(t, &key, &camera, &outcome, obs.as_ref()) {
-                let topic = match item {
-                    Item::Rejected(..) => TOPIC_OBS_REJECTED,
-                    _ => TOPIC_OBS,
-                };
-                emit(recorder.as_ref(), live.as_ref(), topic, || item)?;
+        loop {
+            // Control events first: a stop or a status is not held up by a backlog of samples.
+            let received = match control.try_recv() {
+                Err(_) => match input.recv() {
+                    Ok(Input::Sample(r)) => r,
+                    Ok(Input::Wake) => continue,
+                    Ok(Input::Closed) | Err(_) => anyhow::bail!("subscriber closed"),
+                },
+                Ok(event) => match event {
+                    Control::Stop(why) => {
+                        tracing::info!("stopping ({why})");
+                        break;
+                    }
+                    Control::IdleTick(t) => {
+                        let elapsed = last_idle_tick
+                            .map_or(Duration::ZERO, |t0| t.saturating_duration_since(t0));
+                        last_idle_tick = Some(t);
+                        idle.waited(elapsed, io::IDLE_TICK);
+                        if let (Some(limit), Some(s)) = (opts.exit_when_idle_s, idle.seconds()) {
+                            if s >= limit {
+                                tracing::info!("stopping (nothing arrived for {s:.2} s)");
+                                break;
+                            }
+                        }
+                        continue;
+                    }
+                    Control::Snapshot => {
+                        if let Some(w) = snapshots.as_mut() {
+                            let mut snap = fusion.snapshot();
+                            snap.multi = lists.as_ref().and_then(lists::Lists::state);
+                            w.offer(&snap);
+                        }
+                        continue;
+                    }
+                    Control::Status => {
+                        if let Some(r) = recorder.as_ref() {
+                            // Input may pause: close the chunk so a killed process loses at most a second.
+                            r.send(Item::Flush)?;
+                        }
+                        let mut status = fusion.status();
+                        status.multi = lists.as_ref().and_then(lists::Lists::status);
+                        status.snapshot_failures = snapshots.as_ref().map_or(0, snapshot_failures);
+                        status.live_dropped = live.as_ref().map_or(0, LiveView::dropped);
+                        if recorder.is_some()
+                            || live.as_ref().is_some_and(|l| l.wants(TOPIC_STATUS))
+                        {
+                            let value = serde_json::to_value(&status)?;
+                            let t = now_ns().max(0) as u64;
+                            emit(recorder.as_ref(), live.as_ref(), TOPIC_STATUS, || {
+                                Item::Status(t, value)
+                            })?;
+                        }
+                        publish(
+                            "status",
+                            &status,
+                            &status_pub,
+                            json_pubs.as_ref().map(|j| &j.1),
+                            &mut encode_failures,
+                        )?;
+                        continue;
+                    }
+                },
+            };
+            in_flight.fetch_sub(1, Ordering::SeqCst);
+            let Received {
+                arrival,
+                key,
+                payload,
+                prepared,
+            } = received;
+            idle.sample();
+            // The raw payload first, before anything can lose it; the verdict after the checks
+            // (the payload is decoded once, by the receive task, after its signature is verified).
+            let live_verdict = live
+                .as_ref()
+                .is_some_and(|l| l.wants(TOPIC_OBS) || l.wants(TOPIC_OBS_REJECTED));
+            let verdict_of = (recorder.is_some() || live_verdict)
+                .then(|| (key.clone(), prepared.camera().to_string()));
+            if let Some(r) = recorder.as_ref() {
+                r.send(Item::Observation(arrival.max(0) as u64, key, payload))?;
             }
-        }
-        let gates = recorder.is_some() || live.is_some();
-        if fusion.defer_track && outcome == SampleOutcome::Processed(None) {
-            deferred += 1;
-            track_first.get_or_insert(arrival);
-            if let Some(g) = fusion.last_gate.take().filter(|_| gates) {
+            // Samples queued behind this one: their updates supersede its track, so publish
+            // only the newest (at least every OUTPUT_COALESCE_MAX updates or 10 ms).
+            fusion.defer_track = queued()
+                && deferred < OUTPUT_COALESCE_MAX
+                && last_publish.elapsed() < OUTPUT_COALESCE_AGE;
+            let (outcome, obs) = fusion.handle_prepared(prepared, arrival);
+            if let Some((key, camera)) = verdict_of {
                 let t = arrival.max(0) as u64;
-                emit(recorder.as_ref(), live.as_ref(), TOPIC_GATE, || {
-                    Item::Gate(t, g)
-                })?;
-            }
-        }
-        let duplicate = outcome == SampleOutcome::Duplicate;
-        let processed = matches!(outcome, SampleOutcome::Processed(_));
-        let mut to_publish = None;
-        match outcome {
-            SampleOutcome::Invalid(msg) => {
-                rejected_logged += 1;
-                if rejected_logged <= 10 || rejected_logged.is_power_of_two() {
-                    tracing::warn!(count = rejected_logged, "rejected sample: {msg}");
+                if let Some(item) = verdict(t, &key, &camera, &outcome, obs.as_ref()) {
+                    let topic = match item {
+                        Item::Rejected(..) => TOPIC_OBS_REJECTED,
+                        _ => TOPIC_OBS,
+                    };
+                    emit(recorder.as_ref(), live.as_ref(), topic, || item)?;
                 }
             }
-            SampleOutcome::Processed(Some(track)) => to_publish = Some(track),
-            _ => {}
-        }
-        let flush = deferred > 0
-            && (!queued()
-                || deferred >= OUTPUT_COALESCE_MAX
-                || last_publish.elapsed() >= OUTPUT_COALESCE_AGE);
-        if to_publish.is_none() && flush {
-            // The queue drained (or a coalescing bound was reached) after deferred updates.
-            to_publish = fusion.track();
-        }
-        if let Some(track) = to_publish {
-            deferred = 0;
-            last_publish = Instant::now();
-            publish(
-                "track",
-                &track,
-                &track_pub,
-                json_pubs.as_ref().map(|j| &j.0),
-                &mut encode_failures,
-            )?;
-            if let Some(first) = track_first.take().or(processed.then_some(arrival)) {
-                fusion.record_latency(first, obs.as_ref().map(|o| o.t_capture.ns()));
-            }
-            if let (true, Some(o)) = (gates, obs.as_ref()) {
-                if let Some(g) = fusion.last_gate.take() {
+            let gates = recorder.is_some() || live.is_some();
+            if fusion.defer_track && outcome == SampleOutcome::Processed(None) {
+                deferred += 1;
+                track_first.get_or_insert(arrival);
+                if let Some(g) = fusion.last_gate.take().filter(|_| gates) {
                     let t = arrival.max(0) as u64;
                     emit(recorder.as_ref(), live.as_ref(), TOPIC_GATE, || {
                         Item::Gate(t, g)
                     })?;
                 }
-                if last_scene.elapsed() >= Duration::from_millis(100) {
-                    last_scene = Instant::now();
-                    let t = o.t_capture.ns().max(0) as u64;
-                    let cameras = &fusion.camera_positions;
-                    emit(recorder.as_ref(), live.as_ref(), TOPIC_SCENE, || {
-                        Item::Scene(
-                            t,
-                            [track.state[0], track.state[1], track.state[2]],
-                            track.pred_position,
-                            cameras.iter().map(|(k, v)| (k.clone(), *v)).collect(),
-                        )
-                    })?;
+            }
+            let duplicate = outcome == SampleOutcome::Duplicate;
+            let processed = matches!(outcome, SampleOutcome::Processed(_));
+            let mut to_publish = None;
+            match outcome {
+                SampleOutcome::Invalid(msg) => {
+                    rejected_logged += 1;
+                    if rejected_logged <= 10 || rejected_logged.is_power_of_two() {
+                        tracing::warn!(count = rejected_logged, "rejected sample: {msg}");
+                    }
                 }
+                SampleOutcome::Processed(Some(track)) => to_publish = Some(track),
+                _ => {}
             }
-            if let Some(w) = estimates.as_mut() {
-                w.write_estimate(&EstimateRow::from(&track))?;
+            let flush = deferred > 0
+                && (!queued()
+                    || deferred >= OUTPUT_COALESCE_MAX
+                    || last_publish.elapsed() >= OUTPUT_COALESCE_AGE);
+            if to_publish.is_none() && flush {
+                // The queue drained (or a coalescing bound was reached) after deferred updates.
+                to_publish = fusion.track();
             }
-            let t = arrival.max(0) as u64;
-            emit(recorder.as_ref(), live.as_ref(), TOPIC_TRACK, || {
-                Item::Track(t, track)
-            })?;
-        }
-        // The multi-target list follows the same coalescing as the single track, after it.
-        if let Some((wire, json)) = tracks_pub.as_ref() {
-            if processed && fusion.defer_track && !flush {
-                list_first.get_or_insert(arrival);
-            }
-            if (processed && !fusion.defer_track) || flush {
-                fusion.advance_multi();
-                if let Some(list) = fusion.tracks() {
-                    publish("tracks", &list, wire, json.as_ref(), &mut encode_failures)?;
-                    if let Some(first) = list_first.take().or(processed.then_some(arrival)) {
-                        fusion.record_list_latency(first);
-                    }
-                    if let Some(w) = tracks_csv.as_mut() {
-                        for t in &list.tracks {
-                            w.write_estimate_track(t.id, &EstimateRow::from(&t.estimate))?;
-                        }
-                    }
-                    let t = arrival.max(0) as u64;
-                    if last_track_scene.elapsed() >= Duration::from_millis(100) {
-                        last_track_scene = Instant::now();
-                        let scene = list.clone();
-                        emit(recorder.as_ref(), live.as_ref(), TOPIC_TRACK_SCENE, || {
-                            Item::TrackScene(t, scene)
+            if let Some(track) = to_publish {
+                deferred = 0;
+                last_publish = Instant::now();
+                publish(
+                    "track",
+                    &track,
+                    &track_pub,
+                    json_pubs.as_ref().map(|j| &j.0),
+                    &mut encode_failures,
+                )?;
+                if let Some(first) = track_first.take().or(processed.then_some(arrival)) {
+                    fusion.record_latency(first, obs.as_ref().map(|o| o.t_capture.ns()));
+                }
+                if let (true, Some(o)) = (gates, obs.as_ref()) {
+                    if let Some(g) = fusion.last_gate.take() {
+                        let t = arrival.max(0) as u64;
+                        emit(recorder.as_ref(), live.as_ref(), TOPIC_GATE, || {
+                            Item::Gate(t, g)
                         })?;
                     }
-                    emit(recorder.as_ref(), live.as_ref(), TOPIC_TRACKS, || {
-                        Item::Tracks(t, list)
-                    })?;
+                    if last_scene.elapsed() >= Duration::from_millis(100) {
+                        last_scene = Instant::now();
+                        let t = o.t_capture.ns().max(0) as u64;
+                        let cameras = &fusion.camera_positions;
+                        emit(recorder.as_ref(), live.as_ref(), TOPIC_SCENE, || {
+                            Item::Scene(
+                                t,
+                                [track.state[0], track.state[1], track.state[2]],
+                                track.pred_position,
+                                cameras.iter().map(|(k, v)| (k.clone(), *v)).collect(),
+                            )
+                        })?;
+                    }
+                }
+                if let Some(w) = estimates.as_mut() {
+                    w.write_estimate(&EstimateRow::from(&track))?;
+                }
+                let t = arrival.max(0) as u64;
+                emit(recorder.as_ref(), live.as_ref(), TOPIC_TRACK, || {
+                    Item::Track(t, track)
+                })?;
+            }
+            // The multi-target tracker's share, after the single track: to its own thread.
+            if let Some(l) = lists.as_ref() {
+                l.send(arrival, fusion.take_pending_multi())?;
+            }
+            // Duplicates are left out: the CSV format cannot tell a repeated frame from the
+            // rows of one frame (they are counted in the status).
+            if let (Some(w), Some(o), false) = (observations.as_mut(), obs.as_ref(), duplicate) {
+                w.write_observation(&ObservationRecord {
+                    t_arrival_ns: arrival,
+                    observation: o.clone(),
+                })?;
+            }
+            // Taken whether or not they are written: the history keeps every final estimate
+            // until taken (a 100-camera soak grew by 3 MB/s before this).
+            let finalized = fusion.history.take_finalized();
+            if let Some(w) = corrected.as_mut() {
+                for t in finalized {
+                    w.write_estimate(&EstimateRow::from(&t))?;
                 }
             }
         }
-        // Duplicates are left out: the CSV format cannot tell a repeated frame from the
-        // rows of one frame (they are counted in the status).
-        if let (Some(w), Some(o), false) = (observations.as_mut(), obs.as_ref(), duplicate) {
-            w.write_observation(&ObservationRecord {
-                t_arrival_ns: arrival,
-                observation: o.clone(),
-            })?;
-        }
-        // Taken whether or not they are written: the history keeps every final estimate
-        // until taken (a 100-camera soak grew by 3 MB/s before this).
-        let finalized = fusion.history.take_finalized();
-        if let Some(w) = corrected.as_mut() {
-            for t in finalized {
-                w.write_estimate(&EstimateRow::from(&t))?;
-            }
-        }
-    }
+        let state = lists.as_ref().and_then(lists::Lists::state);
+        let status = lists.map(lists::Lists::finish).transpose()?;
+        Ok((status, state))
+    })?;
     // Stop receiving and close the session. The intake thread ends once the subscriber's
     // callback is gone; it holds nothing that needs finishing, so it is not waited for.
     drop(input);
@@ -613,6 +547,7 @@ pub fn run(opts: ServiceOptions) -> anyhow::Result<FusionStatus> {
     drop(control);
     drop(intake_thread);
     let mut status = fusion.status();
+    status.multi = multi_status;
     status.snapshot_failures = snapshots.as_ref().map_or(0, snapshot_failures);
     status.live_dropped = live.as_ref().map_or(0, LiveView::dropped);
     if encode_failures.count > 0 {
@@ -635,7 +570,9 @@ pub fn run(opts: ServiceOptions) -> anyhow::Result<FusionStatus> {
                 "snapshots that could not be written"
             );
         }
-        if let Err(e) = w.finish(&fusion.snapshot()) {
+        let mut last = fusion.snapshot();
+        last.multi = multi_state;
+        if let Err(e) = w.finish(&last) {
             status.snapshot_failures += 1;
             tracing::error!("the final snapshot was not written: {e}");
         }
@@ -665,9 +602,6 @@ pub fn run(opts: ServiceOptions) -> anyhow::Result<FusionStatus> {
     if let Some(w) = observations {
         w.finish()?;
     }
-    if let Some(w) = tracks_csv {
-        w.finish()?;
-    }
     if let Some(p) = &opts.summary_out {
         std::fs::write(p, serde_json::to_string_pretty(&status)?)
             .with_context(|| format!("writing {}", p.display()))?;
@@ -676,83 +610,4 @@ pub fn run(opts: ServiceOptions) -> anyhow::Result<FusionStatus> {
     runtime.shutdown_timeout(Duration::from_secs(2));
     tracing::info!("fusion center stopped");
     Ok(status)
-}
-
-/// Restores the snapshot at `path`, if there is one that fits; a missing, damaged or foreign
-/// snapshot means a fresh start (logged), never a failure to start.
-fn restore_snapshot(fusion: &mut Fusion, path: &std::path::Path) -> Option<Snapshot> {
-    if path.as_os_str().is_empty() {
-        return None;
-    }
-    let snap = match Snapshot::load(path) {
-        Ok(Some(s)) => s,
-        Ok(None) => {
-            tracing::info!(path = %path.display(), "no snapshot yet; starting fresh");
-            return None;
-        }
-        Err(e) => {
-            tracing::warn!("{e}; starting fresh");
-            return None;
-        }
-    };
-    let age_s = (now_ns() - snap.written_ns) as f64 * 1e-9;
-    let has_track = snap.tracker.has_track();
-    match fusion.restore(snap.clone()) {
-        Ok(()) => {
-            tracing::info!(path = %path.display(), age_s, has_track, "restored the snapshot");
-            Some(snap)
-        }
-        Err(e) => {
-            tracing::warn!(path = %path.display(), "snapshot not used ({e}); starting fresh");
-            None
-        }
-    }
-}
-
-/// The snapshot a recording's fusion center started from ([`run`] keeps it in the
-/// configuration record), if any.
-pub fn snapshot_from_recording(value: &serde_json::Value) -> anyhow::Result<Option<Snapshot>> {
-    value
-        .get("restored_snapshot")
-        .map(|v| {
-            let text = v
-                .as_str()
-                .context("`restored_snapshot` of the recorded configuration is not a string")?;
-            Snapshot::from_hex(text, std::path::Path::new("recorded snapshot"))
-                .map_err(anyhow::Error::from)
-        })
-        .transpose()
-}
-
-/// The configuration a recording carries on `/tiltfuse/config`: everything a replay needs to
-/// re-run the same logic (see [`config_from_recording`]).
-pub fn recorded_config(
-    node: &str,
-    max_future_s: f64,
-    config: &FusionConfig,
-) -> anyhow::Result<serde_json::Value> {
-    Ok(serde_json::json!({
-        "node": node,
-        "max_future_s": max_future_s,
-        "fusion": serde_json::to_value(config).context("encoding the configuration")?,
-    }))
-}
-
-/// The fusion configuration and future-time limit recorded by [`recorded_config`].
-pub fn config_from_recording(value: &serde_json::Value) -> anyhow::Result<(FusionConfig, f64)> {
-    let fusion = value
-        .get("fusion")
-        .context("the recorded configuration has no `fusion` member")?;
-    let config: FusionConfig = serde_json::from_value(fusion.clone())
-        .context("the recorded configuration does not parse as this version's fusion.toml")?;
-    let max_future_s = value
-        .get("max_future_s")
-        .and_then(serde_json::Value::as_f64)
-        .context("the recorded configuration has no `max_future_s`")?;
-    Ok((config, max_future_s))
-}
-
-/// Snapshots a writer lost so far: not offered (encoding, thread gone) or not written (disk).
-fn snapshot_failures(w: &SnapshotWriter) -> u64 {
-    w.failed + w.write_failures()
 }

@@ -2,7 +2,7 @@
 //! `crossing-3m` (two UAVs) over Zenoh, and a subscriber of `tiltfuse/<site>/tracks` decodes
 //! track lists of both targets, each with its own ID, the IDs stable through the crossing; the
 //! JSON topic (`--json`) carries the same lists. The status counts the lists and the tracks,
-//! and the recording holds every published list.
+//! the recording holds every published list, and the final snapshot both tracks.
 
 use integration_tests::{binary, free_port, repo, tmpdir, Guarded, STEP};
 use std::collections::BTreeSet;
@@ -14,7 +14,15 @@ use zenoh::Wait as _;
 fn the_live_fusion_center_publishes_both_targets_with_stable_ids() {
     let dir = tmpdir("multi-live");
     let config = dir.join("fusion.toml");
-    std::fs::write(&config, "[multi]\nenabled = true\n").unwrap();
+    let snapshot = dir.join("fusion.snapshot");
+    std::fs::write(
+        &config,
+        format!(
+            "[multi]\nenabled = true\n[snapshot]\npath = {:?}\n",
+            snapshot.display().to_string()
+        ),
+    )
+    .unwrap();
     let port = free_port();
     let endpoint = format!("tcp/127.0.0.1:{port}");
     let mut fusion = Guarded::spawn(
@@ -135,5 +143,11 @@ fn the_live_fusion_center_publishes_both_targets_with_stable_ids() {
         ids,
         "the recorded lists name other tracks"
     );
+    // The final snapshot holds both tracks with their IDs (the list thread's state).
+    let snap = fusion_center::snapshot::Snapshot::load(&snapshot)
+        .expect("a readable snapshot")
+        .expect("a snapshot");
+    let confirmed = snap.multi.map(|m| m.confirmed_ids()).unwrap_or_default();
+    assert!(ids.contains(&confirmed), "{confirmed:?} vs {ids:?}");
     let _ = std::fs::remove_dir_all(&dir);
 }

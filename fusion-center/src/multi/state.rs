@@ -56,6 +56,15 @@ impl MultiTrackerState {
     pub fn tracks(&self) -> usize {
         self.tracks.len()
     }
+
+    /// IDs of the confirmed tracks, in birth order.
+    pub fn confirmed_ids(&self) -> Vec<u32> {
+        self.tracks
+            .iter()
+            .filter(|t| t.confirmed)
+            .map(|t| t.id)
+            .collect()
+    }
 }
 
 impl MultiTracker {

@@ -2,6 +2,7 @@
 //! decoding, validation, the clock-step monitor and the roll-back history to the track, with
 //! every refusal counted by reason. No I/O, so a replay of a recording runs the same code.
 
+use super::lists::{list_of, ListLatency};
 use super::now_ns;
 use crate::clock::{ClockConfig, ClockMonitor, ClockVerdict};
 use crate::config::{FusionConfig, InvalidConfig};
@@ -97,19 +98,17 @@ impl Counters {
 struct Latency {
     processing_us: VecDeque<f64>,
     age_ms: VecDeque<f64>,
-    /// Arrival → track list published (µs).
-    list_us: VecDeque<f64>,
-    lists: u64,
+    lists: ListLatency,
 }
 
 /// Nearest-rank quantile ([`protocol::stats::quantile`]) of unsorted values; 0 when empty.
-fn quantile(v: &VecDeque<f64>, q: f64) -> f64 {
+pub(super) fn quantile(v: &VecDeque<f64>, q: f64) -> f64 {
     let mut s: Vec<f64> = v.iter().copied().collect();
     s.sort_by(f64::total_cmp);
     protocol::stats::quantile(&s, q).unwrap_or(0.0)
 }
 
-fn push_bounded(v: &mut VecDeque<f64>, x: f64) {
+pub(super) fn push_bounded(v: &mut VecDeque<f64>, x: f64) {
     if v.len() >= LATENCY_SAMPLES {
         v.pop_front();
     }
@@ -237,8 +236,12 @@ pub struct Fusion {
     /// [`Fusion::advance_multi`], so that the service can publish the single track first
     /// (eight tracks' roll-backs would otherwise delay it).
     pub defer_multi: bool,
-    /// Observations not yet given to the multi-target tracker (`defer_multi`).
+    /// Observations not yet given to the multi-target tracker (`defer_multi`, or
+    /// `forward_multi`).
     pending_multi: Vec<protocol::Observation>,
+    /// The multi-target tracker was taken to run elsewhere ([`Fusion::take_multi`]): its
+    /// observations are kept for [`Fusion::take_pending_multi`].
+    forward_multi: bool,
 }
 
 /// Why a snapshot was not restored ([`Fusion::restore`]).
@@ -322,14 +325,14 @@ impl Fusion {
             latency: Latency {
                 processing_us: VecDeque::new(),
                 age_ms: VecDeque::new(),
-                list_us: VecDeque::new(),
-                lists: 0,
+                lists: ListLatency::default(),
             },
             last_gate: None,
             camera_positions: BTreeMap::new(),
             defer_track: false,
             defer_multi: false,
             pending_multi: Vec::new(),
+            forward_multi: false,
         })
     }
 
@@ -437,7 +440,9 @@ impl Fusion {
         }
         c.last_capture_ns = c.last_capture_ns.max(obs.t_capture.ns());
         let ingest = self.history.push(obs.clone());
-        if let Some(m) = self.multi.as_mut() {
+        if self.forward_multi {
+            self.pending_multi.push(obs.clone());
+        } else if let Some(m) = self.multi.as_mut() {
             if self.defer_multi {
                 self.pending_multi.push(obs.clone());
             } else {
@@ -519,15 +524,7 @@ impl Fusion {
     /// The multi-target tracker's confirmed tracks, when it runs (`[multi] enabled`) and has
     /// processed a frame.
     pub fn tracks(&self) -> Option<protocol::TrackList> {
-        let m = self.multi.as_ref()?.tracker();
-        Some(protocol::TrackList {
-            t_ns: m.time()?.ns(),
-            tracks: m
-                .estimates()
-                .into_iter()
-                .map(|(id, estimate)| protocol::IdentifiedTrack { id, estimate })
-                .collect(),
-        })
+        list_of(self.multi.as_ref()?.tracker())
     }
 
     /// Gives the multi-target tracker the observations handled since the last call (with
@@ -551,31 +548,29 @@ impl Fusion {
     /// Records the latency of a published track list: `arrival_ns` is the arrival of the
     /// oldest observation the list is the first to include.
     pub fn record_list_latency(&mut self, arrival_ns: i64) {
-        self.latency.lists += 1;
-        push_bounded(
-            &mut self.latency.list_us,
-            (now_ns() - arrival_ns) as f64 * 1e-3,
-        );
+        self.latency.lists.record(arrival_ns);
     }
 
-    /// The multi-target tracker's part of the status, when it runs.
+    /// The multi-target tracker's roll-back history, to run on a thread of its own (the
+    /// service's list thread): from now on the observations it is to get are kept for
+    /// [`Fusion::take_pending_multi`], and [`Fusion::tracks`] and the status's `multi` are
+    /// `None` here.
+    pub fn take_multi(&mut self) -> Option<History<MultiTracker>> {
+        let m = self.multi.take()?;
+        self.forward_multi = true;
+        self.pending_multi.clear();
+        Some(m)
+    }
+
+    /// The observations for the taken multi-target tracker ([`Fusion::take_multi`]) since
+    /// the last call, in arrival order.
+    pub fn take_pending_multi(&mut self) -> Vec<protocol::Observation> {
+        std::mem::take(&mut self.pending_multi)
+    }
+
+    /// The multi-target tracker's part of the status, when it runs here.
     fn multi_status(&self) -> Option<protocol::status::MultiStatus> {
-        let history = self.multi.as_ref()?;
-        let m = history.tracker();
-        let confirmed = m
-            .tracks()
-            .iter()
-            .filter(|t| t.status() == crate::multi::TrackStatus::Confirmed)
-            .count() as u32;
-        Some(protocol::status::MultiStatus {
-            confirmed,
-            tentative: m.tracks().len() as u32 - confirmed,
-            counters: m.counters(),
-            latency_p50_us: quantile(&self.latency.list_us, 0.5),
-            latency_p99_us: quantile(&self.latency.list_us, 0.99),
-            lists: self.latency.lists,
-            too_late: history.counters().too_late,
-        })
+        Some(self.latency.lists.status(self.multi.as_ref()?))
     }
 
     /// Records the latency of a published track: `arrival_ns` is the arrival of the oldest
