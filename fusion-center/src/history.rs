@@ -338,9 +338,6 @@ impl<T: Rewindable> History<T> {
             self.counters.too_late += 1;
             return Ingest::TooLate;
         };
-        let (cp_abs, cp) = &self.checkpoints[ci];
-        let cp_abs = *cp_abs;
-        self.tracker = cp.clone();
         self.checkpoints.truncate(ci + 1);
         self.entries.insert(
             pos,
@@ -351,6 +348,25 @@ impl<T: Rewindable> History<T> {
                 estimate: None,
             },
         );
+        let (replayed, result) = self.replay_from_last_checkpoint(Some(pos));
+        match result {
+            Some(result) => Ingest::Replayed { replayed, result },
+            None => Ingest::TooLate,
+        }
+    }
+
+    /// Rolls the tracker back to the last checkpoint and re-applies every entry after it
+    /// (checkpointing on the way, one roll-back counted); returns how many, and the result of
+    /// entry `keep` (an index into the window).
+    fn replay_from_last_checkpoint(
+        &mut self,
+        keep: Option<usize>,
+    ) -> (usize, Option<Result<T::Report, StepError>>) {
+        let Some((cp_abs, cp)) = self.checkpoints.back() else {
+            return (0, None);
+        };
+        let cp_abs = *cp_abs;
+        self.tracker = cp.clone();
         self.counters.rollbacks += 1;
         let start = (cp_abs - self.base) as usize;
         let mut result = None;
@@ -363,7 +379,7 @@ impl<T: Rewindable> History<T> {
             let r = self.tracker.process(&self.entries[i].obs);
             self.entries[i].bucket = T::bucket(&r);
             self.entries[i].estimate = self.tracker.published();
-            if i == pos {
+            if Some(i) == keep {
                 result = Some(r);
             }
         }
@@ -371,10 +387,7 @@ impl<T: Rewindable> History<T> {
         self.counters.replayed += replayed as u64;
         self.thin_checkpoints();
         self.prune();
-        match result {
-            Some(result) => Ingest::Replayed { replayed, result },
-            None => Ingest::TooLate,
-        }
+        (replayed, result)
     }
 
     fn append(&mut self, k: Key, obs: Observation) -> Ingest<T::Report> {

@@ -49,6 +49,18 @@ fn samples(obs: &[Observation]) -> Vec<(i64, String, Vec<u8>)> {
     s
 }
 
+/// [`samples`] in capture order.
+fn capture_ordered(obs: &[Observation]) -> Vec<(i64, String, Vec<u8>)> {
+    let mut s = samples(obs);
+    s.sort_by_key(|(_, _, raw)| {
+        protocol::wire::decode_observation(raw)
+            .unwrap()
+            .t_capture
+            .ns()
+    });
+    s
+}
+
 fn multi_config() -> FusionConfig {
     let mut cfg = FusionConfig::default();
     cfg.multi.enabled = true;
@@ -87,13 +99,7 @@ fn the_service_publishes_every_confirmed_track_with_its_id() {
         assert!(multi.counters.confirmations >= 2, "{multi:?}");
         (fusion.tracks().unwrap(), ids_seen)
     };
-    let mut in_order = samples(&obs);
-    in_order.sort_by_key(|(_, _, raw)| {
-        protocol::wire::decode_observation(raw)
-            .unwrap()
-            .t_capture
-            .ns()
-    });
+    let in_order = capture_ordered(&obs);
     let (list, ids) = run(&in_order);
     assert_eq!(list.tracks.len(), 2, "{list:?}");
     assert!(ids.len() > 300, "two tracks at {} frames", ids.len());
@@ -134,13 +140,7 @@ fn the_multi_target_tracker_is_off_by_default() {
 #[test]
 fn the_snapshot_carries_the_multi_target_tracks() {
     let obs = two_targets();
-    let mut in_order = samples(&obs);
-    in_order.sort_by_key(|(_, _, raw)| {
-        protocol::wire::decode_observation(raw)
-            .unwrap()
-            .t_capture
-            .ns()
-    });
+    let in_order = capture_ordered(&obs);
     let mut whole = Fusion::new(&multi_config(), "multi", 5.0).unwrap();
     for (t, key, raw) in &in_order {
         whole.handle(key, raw, *t);

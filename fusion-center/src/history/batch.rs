@@ -12,15 +12,16 @@ impl<T: Rewindable> History<T> {
     /// insertion are re-applied once, not once per late arrival (one roll-back is counted per
     /// replay). Returns the observations re-applied.
     pub fn push_all(&mut self, batch: impl IntoIterator<Item = Observation>) -> usize {
-        // Absolute index from which the timeline is to be re-applied, once one came late.
-        let mut dirty: Option<u64> = None;
+        // Whether one went into the past: the timeline is re-applied from the last checkpoint
+        // before the oldest such insertion.
+        let mut inserted = false;
         for obs in batch {
             let k = key(&obs);
             let Some(newest) = self.newest().cloned() else {
                 self.push(obs);
                 continue;
             };
-            if dirty.is_none() && k > newest {
+            if !inserted && k > newest {
                 self.push(obs);
                 continue;
             }
@@ -64,35 +65,13 @@ impl<T: Rewindable> History<T> {
                     estimate: None,
                 },
             );
-            dirty = Some(dirty.map_or(abs, |d| d.min(abs)));
+            inserted = true;
         }
-        let Some(dirty) = dirty else {
+        if !inserted {
             return 0;
-        };
+        }
         // Every checkpoint after the oldest insertion was dropped: the last one is where the
         // replay starts (pruning never drops it, see `prune`).
-        let Some((cp_abs, cp)) = self.checkpoints.back() else {
-            return 0;
-        };
-        debug_assert!(*cp_abs <= dirty);
-        let cp_abs = *cp_abs;
-        self.tracker = cp.clone();
-        self.counters.rollbacks += 1;
-        let start = (cp_abs - self.base) as usize;
-        let spacing = self.spacing();
-        for i in start..self.entries.len() {
-            let abs_i = self.base + i as u64;
-            if abs_i > cp_abs && (abs_i - self.base).is_multiple_of(spacing) {
-                self.checkpoints.push_back((abs_i, self.tracker.clone()));
-            }
-            let r = self.tracker.process(&self.entries[i].obs);
-            self.entries[i].bucket = T::bucket(&r);
-            self.entries[i].estimate = self.tracker.published();
-        }
-        let replayed = self.entries.len() - start;
-        self.counters.replayed += replayed as u64;
-        self.thin_checkpoints();
-        self.prune();
-        replayed
+        self.replay_from_last_checkpoint(None).0
     }
 }
