@@ -184,6 +184,18 @@ pub struct History<T: Rewindable = Estimator> {
     committed: BTreeMap<CameraId, [u64; 3]>,
 }
 
+impl<P> Entry<P> {
+    /// An entry not applied yet (its bucket and estimate come with its application).
+    fn unapplied(key: Key, obs: Observation) -> Self {
+        Self {
+            key,
+            obs,
+            bucket: Bucket::Fused,
+            estimate: None,
+        }
+    }
+}
+
 fn bucket_index(b: Bucket) -> usize {
     match b {
         Bucket::Fused => 0,
@@ -339,15 +351,7 @@ impl<T: Rewindable> History<T> {
             return Ingest::TooLate;
         };
         self.checkpoints.truncate(ci + 1);
-        self.entries.insert(
-            pos,
-            Entry {
-                key: k,
-                obs,
-                bucket: Bucket::Fused,
-                estimate: None,
-            },
-        );
+        self.entries.insert(pos, Entry::unapplied(k, obs));
         let (replayed, result) = self.replay_from_last_checkpoint(Some(pos));
         match result {
             Some(result) => Ingest::Replayed { replayed, result },

@@ -327,7 +327,7 @@ pub fn run(opts: ServiceOptions) -> anyhow::Result<FusionStatus> {
     let multi_history = fusion.take_multi();
     let tracks_csv = tracks_csv.take();
     let (multi_status, multi_state) = std::thread::scope(|scope| -> anyhow::Result<_> {
-        let lists = match (multi_history, tracks_pub.as_ref()) {
+        let mut lists = match (multi_history, tracks_pub.as_ref()) {
             (Some(history), Some((wire, json))) => Some(lists::Lists::start(
                 scope,
                 history,
@@ -514,7 +514,13 @@ pub fn run(opts: ServiceOptions) -> anyhow::Result<FusionStatus> {
             }
             // The multi-target tracker's share, after the single track: to its own thread.
             if let Some(l) = lists.as_ref() {
-                l.send(arrival, fusion.take_pending_multi())?;
+                if l.send(arrival, fusion.take_pending_multi()).is_err() {
+                    // The list thread stopped on an error: that error stops the service.
+                    if let Some(l) = lists.take() {
+                        l.finish()?;
+                    }
+                    anyhow::bail!("the list thread stopped");
+                }
             }
             // Duplicates are left out: the CSV format cannot tell a repeated frame from the
             // rows of one frame (they are counted in the status).

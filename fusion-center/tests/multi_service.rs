@@ -111,15 +111,25 @@ fn the_service_publishes_every_confirmed_track_with_its_id() {
     }));
     let (shuffled, _) = run(&samples(&obs));
     assert_eq!(shuffled, list, "out of order differs from in order");
-    // Deferred (as the service runs it: the single track first), the same list once advanced.
-    let mut deferred = Fusion::new(&multi_config(), "multi", 5.0).unwrap();
-    deferred.defer_multi = true;
-    for (t, key, raw) in &samples(&obs) {
-        deferred.handle(key, raw, *t);
+    // Taken to a thread of its own (as the service runs it) and fed in bursts: the same tracks.
+    let mut forwarding = Fusion::new(&multi_config(), "multi", 5.0).unwrap();
+    let mut taken = forwarding
+        .take_multi()
+        .expect("the multi-target tracker runs");
+    for (k, (t, key, raw)) in samples(&obs).iter().enumerate() {
+        forwarding.handle(key, raw, *t);
+        if k % 5 == 4 {
+            taken.push_all(forwarding.take_pending_multi());
+        }
     }
-    assert!(deferred.tracks().is_none(), "nothing given to it yet");
-    deferred.advance_multi();
-    assert_eq!(deferred.tracks().unwrap(), list);
+    assert!(forwarding.tracks().is_none(), "the tracker is elsewhere");
+    taken.push_all(forwarding.take_pending_multi());
+    let estimates: Vec<_> = list
+        .tracks
+        .iter()
+        .map(|t| (t.id, t.estimate.clone()))
+        .collect();
+    assert_eq!(taken.tracker().estimates(), estimates);
     // The wire form decodes back.
     let bytes = protocol::wire::encode(&list).unwrap();
     assert_eq!(protocol::wire::decode_track_list(&bytes).unwrap(), list);

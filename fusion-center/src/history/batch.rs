@@ -31,12 +31,7 @@ impl<T: Rewindable> History<T> {
             }
             if k > newest {
                 // Behind a pending insertion: applied by the replay.
-                self.entries.push_back(Entry {
-                    key: k,
-                    obs,
-                    bucket: Bucket::Fused,
-                    estimate: None,
-                });
+                self.entries.push_back(Entry::unapplied(k, obs));
                 continue;
             }
             if k.0 < newest.0.saturating_sub(self.horizon_ns) {
@@ -56,15 +51,7 @@ impl<T: Rewindable> History<T> {
                 continue;
             };
             self.checkpoints.truncate(ci + 1);
-            self.entries.insert(
-                pos,
-                Entry {
-                    key: k,
-                    obs,
-                    bucket: Bucket::Fused,
-                    estimate: None,
-                },
-            );
+            self.entries.insert(pos, Entry::unapplied(k, obs));
             inserted = true;
         }
         if !inserted {

@@ -232,12 +232,7 @@ pub struct Fusion {
     /// `Processed(None)`); the caller asks [`Fusion::track`] when it publishes. The service
     /// sets it while samples are queued behind the current one (see [`run`]).
     pub defer_track: bool,
-    /// When set, [`Fusion::handle`] leaves the multi-target tracker's update to
-    /// [`Fusion::advance_multi`], so that the service can publish the single track first
-    /// (eight tracks' roll-backs would otherwise delay it).
-    pub defer_multi: bool,
-    /// Observations not yet given to the multi-target tracker (`defer_multi`, or
-    /// `forward_multi`).
+    /// Observations for the taken multi-target tracker (`forward_multi`).
     pending_multi: Vec<protocol::Observation>,
     /// The multi-target tracker was taken to run elsewhere ([`Fusion::take_multi`]): its
     /// observations are kept for [`Fusion::take_pending_multi`].
@@ -330,7 +325,6 @@ impl Fusion {
             last_gate: None,
             camera_positions: BTreeMap::new(),
             defer_track: false,
-            defer_multi: false,
             pending_multi: Vec::new(),
             forward_multi: false,
         })
@@ -443,12 +437,8 @@ impl Fusion {
         if self.forward_multi {
             self.pending_multi.push(obs.clone());
         } else if let Some(m) = self.multi.as_mut() {
-            if self.defer_multi {
-                self.pending_multi.push(obs.clone());
-            } else {
-                let _ = m.push(obs.clone());
-                m.take_finalized();
-            }
+            let _ = m.push(obs.clone());
+            m.take_finalized();
         }
         let outcome = match &ingest {
             Ingest::Duplicate => {
@@ -525,19 +515,6 @@ impl Fusion {
     /// processed a frame.
     pub fn tracks(&self) -> Option<protocol::TrackList> {
         list_of(self.multi.as_ref()?.tracker())
-    }
-
-    /// Gives the multi-target tracker the observations handled since the last call (with
-    /// `defer_multi` off, [`Fusion::handle`] gives them at once). Same timeline as the single filter, same
-    /// verdicts on duplicates and late arrivals; its final lists are not kept (the published
-    /// ones are what a client gets).
-    pub fn advance_multi(&mut self) {
-        let Some(m) = self.multi.as_mut() else {
-            return;
-        };
-        // One replay for a burst of late arrivals (what the single track coalesced).
-        m.push_all(self.pending_multi.drain(..));
-        m.take_finalized();
     }
 
     /// The multi-target tracker, when it runs.
