@@ -38,7 +38,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     let records = protocol::files::read_observations(&received)
         .map_err(|e| format!("reading {}: {e}", received.display()))?;
     let tracker = MultiTracker::new(cfg.filter.clone(), cfg.multi.clone())?;
-    let mut history = History::around(tracker, cfg.multi.reorder_horizon_s, 1);
+    let mut history = History::around(tracker, cfg.multi.reorder_horizon_s, 1).without_estimates();
     let (mut cost_us, mut replays) = (Vec::new(), Vec::new());
     let (mut held, mut tentative) = (0usize, 0usize);
     let start = Instant::now();
@@ -46,7 +46,6 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         let before = history.counters().replayed;
         let t0 = Instant::now();
         history.push(r.observation.clone());
-        history.take_finalized();
         cost_us.push(t0.elapsed().as_secs_f64() * 1e6);
         replays.push((history.counters().replayed - before) as f64);
         let tracks = history.tracker().tracks();

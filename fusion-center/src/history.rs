@@ -171,6 +171,8 @@ pub struct History<T: Rewindable = Estimator> {
     horizon_ns: i64,
     checkpoint_every: usize,
     checkpoint_budget: usize,
+    /// Whether each entry keeps what was published after it (for [`History::take_finalized`]).
+    keep_estimates: bool,
     tracker: T,
     /// Applied observations in capture order; `entries[i]` has absolute index `base + i`.
     entries: VecDeque<Entry<T::Published>>,
@@ -225,6 +227,7 @@ impl<T: Rewindable> History<T> {
             horizon_ns: (horizon_s.max(0.0) * 1e9) as i64,
             checkpoint_every: checkpoint_every.max(1),
             checkpoint_budget: CHECKPOINT_BUDGET_BYTES,
+            keep_estimates: true,
             checkpoints: VecDeque::from([(0, tracker.clone())]),
             tracker,
             entries: VecDeque::new(),
@@ -250,6 +253,22 @@ impl<T: Rewindable> History<T> {
     fn max_checkpoints(&self) -> usize {
         let bytes = self.tracker.checkpoint_bytes().max(1);
         (self.checkpoint_budget / bytes).max(4)
+    }
+
+    /// Keeps no estimates: [`History::take_finalized`] and [`History::take_all_estimates`]
+    /// give nothing, and nothing is computed for them (the live multi-target tracker, whose
+    /// lists are published as they are made, skips every track's τ-ahead prediction per
+    /// replayed frame).
+    pub fn without_estimates(mut self) -> Self {
+        self.keep_estimates = false;
+        self
+    }
+
+    /// What is kept as published after an entry.
+    fn published(&self) -> Option<T::Published> {
+        self.keep_estimates
+            .then(|| self.tracker.published())
+            .flatten()
     }
 
     /// Replaces the checkpoint memory budget ([`CHECKPOINT_BUDGET_BYTES`] by default).
@@ -382,7 +401,7 @@ impl<T: Rewindable> History<T> {
             }
             let r = self.tracker.process(&self.entries[i].obs);
             self.entries[i].bucket = T::bucket(&r);
-            self.entries[i].estimate = self.tracker.published();
+            self.entries[i].estimate = self.published();
             if Some(i) == keep {
                 result = Some(r);
             }
@@ -409,7 +428,7 @@ impl<T: Rewindable> History<T> {
             key: k,
             obs,
             bucket: T::bucket(&r),
-            estimate: self.tracker.published(),
+            estimate: self.published(),
         });
         self.prune();
         Ingest::Applied(r)

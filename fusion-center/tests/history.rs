@@ -154,6 +154,8 @@ fn bursts_pushed_at_once_equal_pushing_one_by_one() {
         let horizon = 0.6;
         let mut one = History::around(new(), horizon, 1);
         let mut all = History::around(new(), horizon, 1);
+        // As the live service runs it: no estimates kept, the same tracker.
+        let mut lean = History::around(new(), horizon, 1).without_estimates();
         let mut single_one = History::new(estimator(ManeuverModel::Adaptive), horizon, 4);
         let mut single_all = History::new(estimator(ManeuverModel::Adaptive), horizon, 4);
         for burst in &bursts {
@@ -162,6 +164,7 @@ fn bursts_pushed_at_once_equal_pushing_one_by_one() {
                 single_one.push(o.clone());
             }
             all.push_all(burst.iter().cloned());
+            lean.push_all(burst.iter().cloned());
             single_all.push_all(burst.iter().cloned());
             assert_eq!(all.len(), one.len(), "seed {seed}: window");
         }
@@ -172,6 +175,9 @@ fn bursts_pushed_at_once_equal_pushing_one_by_one() {
         assert_eq!(all.buckets(), one.buckets(), "seed {seed}");
         assert_eq!(all.tracker().counters(), one.tracker().counters());
         assert_eq!(all.tracker().estimates(), one.tracker().estimates());
+        assert_eq!(lean.tracker().estimates(), one.tracker().estimates());
+        assert_eq!(lean.counters(), all.counters());
+        assert!(lean.take_all_estimates().is_empty());
         assert_eq!(all.take_all_estimates(), one.take_all_estimates());
         assert_same(single_all.tracker(), single_one.tracker(), "single");
         assert_eq!(single_all.buckets(), single_one.buckets(), "seed {seed}");

@@ -307,13 +307,16 @@ impl Fusion {
             max_future_ns: (max_future_s * 1e9) as i64,
             history: History::new(tracker, cfg.reorder_horizon_s, CHECKPOINT_EVERY),
             multi: match cfg.multi.enabled {
-                true => Some(History::around(
-                    MultiTracker::new(cfg.filter.clone(), cfg.multi.clone())?,
-                    cfg.multi.reorder_horizon_s,
-                    // A checkpoint at every frame: a late arrival then replays only the frames
-                    // after it, each worth up to eight tracks' updates.
-                    1,
-                )),
+                true => Some(
+                    History::around(
+                        MultiTracker::new(cfg.filter.clone(), cfg.multi.clone())?,
+                        cfg.multi.reorder_horizon_s,
+                        // A checkpoint at every frame: a late arrival then replays only the frames
+                        // after it, each worth up to eight tracks' updates.
+                        1,
+                    )
+                    .without_estimates(),
+                ),
                 false => None,
             },
             counters: BTreeMap::new(),
@@ -438,7 +441,6 @@ impl Fusion {
             self.pending_multi.push(obs.clone());
         } else if let Some(m) = self.multi.as_mut() {
             let _ = m.push(obs.clone());
-            m.take_finalized();
         }
         let outcome = match &ingest {
             Ingest::Duplicate => {

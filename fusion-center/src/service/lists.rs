@@ -129,9 +129,8 @@ fn work(
             }
         }
         if let Some(oldest) = oldest {
+            // The published lists are what a client gets: the history keeps no final ones.
             history.push_all(batch);
-            // The published lists are what a client gets; the final ones are not kept.
-            history.take_finalized();
             if let Some(list) = list_of(history.tracker()) {
                 publish("tracks", &list, out.wire, out.json, &mut failures)?;
                 latency.record(oldest);
