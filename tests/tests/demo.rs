@@ -1,7 +1,7 @@
 //! The whole system over Zenoh on loopback: two fusion centers and three impaired virtual
 //! cameras (`sim-net demo`), checked against the in-process replay and the accounting identity.
 
-use integration_tests::{binary, heavy_lock, tmpdir};
+use integration_tests::{binary, heavy_lock, run_ok, tmpdir};
 use protocol::status::FusionStatus;
 use std::process::Command;
 
@@ -9,17 +9,12 @@ use std::process::Command;
 fn demo_over_zenoh_matches_in_process_replay_and_accounts_for_every_message() {
     let _heavy = heavy_lock();
     let out = tmpdir("demo");
-    let run = Command::new(binary("sim-net"))
-        .args(["demo", "--duration", "40", "--speed", "8", "--out"])
-        .arg(&out)
-        .output()
-        .expect("running sim-net demo");
-    let stdout = String::from_utf8_lossy(&run.stdout);
-    assert!(
-        run.status.success(),
-        "{stdout}\n{}",
-        String::from_utf8_lossy(&run.stderr)
+    let run = run_ok(
+        Command::new(binary("sim-net"))
+            .args(["demo", "--duration", "40", "--speed", "8", "--out"])
+            .arg(&out),
     );
+    let stdout = String::from_utf8_lossy(&run.stdout);
     assert!(stdout.contains("Cumulative error E_cum"), "{stdout}");
     let links: Vec<serde_json::Value> =
         serde_json::from_str(&std::fs::read_to_string(out.join("links.json")).unwrap()).unwrap();
@@ -144,19 +139,14 @@ fn demo_runs_a_multi_target_scenario_over_zenoh() {
     let _heavy = heavy_lock();
     let out = tmpdir("demo-multi");
     let scenario = integration_tests::repo("sim-net/scenarios/multi/crossing-3m.toml");
-    let run = Command::new(binary("sim-net"))
-        .args(["demo", "--duration", "30", "--speed", "6", "--scenario"])
-        .arg(&scenario)
-        .arg("--out")
-        .arg(&out)
-        .output()
-        .expect("running sim-net demo");
-    let stdout = String::from_utf8_lossy(&run.stdout);
-    assert!(
-        run.status.success(),
-        "{stdout}\n{}",
-        String::from_utf8_lossy(&run.stderr)
+    let run = run_ok(
+        Command::new(binary("sim-net"))
+            .args(["demo", "--duration", "30", "--speed", "6", "--scenario"])
+            .arg(&scenario)
+            .arg("--out")
+            .arg(&out),
     );
+    let stdout = String::from_utf8_lossy(&run.stdout);
     for name in ["tilt", "baseline"] {
         let status: FusionStatus = serde_json::from_str(
             &std::fs::read_to_string(out.join(format!("summary-{name}.json"))).unwrap(),
