@@ -323,7 +323,7 @@ pub fn run(opts: ServiceOptions) -> anyhow::Result<FusionStatus> {
     let (mut deferred, mut last_publish) = (0usize, Instant::now());
     // Arrival of the oldest processed sample that no published track includes yet.
     let mut track_first = None::<i64>;
-    // The multi-target tracker runs on a thread of its own (`lists`), fed after each sample.
+    // The multi-target tracker runs on a thread of its own (`lists`), fed each admitted sample.
     let multi_history = fusion.take_multi();
     let tracks_csv = tracks_csv.take();
     let (multi_status, multi_state) = std::thread::scope(|scope| -> anyhow::Result<_> {
@@ -427,7 +427,23 @@ pub fn run(opts: ServiceOptions) -> anyhow::Result<FusionStatus> {
             fusion.defer_track = queued()
                 && deferred < OUTPUT_COALESCE_MAX
                 && last_publish.elapsed() < OUTPUT_COALESCE_AGE;
-            let (outcome, obs) = fusion.handle_prepared(prepared, arrival);
+            // The multi-target tracker gets an admitted observation first, on its own thread,
+            // while this one updates the single track.
+            let (outcome, obs) = match fusion.admit(prepared, arrival) {
+                Ok(obs) => {
+                    if let Some(l) = lists.as_ref() {
+                        if l.send(arrival, obs.clone()).is_err() {
+                            // The list thread stopped on an error: that error stops the service.
+                            if let Some(l) = lists.take() {
+                                l.finish()?;
+                            }
+                            anyhow::bail!("the list thread stopped");
+                        }
+                    }
+                    (fusion.apply(&obs), Some(obs))
+                }
+                Err(refused) => (SampleOutcome::Invalid(refused), None),
+            };
             if let Some((key, camera)) = verdict_of {
                 let t = arrival.max(0) as u64;
                 if let Some(item) = verdict(t, &key, &camera, &outcome, obs.as_ref()) {
@@ -511,16 +527,6 @@ pub fn run(opts: ServiceOptions) -> anyhow::Result<FusionStatus> {
                 emit(recorder.as_ref(), live.as_ref(), TOPIC_TRACK, || {
                     Item::Track(t, track)
                 })?;
-            }
-            // The multi-target tracker's share, after the single track: to its own thread.
-            if let Some(l) = lists.as_ref() {
-                if l.send(arrival, fusion.take_pending_multi()).is_err() {
-                    // The list thread stopped on an error: that error stops the service.
-                    if let Some(l) = lists.take() {
-                        l.finish()?;
-                    }
-                    anyhow::bail!("the list thread stopped");
-                }
             }
             // Duplicates are left out: the CSV format cannot tell a repeated frame from the
             // rows of one frame (they are counted in the status).

@@ -116,14 +116,19 @@ fn the_service_publishes_every_confirmed_track_with_its_id() {
     let mut taken = forwarding
         .take_multi()
         .expect("the multi-target tracker runs");
+    let mut pending = Vec::new();
     for (k, (t, key, raw)) in samples(&obs).iter().enumerate() {
-        forwarding.handle(key, raw, *t);
+        let prepared = forwarding.intake().prepare(key, raw);
+        if let Ok(o) = forwarding.admit(prepared, *t) {
+            forwarding.apply(&o);
+            pending.push(o);
+        }
         if k % 5 == 4 {
-            taken.push_all(forwarding.take_pending_multi());
+            taken.push_all(std::mem::take(&mut pending));
         }
     }
     assert!(forwarding.tracks().is_none(), "the tracker is elsewhere");
-    taken.push_all(forwarding.take_pending_multi());
+    taken.push_all(pending);
     let estimates: Vec<_> = list
         .tracks
         .iter()

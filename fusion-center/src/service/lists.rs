@@ -1,6 +1,6 @@
-//! The multi-target tracker's own thread in the live service: the filter thread hands it the
-//! observations it accepted (after it has published the single track) and goes on with the
-//! next sample at once; this thread feeds them to the multi-target roll-back history, one
+//! The multi-target tracker's own thread in the live service: the filter thread hands it each
+//! observation it admits (before the single track's update, so the two run side by side) and
+//! goes on at once; this thread feeds them to the multi-target roll-back history, one
 //! replay per burst ([`History::push_all`]: everything queued when it looks), and publishes
 //! the track list, its CSV rows, its recording and its 3-D scene. So eight tracks' replays
 //! never hold up the single track, and on a machine with a core to spare the list comes as
@@ -23,9 +23,8 @@ use std::time::{Duration, Instant};
 
 /// What the filter thread asks of the list thread.
 enum Request {
-    /// Observations accepted into the timeline, in arrival order, and the arrival of the
-    /// sample that brought them (ns).
-    Observations(i64, Vec<Observation>),
+    /// An admitted observation and the arrival of the sample that brought it (ns).
+    Observation(i64, Observation),
     /// The multi-target part of the status.
     Status(flume::Sender<MultiStatus>),
     /// The tracker's state, for a snapshot.
@@ -67,14 +66,11 @@ impl<'scope> Lists<'scope> {
         Ok(Self { tx, thread })
     }
 
-    /// Hands over what the last sample brought (nothing is sent for an empty batch). Fails
-    /// when the thread has stopped (its error comes with [`Lists::finish`]).
-    pub(super) fn send(&self, arrival_ns: i64, obs: Vec<Observation>) -> anyhow::Result<()> {
-        if obs.is_empty() {
-            return Ok(());
-        }
+    /// Hands over an admitted observation. Fails when the thread has stopped (its error comes
+    /// with [`Lists::finish`]).
+    pub(super) fn send(&self, arrival_ns: i64, obs: Observation) -> anyhow::Result<()> {
         self.tx
-            .send(Request::Observations(arrival_ns, obs))
+            .send(Request::Observation(arrival_ns, obs))
             .map_err(|_| anyhow::anyhow!("the list thread stopped"))
     }
 
@@ -120,10 +116,10 @@ fn work(
         let mut requests = Vec::new();
         for request in std::iter::once(first).chain(rx.drain()) {
             match request {
-                Request::Observations(arrival, obs) => {
+                Request::Observation(arrival, obs) => {
                     oldest.get_or_insert(arrival);
                     newest = arrival;
-                    batch.extend(obs);
+                    batch.push(obs);
                 }
                 other => requests.push(other),
             }
@@ -161,7 +157,7 @@ fn work(
                 Request::State(tx) => {
                     let _ = tx.send(history.tracker().to_state());
                 }
-                Request::Observations(..) => {}
+                Request::Observation(..) => {}
             }
         }
     }
