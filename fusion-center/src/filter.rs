@@ -217,8 +217,19 @@ impl Tracker {
             return Err(StateError::NonFinite);
         }
         self.x = x;
-        // Exactly symmetric, as the update needs (a symmetric P is unchanged).
-        self.p = (&p + p.transpose()) * 0.5;
+        // Exactly symmetric, as the update needs (a symmetric P is unchanged): each pair
+        // becomes the mean of the two, in place.
+        let mut p = p;
+        let s = p.as_mut_slice();
+        for b in 0..n {
+            for a in 0..b {
+                // (a, b) and (b, a) in column-major order.
+                let mean = (s[a + b * n] + s[b + a * n]) * 0.5;
+                s[a + b * n] = mean;
+                s[b + a * n] = mean;
+            }
+        }
+        self.p = p;
         Ok(())
     }
 

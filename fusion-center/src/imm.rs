@@ -209,21 +209,28 @@ impl ImmTracker {
             return;
         }
         let (stay, switch) = self.transition(dt);
-        let states: Vec<(DVector<f64>, DMatrix<f64>)> = self
-            .models
-            .iter()
-            .map(|m| (m.state().clone(), m.covariance().clone()))
+        // Every model's mixture from the models as they are, then the overwrites (each moves
+        // its mixture in: no copy of the models' states).
+        let mixed: Vec<Option<(DVector<f64>, DMatrix<f64>)>> = (0..self.models.len())
+            .map(|j| {
+                (c[j] > 0.0).then(|| {
+                    let w: Vec<f64> = (0..self.models.len())
+                        .map(|i| (if i == j { stay } else { switch }) * self.mu[i] / c[j])
+                        .collect();
+                    let parts: Vec<(&DVector<f64>, &DMatrix<f64>)> = self
+                        .models
+                        .iter()
+                        .map(|m| (m.state(), m.covariance()))
+                        .collect();
+                    mixture(&parts, &w)
+                })
+            })
             .collect();
-        for (j, model) in self.models.iter_mut().enumerate() {
-            if c[j] <= 0.0 {
-                continue;
+        for (model, mixed) in self.models.iter_mut().zip(mixed) {
+            if let Some((x, p)) = mixed {
+                // A failed overwrite (non-finite mixture) keeps the model's own state.
+                let _ = model.overwrite_state(x, p);
             }
-            let w: Vec<f64> = (0..states.len())
-                .map(|i| (if i == j { stay } else { switch }) * self.mu[i] / c[j])
-                .collect();
-            let (x, p) = mixture(&states, &w);
-            // A failed overwrite (non-finite mixture) keeps the model's own state.
-            let _ = model.overwrite_state(x, p);
         }
     }
 
@@ -302,8 +309,8 @@ impl ImmTracker {
                 )
             })
             .collect();
-        let (x, p) = mixture(&states, &w);
-        let (xp, pp) = mixture(&preds, &w);
+        let (x, p) = mixture(&as_parts(&states), &w);
+        let (xp, pp) = mixture(&as_parts(&preds), &w);
         let mut state = [0.0; 9];
         state.copy_from_slice(x.as_slice());
         let mut pred_position = [0.0; 3];
@@ -323,17 +330,33 @@ impl ImmTracker {
     }
 }
 
-/// Mean and covariance of a Gaussian mixture with weights `w` (summing to 1).
-fn mixture(parts: &[(DVector<f64>, DMatrix<f64>)], w: &[f64]) -> (DVector<f64>, DMatrix<f64>) {
+/// Borrowed `(mean, covariance)` pairs, as [`mixture`] takes them.
+fn as_parts(v: &[(DVector<f64>, DMatrix<f64>)]) -> Vec<(&DVector<f64>, &DMatrix<f64>)> {
+    v.iter().map(|(x, p)| (x, p)).collect()
+}
+
+/// Mean and covariance of a Gaussian mixture with weights `w` (summing to 1):
+/// `x = Σ wᵢ xᵢ`, `P = Σ wᵢ (Pᵢ + dᵢ dᵢᵀ)` with `dᵢ = xᵢ − x`, accumulated in place in that
+/// order (the IMM mixes before every observation: this is most of the bank's own cost).
+fn mixture(parts: &[(&DVector<f64>, &DMatrix<f64>)], w: &[f64]) -> (DVector<f64>, DMatrix<f64>) {
     let n = parts[0].0.len();
     let mut x = DVector::zeros(n);
     for ((xi, _), wi) in parts.iter().zip(w) {
         x.axpy(*wi, xi, 1.0);
     }
     let mut p = DMatrix::zeros(n, n);
+    let mut d = DVector::zeros(n);
     for ((xi, pi), wi) in parts.iter().zip(w) {
-        let d = xi - &x;
-        p += (pi + &d * d.transpose()) * *wi;
+        d.copy_from(*xi);
+        d -= &x;
+        // Column-major slices, one column at a time (vectorised).
+        let d = d.as_slice();
+        let columns = p.as_mut_slice().chunks_exact_mut(n);
+        for ((out, pi_col), db) in columns.zip(pi.as_slice().chunks_exact(n)).zip(d) {
+            for ((o, pab), da) in out.iter_mut().zip(pi_col).zip(d) {
+                *o += (pab + da * db) * wi;
+            }
+        }
     }
     (x, p)
 }

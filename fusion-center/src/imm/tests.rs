@@ -25,7 +25,7 @@ fn bank(factors: &[f64], sojourn_s: f64) -> ImmTracker {
 /// 1 + 0.25·1.5² + 0.75·0.5² = 1.75.
 #[test]
 fn mixture_moments_match_the_hand_worked_case() {
-    let parts = vec![
+    let parts = [
         (
             DVector::from_element(1, 0.0),
             DMatrix::from_element(1, 1, 1.0),
@@ -35,11 +35,45 @@ fn mixture_moments_match_the_hand_worked_case() {
             DMatrix::from_element(1, 1, 1.0),
         ),
     ];
+    let parts: Vec<_> = parts.iter().map(|(x, p)| (x, p)).collect();
     let (x, p) = mixture(&parts, &[0.5, 0.5]);
     assert!((x[0] - 1.0).abs() < 1e-12 && (p[(0, 0)] - 2.0).abs() < 1e-12);
     let (x, p) = mixture(&parts, &[0.25, 0.75]);
     assert!((x[0] - 1.5).abs() < 1e-12, "{x}");
     assert!((p[(0, 0)] - 1.75).abs() < 1e-12, "{p}");
+}
+
+/// The in-place accumulation equals the textbook matrix expression `Σ wᵢ (Pᵢ + dᵢ dᵢᵀ)` bit
+/// for bit on a bank-sized case (25 states, three models, off-diagonal terms), so mixing
+/// without temporaries changed no result.
+#[test]
+fn mixture_in_place_equals_the_matrix_expression() {
+    use rand::{Rng, SeedableRng};
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(11);
+    let n = 25;
+    let owned: Vec<(DVector<f64>, DMatrix<f64>)> = (0..3)
+        .map(|_| {
+            let x = DVector::from_fn(n, |_, _| rng.random_range(-5.0..5.0));
+            let a = DMatrix::from_fn(n, n, |_, _| rng.random_range(-1.0..1.0));
+            (x, &a * a.transpose())
+        })
+        .collect();
+    let w = [0.2, 0.5, 0.3];
+    let mut x_ref = DVector::zeros(n);
+    for ((xi, _), wi) in owned.iter().zip(&w) {
+        x_ref.axpy(*wi, xi, 1.0);
+    }
+    let mut p_ref = DMatrix::zeros(n, n);
+    for ((xi, pi), wi) in owned.iter().zip(&w) {
+        let d = xi - &x_ref;
+        p_ref += (pi + &d * d.transpose()) * *wi;
+    }
+    let parts: Vec<_> = owned.iter().map(|(x, p)| (x, p)).collect();
+    let (x, p) = mixture(&parts, &w);
+    let bits = |m: &[f64]| m.iter().map(|v| v.to_bits()).collect::<Vec<_>>();
+    assert_eq!(bits(x.as_slice()), bits(x_ref.as_slice()));
+    assert_eq!(bits(p.as_slice()), bits(p_ref.as_slice()));
+    assert!(p_ref[(0, 1)] != 0.0 && p_ref[(0, 1)] == p_ref[(1, 0)]);
 }
 
 /// The switching chain is a continuous-time one: its rows sum to 1, P(a + b) = P(a)·P(b),
