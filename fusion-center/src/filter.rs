@@ -16,6 +16,7 @@ use protocol::{CameraId, CaptureTime, Observation, TrackEstimate};
 
 mod block;
 mod cache;
+mod mixture;
 mod report;
 mod share;
 mod state;

@@ -200,21 +200,48 @@ impl MultiTracker {
         let n_det = obs.detections.len();
         let mut taken = vec![false; n_det];
         let mut assigned: Vec<Option<usize>> = vec![None; self.tracks.len()];
+        // Full JPDA: each track's gated detections with their β, and β₀.
+        let mut mixtures: Vec<Option<Mixture>> = vec![None; self.tracks.len()];
         for status in [TrackStatus::Confirmed, TrackStatus::Tentative] {
             let rows: Vec<usize> = (0..self.tracks.len())
                 .filter(|&k| self.tracks[k].status == status)
                 .collect();
-            for (k, j) in self.associate(&rows, &costs, &taken) {
+            let (pairs, weights) = self.associate(&rows, &costs, &taken);
+            for tw in weights {
+                mixtures[tw.track] = Some((tw.detections, tw.beta0));
+            }
+            for (k, j) in pairs {
                 assigned[k] = Some(j);
                 taken[j] = true;
             }
         }
         for (k, j) in assigned.iter().enumerate() {
-            let support = match j {
-                Some(j) if !self.cfg.fused_classes.contains(&obs.detections[*j].class) => {
-                    Support::OtherClass
+            let fused_class = |j: usize| self.cfg.fused_classes.contains(&obs.detections[j].class);
+            // The full JPDA update where the stage gave weights (a track the nearest-neighbour
+            // choice left out is updated too, with β₀ above every β; its support is a miss).
+            let mixture = mixtures[k].take().and_then(|(w, beta0)| {
+                // Detections of other classes are not the target: their β goes to β₀.
+                let (kept, other): (Vec<_>, Vec<_>) =
+                    w.into_iter().partition(|&(j, _)| fused_class(j));
+                let beta0 = beta0 + other.iter().map(|(_, b)| b).sum::<f64>();
+                (!kept.is_empty() && kept.iter().any(|(_, b)| *b > 0.0)).then_some((kept, beta0))
+            });
+            let support = match (j, mixture) {
+                (Some(j), _) if !fused_class(*j) => Support::OtherClass,
+                (j, Some((w, beta0))) => {
+                    let fused = self.tracks[k]
+                        .tracker
+                        .process_mixture(obs, &w, beta0)
+                        .is_ok_and(|r| matches!(r.outcome, StepOutcome::Fused { .. }));
+                    match (fused, j) {
+                        (true, Some(j)) => {
+                            step.fused.push((self.tracks[k].id, *j));
+                            Support::Fused(camera)
+                        }
+                        _ => Support::Miss,
+                    }
                 }
-                Some(j) => {
+                (Some(j), None) => {
                     let single = with_one(obs, &obs.detections[*j]);
                     let fused = self.tracks[k]
                         .tracker
@@ -227,7 +254,7 @@ impl MultiTracker {
                         Support::Miss
                     }
                 }
-                None => Support::Miss,
+                (None, None) => Support::Miss,
             };
             let window = self.multi.confirm_window;
             let track = &mut self.tracks[k];
@@ -338,22 +365,27 @@ impl MultiTracker {
     }
 
     /// One assignment stage: `rows` (track indices) against the detections not yet `taken`;
-    /// returns `(track index, detection index)` pairs.
+    /// returns `(track index, detection index)` pairs and, for the full JPDA, each track's
+    /// weights (none otherwise).
     fn associate(
         &mut self,
         rows: &[usize],
         costs: &[Vec<GateCost>],
         taken: &[bool],
-    ) -> Vec<(usize, usize)> {
+    ) -> (Vec<(usize, usize)>, Vec<jpda::TrackWeights>) {
         let cols: Vec<usize> = (0..taken.len()).filter(|&j| !taken[j]).collect();
         if rows.is_empty() || cols.is_empty() {
-            return Vec::new();
+            return (Vec::new(), Vec::new());
         }
-        if self.multi.association == Association::JpdaNn {
-            if let Some(pairs) = jpda::nearest_neighbour_jpda(rows, costs, taken, &self.thresholds)
-            {
+        let association = self.multi.association;
+        if matches!(association, Association::JpdaNn | Association::Jpda) {
+            if let Some(stage) = jpda::jpda(rows, costs, taken, &self.thresholds) {
                 self.counters.jpda_stages += 1;
-                return pairs;
+                let weights = match association {
+                    Association::Jpda => stage.weights,
+                    _ => Vec::new(),
+                };
+                return (stage.pairs, weights);
             }
             self.counters.jpda_fallbacks += 1;
         }
@@ -374,13 +406,15 @@ impl MultiTracker {
         // The dummy columns make every matrix feasible, and costs are ≤ 1: the solver cannot
         // fail here; a failure would leave the frame unassociated rather than stop the tracker.
         let Ok(sol) = assign(&m) else {
-            return Vec::new();
+            return (Vec::new(), Vec::new());
         };
-        sol.row_to_col
+        let pairs = sol
+            .row_to_col
             .iter()
             .enumerate()
             .filter_map(|(a, b)| b.filter(|&b| b < c).map(|b| (rows[a], cols[b])))
-            .collect()
+            .collect();
+        (pairs, Vec::new())
     }
 
     /// Offers the free detections to the birth pool and starts a tentative track for each
@@ -456,6 +490,9 @@ impl MultiTracker {
 
 /// `obs`'s frame with `detection` as its only detection, without copying the frame's other
 /// detections first (a track's update, and a birth, take one detection of the frame).
+/// A track's full-JPDA weights in one frame: `[(detection, β)]` and β₀.
+type Mixture = (Vec<(usize, f64)>, f64);
+
 fn with_one(obs: &Observation, detection: &Detection) -> Observation {
     Observation {
         camera: obs.camera.clone(),

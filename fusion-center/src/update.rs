@@ -16,6 +16,8 @@ use crate::ukf::{cholesky_lower, robust_cholesky, Weights};
 use nalgebra::{Cholesky, DMatrix, DVector, Matrix3, Matrix5, SMatrix, SVector, Vector3, Vector5};
 use protocol::geometry::CameraPose;
 
+pub(crate) mod mixture;
+
 const COMPONENTS: [Component; 5] = [
     Component::Az,
     Component::El,
@@ -331,17 +333,17 @@ pub(crate) struct Applied {
     pub acc_correction_var: [f64; 3],
 }
 
-/// Applies the Kalman update of the full state in place. Returns the innovation and the
-/// acceleration correction, or `None` (state untouched) when the numbers are not finite or the
-/// covariance would lose positivity.
-pub(crate) fn kalman_update<const NS: usize>(
-    x: &mut DVector<f64>,
-    p: &mut DMatrix<f64>,
+/// The square-root gain of an update: `U = P_xz L_z⁻ᵀ` (n×5, column-major) and the lower
+/// Cholesky factor `L_z` of `P_zz = S + inflation·R` over the present components (masked
+/// slots: a unit block, zero columns), so that `K = U L_z⁻¹` and `K P_zz Kᵀ = U Uᵀ`. Shared by
+/// the single-detection update and JPDA's mixture update ([`mixture`]).
+#[inline(always)]
+pub(crate) fn gain_factor<const NS: usize>(
+    p: &DMatrix<f64>,
     stats: &BlockStats<NS>,
     m: &Masked,
     inflation: f64,
-) -> Option<Applied> {
-    let nu = m.innovation(&stats.zbar);
+) -> Option<(Vec<f64>, Matrix5<f64>)> {
     let mut pzz = stats.s;
     let mut m_cols = stats.m;
     for k in 0..5 {
@@ -364,8 +366,7 @@ pub(crate) fn kalman_update<const NS: usize>(
     // (their row and column of P_zz are a unit block, their columns of M and ν are 0).
     let lz = cholesky_lower(&pzz)?;
     let g2t = lz.solve_lower_triangular(&g.transpose())?;
-    let w = lz.solve_lower_triangular(&nu)?;
-    let n = x.len();
+    let n = p.nrows();
     // U = P_xs · G2 (n×5, column-major), gathering the block columns of P.
     let mut u = vec![0.0f64; 5 * n];
     {
@@ -394,6 +395,23 @@ pub(crate) fn kalman_update<const NS: usize>(
             }
         }
     }
+    Some((u, lz))
+}
+
+/// Applies the Kalman update of the full state in place. Returns the innovation and the
+/// acceleration correction, or `None` (state untouched) when the numbers are not finite or the
+/// covariance would lose positivity.
+pub(crate) fn kalman_update<const NS: usize>(
+    x: &mut DVector<f64>,
+    p: &mut DMatrix<f64>,
+    stats: &BlockStats<NS>,
+    m: &Masked,
+    inflation: f64,
+) -> Option<Applied> {
+    let nu = m.innovation(&stats.zbar);
+    let (u, lz) = gain_factor(p, stats, m, inflation)?;
+    let w = lz.solve_lower_triangular(&nu)?;
+    let n = x.len();
     let uk: [&[f64]; 5] = std::array::from_fn(|k| &u[k * n..(k + 1) * n]);
     let dx: Vec<f64> = (0..n)
         .map(|i| {

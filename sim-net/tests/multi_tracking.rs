@@ -153,28 +153,68 @@ fn gnn_and_jpda_agree_on_the_crossings() {
     }
     for sc in flights {
         let mut by = Vec::new();
-        for association in [Association::Gnn, Association::JpdaNn] {
+        for association in [Association::Gnn, Association::JpdaNn, Association::Jpda] {
             let mut sc = sc.clone();
             sc.multi.association = association;
             let report = run_scenario(&sc, None, false).unwrap();
             let t = multi(&report, "tilt");
             // The rule asked for is the one that ran.
             let stages = t.replay.counters.jpda_stages;
-            assert_eq!(
-                stages > 0,
-                association == Association::JpdaNn,
-                "{}",
-                sc.name
-            );
+            assert_eq!(stages > 0, association != Association::Gnn, "{}", sc.name);
             by.push((t.score.gospa.mean_d().unwrap(), t.score.id_switches));
         }
-        println!("{}: GNN {:?}, JPDA-NN {:?}", sc.name, by[0], by[1]);
-        assert_eq!((by[0].1, by[1].1), (0, 0), "{}: ID switches", sc.name);
+        println!(
+            "{}: GNN {:?}, JPDA-NN {:?}, JPDA {:?}",
+            sc.name, by[0], by[1], by[2]
+        );
+        assert_eq!(
+            (by[0].1, by[1].1, by[2].1),
+            (0, 0, 0),
+            "{}: ID switches",
+            sc.name
+        );
         assert!(
             (by[0].0 - by[1].0).abs() <= 1e-3 * by[0].0,
             "{}: GOSPA {:?}",
             sc.name,
             by
         );
+        // The full JPDA's mixture: the same to 0.1 % where range keeps the gates apart; with
+        // bearings alone the gates are long along the rays, the other target's detection gets
+        // weight for longer and the tracks are pulled towards each other (0.425 m against
+        // 0.368 m on 2026-12-24).
+        let bearing_only = sc.name.contains("bearing-only");
+        let limit = if bearing_only { 0.2 } else { 1e-3 };
+        assert!(
+            (by[2].0 - by[0].0).abs() <= limit * by[0].0,
+            "{}: GOSPA {:?}",
+            sc.name,
+            by
+        );
+        if bearing_only {
+            assert!(by[2].0 > 1.1 * by[0].0, "{}: GOSPA {:?}", sc.name, by);
+        }
     }
+}
+
+/// The full JPDA in close formation (three targets 5 m apart at 200 m, `formation-3`): every
+/// track's gate holds its neighbours' detections, the β-weighted mixture pulls the tracks
+/// together (JPDA's coalescence, Blom & Bloem 2000) and the camera attitude estimates absorb
+/// the pull — why GNN stays the default (README, "Several targets"). Measured on 2026-12-24:
+/// GOSPA 2.35 m against GNN's 0.594 m, camera attitude 0.52° against 0.081°, no ID switch.
+#[test]
+fn full_jpda_coalesces_in_close_formation() {
+    use fusion_center::multi::Association;
+    let mut by = Vec::new();
+    for association in [Association::Gnn, Association::Jpda] {
+        let mut sc = load("formation-3.toml");
+        sc.multi.association = association;
+        let report = run_scenario(&sc, None, false).unwrap();
+        let t = multi(&report, "tilt");
+        by.push((t.score.gospa.mean_d().unwrap(), t.score.id_switches));
+    }
+    println!("formation-3: GNN {:?}, JPDA {:?}", by[0], by[1]);
+    assert_eq!((by[0].1, by[1].1), (0, 0));
+    assert!((by[0].0 - 0.594).abs() < 0.001, "{by:?}");
+    assert!(by[1].0 > 3.0 * by[0].0, "{by:?}");
 }

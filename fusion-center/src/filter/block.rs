@@ -7,13 +7,13 @@ use super::cache::BlockKey;
 use super::*;
 
 /// One camera frame's predicted observation and every detection's gate statistic.
-struct Prepared<const NS: usize> {
-    key: BlockKey,
-    pitch_abs: bool,
-    stats: crate::update::BlockStats<NS>,
-    candidates: Vec<(Vec<ComponentMeasurement>, Masked)>,
+pub(super) struct Prepared<const NS: usize> {
+    pub key: BlockKey,
+    pub pitch_abs: bool,
+    pub stats: crate::update::BlockStats<NS>,
+    pub candidates: Vec<(Vec<ComponentMeasurement>, Masked)>,
     /// Per detection: its index, `d²` and geometric dof.
-    scored: Vec<(usize, f64, f64)>,
+    pub scored: Vec<(usize, f64, f64)>,
 }
 
 /// A detection's gate statistic against the track ([`Tracker::gate_costs`]).
@@ -86,7 +86,7 @@ impl Tracker {
 
     /// Camera `c`'s predicted observation and the gate statistic of every detection; `None`
     /// (counted) when the sigma-point statistics fail.
-    fn prepare_block<const NS: usize>(
+    pub(super) fn prepare_block<const NS: usize>(
         &mut self,
         c: usize,
         obs: &Observation,

@@ -48,6 +48,10 @@ pub enum StepError {
     /// A new camera arrived when the configured maximum is already reached.
     #[error("camera `{0}` exceeds the configured maximum number of cameras")]
     TooManyCameras(CameraId),
+    /// A mixture update ([`crate::filter::Tracker::process_mixture`]) named no detection, or
+    /// one the frame does not have.
+    #[error("the mixture update names no detection of the frame")]
+    NoWeights,
 }
 
 /// What one observation did to the filter.

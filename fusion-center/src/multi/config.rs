@@ -14,6 +14,11 @@ pub enum Association {
     /// joint-event marginal probability; clusters of more than
     /// [`jpda::MAX_CLUSTER_TRACKS`] tracks fall back to GNN.
     JpdaNn,
+    /// Full JPDA ([`jpda`]): the same marginal probabilities, and each track updates with the
+    /// β-weighted mixture of its gated detections (the innovation's spread widens its
+    /// covariance where the origin is uncertain); its support, births and class evidence follow
+    /// the nearest-neighbour choice. Large clusters fall back to GNN.
+    Jpda,
 }
 
 /// Track management of the multi-target tracker.
@@ -46,7 +51,7 @@ pub struct MultiConfig {
     pub max_tracks: usize,
     /// A new track takes the anchor track's camera states (see the module text).
     pub share_camera_states: bool,
-    /// `gnn` (the default) or `jpda_nn`.
+    /// `gnn` (the default), `jpda_nn` or `jpda`.
     pub association: Association,
     /// Two tracks whose position and velocity agree within the χ² (6 dof) gate of this
     /// probability, on their summed covariance, follow one target: after `merge_after_s` of

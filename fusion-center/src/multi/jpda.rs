@@ -1,8 +1,9 @@
 //! Joint-probabilistic association weights for one camera frame, and the nearest-neighbour
 //! JPDA choice (Fitzgerald 1986): each track takes the detection of the highest marginal
-//! association probability β, conflicts settled in order of β. The filter update stays the
-//! single-detection update; the full JPDA update (a β-weighted mixture of innovations with its
-//! spread term) is not implemented.
+//! association probability β, conflicts settled in order of β, and updates with that one
+//! detection; or the full JPDA (`association = "jpda"`): each track updates with the
+//! β-weighted mixture of all its gated detections and the spread term
+//! ([`crate::filter::Tracker::process_mixture`]).
 //!
 //! A joint event gives each track at most one gated detection and each detection at most one
 //! track. Its weight is the product over tracks of `exp(−d²/2)` for a detection (the Gaussian
@@ -18,14 +19,48 @@ use crate::gate::{GateDecision, GateThresholds};
 /// events are enumerated; a larger cluster is left to GNN (`None`).
 pub const MAX_CLUSTER_TRACKS: usize = 6;
 
+/// One JPDA stage: the nearest-neighbour choice and every row's marginal weights.
+#[derive(Debug, Clone, PartialEq)]
+pub(crate) struct JpdaStage {
+    /// `(track, detection)` pairs of the nearest-neighbour choice (each track and detection
+    /// once, highest β first, a pair only where it is likelier than the track's miss).
+    pub pairs: Vec<(usize, usize)>,
+    /// Per track of the stage: its gated free detections with their marginal probabilities
+    /// and the probability that none is its own.
+    pub weights: Vec<TrackWeights>,
+}
+
+/// One track's association probabilities in one stage of a frame.
+#[derive(Debug, Clone, PartialEq)]
+pub(crate) struct TrackWeights {
+    /// The track (an index into the tracker's tracks).
+    pub track: usize,
+    /// `(detection, β)` of each gated free detection.
+    pub detections: Vec<(usize, f64)>,
+    /// `β₀`: none of them is the track's.
+    pub beta0: f64,
+}
+
 /// Nearest-neighbour JPDA over `rows` (track indices) and the detections not `taken`:
 /// `(track, detection)` pairs, or `None` when a cluster is too large to enumerate.
-pub(crate) fn nearest_neighbour_jpda(
+#[cfg(test)]
+fn nearest_neighbour_jpda(
     rows: &[usize],
     costs: &[Vec<GateCost>],
     taken: &[bool],
     thresholds: &GateThresholds,
 ) -> Option<Vec<(usize, usize)>> {
+    jpda(rows, costs, taken, thresholds).map(|s| s.pairs)
+}
+
+/// JPDA over `rows` (track indices) and the detections not `taken`: the marginal weights
+/// and the nearest-neighbour choice, or `None` when a cluster is too large to enumerate.
+pub(crate) fn jpda(
+    rows: &[usize],
+    costs: &[Vec<GateCost>],
+    taken: &[bool],
+    thresholds: &GateThresholds,
+) -> Option<JpdaStage> {
     // Per row: its gated free detections with their weights, and its miss weight.
     let options: Vec<Vec<(usize, f64)>> = rows
         .iter()
@@ -69,7 +104,25 @@ pub(crate) fn nearest_neighbour_jpda(
         det_done[j] = true;
         out.push((rows[a], j));
     }
-    Some(out)
+    let weights = rows
+        .iter()
+        .zip(&options)
+        .zip(&beta)
+        .map(|((&k, opts), b)| {
+            let taken: Vec<(usize, f64)> =
+                opts.iter().zip(b).map(|(&(j, _), &bj)| (j, bj)).collect();
+            let beta0 = (1.0 - b.iter().sum::<f64>()).max(0.0);
+            TrackWeights {
+                track: k,
+                detections: taken,
+                beta0,
+            }
+        })
+        .collect();
+    Some(JpdaStage {
+        pairs: out,
+        weights,
+    })
 }
 
 /// `β[a][b]`: the marginal probability that row `a` takes its option `b`, by enumerating the
@@ -240,6 +293,18 @@ mod tests {
         }
         let pairs = nearest_neighbour_jpda(&[0, 1], &costs, &[false, false], &th).unwrap();
         assert_eq!(pairs, vec![(1, 1), (0, 0)]);
+        // The full JPDA's weights are the same marginals, and β₀ completes each to 1.
+        let stage = jpda(&[0, 1], &costs, &[false, false], &th).unwrap();
+        assert_eq!(stage.weights.len(), 2);
+        for tw in &stage.weights {
+            let (k, w) = (tw.track, &tw.detections);
+            assert_eq!(w.len(), 2);
+            for &(j, b) in w {
+                assert!((b - want(k, j)).abs() < 1e-12, "β[{k}][{j}] = {b}");
+            }
+            let sum: f64 = w.iter().map(|(_, b)| b).sum();
+            assert!(tw.beta0 > 0.0 && (sum + tw.beta0 - 1.0).abs() < 1e-12);
+        }
     }
 
     /// A detection outside the hard gate is never taken, a taken detection is skipped, and a
