@@ -570,12 +570,32 @@ mod tests {
     /// The factored update (`P − U Uᵀ`, `x + U w`) against the textbook Kalman update written
     /// with dense inverses, `K = P_xz P_zz⁻¹`, `P_xz = P_xs P_ss⁻¹ P_sz`, on a random
     /// covariance with one slot masked: the two share nothing but the inputs.
-    #[test]
-    fn factored_update_equals_the_dense_kalman_update() {
+    /// `a` equals `b` to `rel` of `b`'s largest entry.
+    pub(super) fn assert_close<R: nalgebra::Dim, C: nalgebra::Dim>(
+        a: &nalgebra::OMatrix<f64, R, C>,
+        b: &nalgebra::OMatrix<f64, R, C>,
+        rel: f64,
+    ) where
+        nalgebra::DefaultAllocator: nalgebra::allocator::Allocator<R, C>,
+    {
+        let d = (a - b).amax();
+        assert!(d < rel * b.amax(), "differs by {d} (largest {})", b.amax());
+    }
+
+    /// A random 20-state case with a 12-state block scattered over the vector and its block
+    /// statistics: `(x, P, stats, P_sz)` (also the mixture update's, [`super::mixture`]).
+    pub(super) fn random_case(
+        seed: u64,
+    ) -> (
+        DVector<f64>,
+        DMatrix<f64>,
+        BlockStats<12>,
+        SMatrix<f64, 12, 5>,
+    ) {
         use rand::{Rng, SeedableRng};
         const NS: usize = 12;
         let n = 20;
-        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(5);
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
         let a = DMatrix::<f64>::from_fn(n, n, |_, _| rng.random_range(-1.0..1.0));
         let p = &a * a.transpose() + DMatrix::<f64>::identity(n, n) * 0.5;
         let x = DVector::<f64>::from_fn(n, |_, _| rng.random_range(-3.0..3.0));
@@ -603,6 +623,16 @@ mod tests {
             },
             repaired: false,
         };
+        (x, p, stats, p_sz)
+    }
+
+    #[test]
+    fn factored_update_equals_the_dense_kalman_update() {
+        const NS: usize = 12;
+        let n = 20;
+        let (x, p, stats, p_sz) = random_case(5);
+        let (idx, s) = (stats.idx, stats.s);
+        let p_ss = SMatrix::<f64, NS, NS>::from_fn(|i, j| p[(idx[i], idx[j])]);
         let masked = Masked {
             present: [true, true, false, true, true],
             value: [0.13, -0.17, 0.0, 0.02, 0.04],
@@ -633,16 +663,8 @@ mod tests {
         let gain = &p_xz * pzz.try_inverse().unwrap();
         let x2 = &x + &gain * nu;
         let p2 = &p - &gain * p_xz.transpose();
-        assert!(
-            (&x1 - &x2).amax() < 1e-10 * x2.amax(),
-            "{}",
-            (&x1 - &x2).amax()
-        );
-        assert!(
-            (&p1 - &p2).amax() < 1e-10 * p2.amax(),
-            "{}",
-            (&p1 - &p2).amax()
-        );
+        assert_close(&x1, &x2, 1e-10);
+        assert_close(&p1, &p2, 1e-10);
         assert_eq!(p1, p1.transpose());
         assert!(x1 != x, "the update moved the state");
     }

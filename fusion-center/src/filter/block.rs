@@ -73,13 +73,7 @@ impl Tracker {
             15 => self.update_block::<15>(c, obs),
             _ => {
                 self.cameras[c].counters.numeric_failures += 1;
-                StepReport {
-                    camera: c,
-                    outcome: StepOutcome::NumericFailure,
-                    innovation: Vec::new(),
-                    components: Vec::new(),
-                    log_likelihood: None,
-                }
+                StepReport::failed(c)
             }
         }
     }
@@ -181,13 +175,7 @@ impl Tracker {
     /// Gating and update of camera `c`'s block (`NS` block states): predict the observation
     /// once, gate every detection's geometric sub-block, fuse the most plausible one.
     fn update_block<const NS: usize>(&mut self, c: usize, obs: &Observation) -> StepReport {
-        let mut report = StepReport {
-            camera: c,
-            outcome: StepOutcome::NumericFailure,
-            innovation: Vec::new(),
-            components: Vec::new(),
-            log_likelihood: None,
-        };
+        let mut report = StepReport::failed(c);
         let Some(Prepared {
             key: _,
             pitch_abs,
@@ -261,7 +249,26 @@ impl Tracker {
             self.cameras[c].counters.numeric_failures += 1;
             return report;
         };
-        let nu = applied.nu;
+        self.accepted(c, obs, &applied, pitch_abs, decision);
+        report.set_fused(comps, &masked.present, &applied.nu);
+        report.outcome = StepOutcome::Fused {
+            detection: best,
+            d2,
+            decision,
+        };
+        report
+    }
+
+    /// What follows an applied update of camera `c`'s block (single or mixture): the
+    /// adaptation's evidence, drag kept physical, the camera's counters and times.
+    pub(super) fn accepted(
+        &mut self,
+        c: usize,
+        obs: &Observation,
+        applied: &crate::update::Applied,
+        pitch_abs: bool,
+        decision: GateDecision,
+    ) {
         // Soft-gated updates count too: at a maneuver's onset they are the evidence. A
         // magnitude-only pitch is left out: its folded, sign-ambiguous correction is far from
         // the Gaussian the matching assumes, and fed to it the scale ran away (the default
@@ -279,12 +286,6 @@ impl Tracker {
             // pushed below 0 by noise would tilt the predicted thrust against the velocity.
             self.x[d] = self.x[d].max(0.0);
         }
-        let fused: Vec<&ComponentMeasurement> = comps
-            .iter()
-            .filter(|m| masked.present[m.component.slot()])
-            .collect();
-        report.innovation = fused.iter().map(|m| nu[m.component.slot()]).collect();
-        report.components = fused.iter().map(|m| m.component).collect();
         let counters = &mut self.cameras[c].counters;
         match decision {
             GateDecision::Soft => counters.soft += 1,
@@ -293,12 +294,6 @@ impl Tracker {
         self.cameras[c].last_valid = Some(obs.t_capture);
         self.cameras[c].rejection_streak = 0;
         self.last_accepted = Some(obs.t_capture);
-        report.outcome = StepOutcome::Fused {
-            detection: best,
-            d2,
-            decision,
-        };
-        report
     }
 }
 

@@ -51,13 +51,7 @@ impl Tracker {
             15 => self.update_block_mixture::<15>(c, obs, weights, beta0, best),
             _ => {
                 self.cameras[c].counters.numeric_failures += 1;
-                StepReport {
-                    camera: c,
-                    outcome: StepOutcome::NumericFailure,
-                    innovation: Vec::new(),
-                    components: Vec::new(),
-                    log_likelihood: None,
-                }
+                StepReport::failed(c)
             }
         })
     }
@@ -74,13 +68,7 @@ impl Tracker {
         beta0: f64,
         best: usize,
     ) -> StepReport {
-        let mut report = StepReport {
-            camera: c,
-            outcome: StepOutcome::NumericFailure,
-            innovation: Vec::new(),
-            components: Vec::new(),
-            log_likelihood: None,
-        };
+        let mut report = StepReport::failed(c);
         let Some(Prepared {
             pitch_abs,
             stats,
@@ -157,36 +145,9 @@ impl Tracker {
             self.cameras[c].counters.numeric_failures += 1;
             return report;
         };
-        if !pitch_abs {
-            self.adaptation.observe(
-                &self.cfg.process.adaptive,
-                obs.t_capture,
-                applied.acc_correction,
-                applied.acc_correction_var,
-            );
-        }
-        if let Some(d) = self.layout.drag() {
-            self.x[d] = self.x[d].max(0.0);
-        }
-        let fused: Vec<&ComponentMeasurement> = candidates[best]
-            .0
-            .iter()
-            .filter(|m| common[m.component.slot()])
-            .collect();
-        report.innovation = fused
-            .iter()
-            .map(|m| applied.nu[m.component.slot()])
-            .collect();
-        report.components = fused.iter().map(|m| m.component).collect();
+        self.accepted(c, obs, &applied, pitch_abs, decision);
+        report.set_fused(&candidates[best].0, &common, &applied.nu);
         report.log_likelihood = log_likelihood(&stats, &candidates[best].1);
-        let counters = &mut self.cameras[c].counters;
-        match decision {
-            GateDecision::Soft => counters.soft += 1,
-            _ => counters.accepted += 1,
-        }
-        self.cameras[c].last_valid = Some(obs.t_capture);
-        self.cameras[c].rejection_streak = 0;
-        self.last_accepted = Some(obs.t_capture);
         report.outcome = StepOutcome::Fused {
             detection: best,
             d2,

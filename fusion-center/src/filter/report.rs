@@ -99,6 +99,32 @@ pub struct StepReport {
     pub log_likelihood: Option<f64>,
 }
 
+impl StepReport {
+    /// Camera `camera`'s report before its block is updated: a numeric failure until the
+    /// update says otherwise, nothing fused.
+    pub(crate) fn failed(camera: usize) -> Self {
+        Self {
+            camera,
+            outcome: StepOutcome::NumericFailure,
+            innovation: Vec::new(),
+            components: Vec::new(),
+            log_likelihood: None,
+        }
+    }
+
+    /// Records the fused components of `comps` (those `present`) and their innovations `nu`.
+    pub(crate) fn set_fused(
+        &mut self,
+        comps: &[crate::observe::ComponentMeasurement],
+        present: &[bool; 5],
+        nu: &nalgebra::Vector5<f64>,
+    ) {
+        let fused = comps.iter().filter(|m| present[m.component.slot()]);
+        self.innovation = fused.clone().map(|m| nu[m.component.slot()]).collect();
+        self.components = fused.map(|m| m.component).collect();
+    }
+}
+
 /// Filter-wide counters.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
 pub struct TrackerCounters {

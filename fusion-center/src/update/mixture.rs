@@ -92,50 +92,20 @@ pub(crate) fn kalman_update_mixture<const NS: usize>(
 #[cfg(test)]
 mod tests {
     use super::kalman_update_mixture;
-    use crate::observe::BlockState;
+    use crate::update::tests::assert_close;
     use crate::update::{kalman_update, BlockStats, Masked};
-    use nalgebra::{DMatrix, DVector, Matrix5, SMatrix, Vector3, Vector5};
-    use rand::{Rng, SeedableRng};
+    use nalgebra::{DMatrix, DVector, SMatrix};
 
     const NS: usize = 12;
     const N: usize = 20;
 
-    /// A random 20-state covariance with a 12-state block and its statistics (the setup of
-    /// `factored_update_equals_the_dense_kalman_update`).
     fn setup() -> (
         DVector<f64>,
         DMatrix<f64>,
         BlockStats<NS>,
         SMatrix<f64, NS, 5>,
     ) {
-        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(9);
-        let a = DMatrix::<f64>::from_fn(N, N, |_, _| rng.random_range(-1.0..1.0));
-        let p = &a * a.transpose() + DMatrix::<f64>::identity(N, N) * 0.5;
-        let x = DVector::<f64>::from_fn(N, |_, _| rng.random_range(-3.0..3.0));
-        let idx: [usize; NS] = [0, 1, 2, 3, 4, 5, 6, 7, 8, 14, 15, 16];
-        let p_ss = SMatrix::<f64, NS, NS>::from_fn(|i, j| p[(idx[i], idx[j])]);
-        let l = p_ss.cholesky().unwrap().l();
-        let p_sz = SMatrix::<f64, NS, 5>::from_fn(|_, _| rng.random_range(-0.2..0.2));
-        let b = Matrix5::<f64>::from_fn(|_, _| rng.random_range(-0.3..0.3));
-        let s = b * b.transpose() + p_sz.transpose() * p_ss.try_inverse().unwrap() * p_sz;
-        let m = l.solve_lower_triangular(&p_sz).unwrap();
-        let stats = BlockStats::<NS> {
-            idx,
-            l,
-            zbar: Vector5::new(0.1, -0.2, 40.0, 0.05, 0.02),
-            s,
-            m,
-            mean: BlockState {
-                p: Vector3::zeros(),
-                v: Vector3::zeros(),
-                a: Vector3::zeros(),
-                attitude_error: Vector3::zeros(),
-                k_d: 0.0,
-                bias: [0.0; 2],
-            },
-            repaired: false,
-        };
-        (x, p, stats, p_sz)
+        crate::update::tests::random_case(9)
     }
 
     fn masked(value: [f64; 5]) -> Masked {
@@ -156,16 +126,8 @@ mod tests {
         let (mut x2, mut p2) = (x.clone(), p.clone());
         let nu = m.innovation(&stats.zbar);
         kalman_update_mixture(&mut x2, &mut p2, &stats, &m, &[(1.0, nu)], 0.0, 2.0).unwrap();
-        assert!(
-            (&x1 - &x2).amax() < 1e-12 * x1.amax(),
-            "{}",
-            (&x1 - &x2).amax()
-        );
-        assert!(
-            (&p1 - &p2).amax() < 1e-12 * p1.amax(),
-            "{}",
-            (&p1 - &p2).amax()
-        );
+        assert_close(&x2, &x1, 1e-12);
+        assert_close(&p2, &p1, 1e-12);
     }
 
     /// Two detections and a miss against the textbook formula with an explicit gain:
@@ -233,16 +195,8 @@ mod tests {
         let x2 = &x + &gain * &nu_bar;
         let p2 = &p - (&gain * &pzz * gain.transpose()) * (1.0 - beta0)
             + &gain * spread * gain.transpose();
-        assert!(
-            (&x1 - &x2).amax() < 1e-10 * x2.amax(),
-            "{}",
-            (&x1 - &x2).amax()
-        );
-        assert!(
-            (&p1 - &p2).amax() < 1e-10 * p2.amax(),
-            "{}",
-            (&p1 - &p2).amax()
-        );
+        assert_close(&x1, &x2, 1e-10);
+        assert_close(&p1, &p2, 1e-10);
         assert_eq!(p1, p1.transpose());
         // The spread term makes the mixture less certain than fusing the likelier detection.
         let (mut x3, mut p3) = (x.clone(), p.clone());
