@@ -378,11 +378,12 @@ impl MultiTracker {
             return (Vec::new(), Vec::new());
         }
         let association = self.multi.association;
-        if matches!(association, Association::JpdaNn | Association::Jpda) {
-            if let Some(stage) = jpda::jpda(rows, costs, taken, &self.thresholds) {
+        if association != Association::Gnn {
+            let star = association == Association::JpdaStar;
+            if let Some(stage) = jpda::jpda(rows, costs, taken, &self.thresholds, star) {
                 self.counters.jpda_stages += 1;
                 let weights = match association {
-                    Association::Jpda => stage.weights,
+                    Association::Jpda | Association::JpdaStar => stage.weights,
                     _ => Vec::new(),
                 };
                 return (stage.pairs, weights);

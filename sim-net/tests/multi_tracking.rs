@@ -153,7 +153,12 @@ fn gnn_and_jpda_agree_on_the_crossings() {
     }
     for sc in flights {
         let mut by = Vec::new();
-        for association in [Association::Gnn, Association::JpdaNn, Association::Jpda] {
+        for association in [
+            Association::Gnn,
+            Association::JpdaNn,
+            Association::Jpda,
+            Association::JpdaStar,
+        ] {
             let mut sc = sc.clone();
             sc.multi.association = association;
             let report = run_scenario(&sc, None, false).unwrap();
@@ -164,13 +169,12 @@ fn gnn_and_jpda_agree_on_the_crossings() {
             by.push((t.score.gospa.mean_d().unwrap(), t.score.id_switches));
         }
         println!(
-            "{}: GNN {:?}, JPDA-NN {:?}, JPDA {:?}",
-            sc.name, by[0], by[1], by[2]
+            "{}: GNN {:?}, JPDA-NN {:?}, JPDA {:?}, JPDA* {:?}",
+            sc.name, by[0], by[1], by[2], by[3]
         );
-        assert_eq!(
-            (by[0].1, by[1].1, by[2].1),
-            (0, 0, 0),
-            "{}: ID switches",
+        assert!(
+            by.iter().all(|b| b.1 == 0),
+            "{}: ID switches {by:?}",
             sc.name
         );
         assert!(
@@ -194,27 +198,39 @@ fn gnn_and_jpda_agree_on_the_crossings() {
         if bearing_only {
             assert!(by[2].0 > 1.1 * by[0].0, "{}: GOSPA {:?}", sc.name, by);
         }
+        // JPDA* keeps the pull away: within 1 % of GNN on every crossing.
+        assert!(
+            (by[3].0 - by[0].0).abs() <= 0.01 * by[0].0,
+            "{}: GOSPA {:?}",
+            sc.name,
+            by
+        );
     }
 }
 
 /// The full JPDA in close formation (three targets 5 m apart at 200 m, `formation-3`): every
 /// track's gate holds its neighbours' detections, the β-weighted mixture pulls the tracks
 /// together (JPDA's coalescence, Blom & Bloem 2000) and the camera attitude estimates absorb
-/// the pull — why GNN stays the default (README, "Several targets"). Measured on 2026-12-24:
-/// GOSPA 2.35 m against GNN's 0.594 m, camera attitude 0.52° against 0.081°, no ID switch.
+/// the pull. JPDA*'s pruning of the permuted joint events removes it. Measured on 2026-12-24:
+/// GOSPA 2.35 m (JPDA), 0.590 m (JPDA*) against GNN's 0.594 m; camera attitude 0.52°, 0.084°
+/// and 0.081°; no ID switch.
 #[test]
-fn full_jpda_coalesces_in_close_formation() {
+fn full_jpda_coalesces_in_close_formation_and_jpda_star_does_not() {
     use fusion_center::multi::Association;
     let mut by = Vec::new();
-    for association in [Association::Gnn, Association::Jpda] {
+    for association in [Association::Gnn, Association::Jpda, Association::JpdaStar] {
         let mut sc = load("formation-3.toml");
         sc.multi.association = association;
         let report = run_scenario(&sc, None, false).unwrap();
         let t = multi(&report, "tilt");
         by.push((t.score.gospa.mean_d().unwrap(), t.score.id_switches));
     }
-    println!("formation-3: GNN {:?}, JPDA {:?}", by[0], by[1]);
-    assert_eq!((by[0].1, by[1].1), (0, 0));
+    println!(
+        "formation-3: GNN {:?}, JPDA {:?}, JPDA* {:?}",
+        by[0], by[1], by[2]
+    );
+    assert!(by.iter().all(|b| b.1 == 0), "{by:?}");
     assert!((by[0].0 - 0.594).abs() < 0.001, "{by:?}");
     assert!(by[1].0 > 3.0 * by[0].0, "{by:?}");
+    assert!(by[2].0 <= by[0].0, "{by:?}");
 }

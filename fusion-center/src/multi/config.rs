@@ -17,8 +17,12 @@ pub enum Association {
     /// Full JPDA ([`jpda`]): the same marginal probabilities, and each track updates with the
     /// β-weighted mixture of its gated detections (the innovation's spread widens its
     /// covariance where the origin is uncertain); its support, births and class evidence follow
-    /// the nearest-neighbour choice. Large clusters fall back to GNN.
+    /// the nearest-neighbour choice. Large clusters fall back to GNN. Close targets coalesce.
     Jpda,
+    /// JPDA* ([`jpda`], Blom & Bloem 2000): the full JPDA over the joint events left when,
+    /// of those that give the same tracks the same detections in another order, only the
+    /// likeliest is kept: no coalescence.
+    JpdaStar,
 }
 
 /// Track management of the multi-target tracker.
@@ -51,7 +55,7 @@ pub struct MultiConfig {
     pub max_tracks: usize,
     /// A new track takes the anchor track's camera states (see the module text).
     pub share_camera_states: bool,
-    /// `gnn` (the default), `jpda_nn` or `jpda`.
+    /// `gnn` (the default), `jpda_nn`, `jpda` or `jpda_star`.
     pub association: Association,
     /// Two tracks whose position and velocity agree within the χ² (6 dof) gate of this
     /// probability, on their summed covariance, follow one target: after `merge_after_s` of

@@ -3,7 +3,8 @@
 //! association probability β, conflicts settled in order of β, and updates with that one
 //! detection; or the full JPDA (`association = "jpda"`): each track updates with the
 //! β-weighted mixture of all its gated detections and the spread term
-//! ([`crate::filter::Tracker::process_mixture`]).
+//! ([`crate::filter::Tracker::process_mixture`]); or JPDA* (`"jpda_star"`, Blom & Bloem
+//! 2000): the same with the permuted joint events pruned, which keeps close tracks apart.
 //!
 //! A joint event gives each track at most one gated detection and each detection at most one
 //! track. Its weight is the product over tracks of `exp(−d²/2)` for a detection (the Gaussian
@@ -14,6 +15,7 @@
 
 use crate::filter::GateCost;
 use crate::gate::{GateDecision, GateThresholds};
+use std::collections::BTreeMap;
 
 /// Most tracks in one cluster (tracks linked through shared gated detections) whose joint
 /// events are enumerated; a larger cluster is left to GNN (`None`).
@@ -50,16 +52,21 @@ fn nearest_neighbour_jpda(
     taken: &[bool],
     thresholds: &GateThresholds,
 ) -> Option<Vec<(usize, usize)>> {
-    jpda(rows, costs, taken, thresholds).map(|s| s.pairs)
+    jpda(rows, costs, taken, thresholds, false).map(|s| s.pairs)
 }
 
 /// JPDA over `rows` (track indices) and the detections not `taken`: the marginal weights
 /// and the nearest-neighbour choice, or `None` when a cluster is too large to enumerate.
+/// `star` prunes the joint events as JPDA* does (Blom & Bloem 2000, against coalescence):
+/// of the events that give the same tracks the same detections in another order only the
+/// likeliest is kept, so a track's weights no longer mix its neighbour's detection in at
+/// the weight of the swapped pairing.
 pub(crate) fn jpda(
     rows: &[usize],
     costs: &[Vec<GateCost>],
     taken: &[bool],
     thresholds: &GateThresholds,
+    star: bool,
 ) -> Option<JpdaStage> {
     // Per row: its gated free detections with their weights, and its miss weight.
     let options: Vec<Vec<(usize, f64)>> = rows
@@ -82,7 +89,7 @@ pub(crate) fn jpda(
             (-0.5 * thresholds.for_dof(dof).1).exp()
         })
         .collect();
-    let beta = marginals(&options, &miss)?;
+    let beta = marginals(&options, &miss, star)?;
     // Highest β first; each track and detection used once.
     let mut pairs: Vec<(f64, usize, usize)> = Vec::new();
     for (a, opts) in options.iter().enumerate() {
@@ -127,7 +134,7 @@ pub(crate) fn jpda(
 
 /// `β[a][b]`: the marginal probability that row `a` takes its option `b`, by enumerating the
 /// joint events of each cluster; `None` when a cluster has more than [`MAX_CLUSTER_TRACKS`].
-fn marginals(options: &[Vec<(usize, f64)>], miss: &[f64]) -> Option<Vec<Vec<f64>>> {
+fn marginals(options: &[Vec<(usize, f64)>], miss: &[f64], star: bool) -> Option<Vec<Vec<f64>>> {
     let n = options.len();
     let mut beta: Vec<Vec<f64>> = options.iter().map(|o| vec![0.0; o.len()]).collect();
     let mut cluster_of = vec![usize::MAX; n];
@@ -156,9 +163,12 @@ fn marginals(options: &[Vec<(usize, f64)>], miss: &[f64]) -> Option<Vec<Vec<f64>
         if members.len() > MAX_CLUSTER_TRACKS {
             return None;
         }
-        let mut total = 0.0;
         let mut choice = vec![usize::MAX; members.len()];
         let mut used: Vec<usize> = Vec::new();
+        // Every joint event (weight, choice per member), or under JPDA* the likeliest of each
+        // class of events that assign the same tracks the same set of detections.
+        let mut events: Vec<(f64, Vec<usize>)> = Vec::new();
+        let mut best: BTreeMap<(u32, Vec<usize>), usize> = BTreeMap::new();
         enumerate(
             options,
             miss,
@@ -168,14 +178,45 @@ fn marginals(options: &[Vec<(usize, f64)>], miss: &[f64]) -> Option<Vec<Vec<f64>
             &mut choice,
             &mut used,
             &mut |w, ch| {
-                total += w;
-                for (m, &c) in ch.iter().enumerate() {
-                    if c != usize::MAX {
-                        beta[members[m]][c] += w;
+                if !star {
+                    events.push((w, ch.to_vec()));
+                    return;
+                }
+                let assigned = ch
+                    .iter()
+                    .enumerate()
+                    .filter(|(_, &c)| c != usize::MAX)
+                    .fold(0u32, |mask, (m, _)| mask | 1 << m);
+                let mut dets: Vec<usize> = ch
+                    .iter()
+                    .enumerate()
+                    .filter(|(_, &c)| c != usize::MAX)
+                    .map(|(m, &c)| options[members[m]][c].0)
+                    .collect();
+                dets.sort_unstable();
+                match best.entry((assigned, dets)) {
+                    std::collections::btree_map::Entry::Vacant(e) => {
+                        e.insert(events.len());
+                        events.push((w, ch.to_vec()));
+                    }
+                    std::collections::btree_map::Entry::Occupied(e) => {
+                        let kept = &mut events[*e.get()];
+                        if w > kept.0 {
+                            *kept = (w, ch.to_vec());
+                        }
                     }
                 }
             },
         );
+        let mut total = 0.0;
+        for (w, ch) in &events {
+            total += w;
+            for (m, &c) in ch.iter().enumerate() {
+                if c != usize::MAX {
+                    beta[members[m]][c] += w;
+                }
+            }
+        }
         if total > 0.0 {
             for &a in &members {
                 for v in &mut beta[a] {
@@ -285,7 +326,7 @@ mod tests {
             .iter()
             .map(|r| r.iter().enumerate().map(|(j, &d)| (j, w(d))).collect())
             .collect();
-        let beta = marginals(&options, &[m, m]).unwrap();
+        let beta = marginals(&options, &[m, m], false).unwrap();
         for (k, row) in beta.iter().enumerate() {
             for (j, b) in row.iter().enumerate() {
                 assert!((b - want(k, j)).abs() < 1e-12, "β[{k}][{j}] = {b}");
@@ -294,7 +335,7 @@ mod tests {
         let pairs = nearest_neighbour_jpda(&[0, 1], &costs, &[false, false], &th).unwrap();
         assert_eq!(pairs, vec![(1, 1), (0, 0)]);
         // The full JPDA's weights are the same marginals, and β₀ completes each to 1.
-        let stage = jpda(&[0, 1], &costs, &[false, false], &th).unwrap();
+        let stage = jpda(&[0, 1], &costs, &[false, false], &th, false).unwrap();
         assert_eq!(stage.weights.len(), 2);
         for tw in &stage.weights {
             let (k, w) = (tw.track, &tw.detections);
@@ -305,6 +346,28 @@ mod tests {
             let sum: f64 = w.iter().map(|(_, b)| b).sum();
             assert!(tw.beta0 > 0.0 && (sum + tw.beta0 - 1.0).abs() < 1e-12);
         }
+        // JPDA*: of the two events that give both tracks both detections, (0, 1) and (1, 0),
+        // only the likelier (0, 1) is kept; every other event has a class of its own.
+        let kept: Vec<_> = events
+            .iter()
+            .filter(|e| e.1 != Some(1) || e.2 != Some(0))
+            .collect();
+        let total_star: f64 = kept.iter().map(|e| e.0).sum();
+        let want_star = |track: usize, det: usize| {
+            kept.iter()
+                .filter(|e| [e.1, e.2][track] == Some(det))
+                .map(|e| e.0)
+                .sum::<f64>()
+                / total_star
+        };
+        let star = marginals(&options, &[m, m], true).unwrap();
+        for (k, row) in star.iter().enumerate() {
+            for (j, b) in row.iter().enumerate() {
+                assert!((b - want_star(k, j)).abs() < 1e-12, "β*[{k}][{j}] = {b}");
+            }
+        }
+        // Each track's weight on its neighbour's detection fell.
+        assert!(star[0][1] < beta[0][1] && star[1][0] < beta[1][0]);
     }
 
     /// A detection outside the hard gate is never taken, a taken detection is skipped, and a
