@@ -3,7 +3,7 @@
 //! asks ≤ 100 µs), with range and tilt as the edge sends them.
 
 use criterion::{criterion_group, criterion_main, BatchSize, Criterion};
-use fusion_center::multi::{MultiConfig, MultiTracker, TrackStatus};
+use fusion_center::multi::{Association, MultiConfig, MultiTracker, TrackStatus};
 use fusion_center::FilterConfig;
 use nalgebra::Vector3;
 use protocol::Observation;
@@ -33,10 +33,14 @@ fn frame(cam: usize, k: u64, t: i64) -> Observation {
     obs
 }
 
-fn bench_multi(c: &mut Criterion) {
+/// Eight confirmed tracks after 270 frames under `association`, and the next frame.
+fn warmed_up(association: Association) -> (MultiTracker, Observation) {
     // Each track is the single adaptive filter whatever `process.model` says.
-    let mut tracker =
-        MultiTracker::new(FilterConfig::default(), MultiConfig::default()).expect("valid config");
+    let multi = MultiConfig {
+        association,
+        ..MultiConfig::default()
+    };
+    let mut tracker = MultiTracker::new(FilterConfig::default(), multi).expect("valid config");
     let mut t = T0;
     let mut k = 0u64;
     for _ in 0..270 {
@@ -55,17 +59,31 @@ fn bench_multi(c: &mut Criterion) {
         confirmed, TARGETS,
         "the fixture must hold eight confirmed tracks"
     );
-    let obs = frame((k % 3) as usize, k, t);
-    c.bench_function("multi_frame_8_targets_3cam", |b| {
-        b.iter_batched(
-            || tracker.clone(),
-            |mut tr| {
-                black_box(tr.process(black_box(&obs)).ok());
-                tr
-            },
-            BatchSize::SmallInput,
-        )
-    });
+    (tracker, frame((k % 3) as usize, k, t))
+}
+
+/// One frame of eight targets: gate costs, association and the eight updates, with GNN (the
+/// default) and with JPDA* (mixture updates).
+fn bench_multi(c: &mut Criterion) {
+    for (name, association) in [
+        ("multi_frame_8_targets_3cam", Association::Gnn),
+        (
+            "multi_frame_8_targets_3cam_jpda_star",
+            Association::JpdaStar,
+        ),
+    ] {
+        let (tracker, obs) = warmed_up(association);
+        c.bench_function(name, |b| {
+            b.iter_batched(
+                || tracker.clone(),
+                |mut tr| {
+                    black_box(tr.process(black_box(&obs)).ok());
+                    tr
+                },
+                BatchSize::SmallInput,
+            )
+        });
+    }
 }
 
 criterion_group!(benches, bench_multi);
