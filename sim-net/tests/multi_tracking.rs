@@ -183,28 +183,24 @@ fn gnn_and_jpda_agree_on_the_crossings() {
             sc.name,
             by
         );
-        // The full JPDA's mixture: the same to 0.1 % where range keeps the gates apart; with
-        // bearings alone the gates are long along the rays, the other target's detection gets
-        // weight for longer and the tracks are pulled towards each other (0.425 m against
-        // 0.368 m on 2026-12-24).
-        let bearing_only = sc.name.contains("bearing-only");
-        let limit = if bearing_only { 0.2 } else { 1e-3 };
-        assert!(
-            (by[2].0 - by[0].0).abs() <= limit * by[0].0,
-            "{}: GOSPA {:?}",
-            sc.name,
-            by
-        );
-        if bearing_only {
-            assert!(by[2].0 > 1.1 * by[0].0, "{}: GOSPA {:?}", sc.name, by);
+        // The full JPDA's mixture, and JPDA*'s: the same to 0.1 % where range keeps the gates
+        // apart. With bearings alone the gates are long along the rays, the other target's
+        // detection keeps weight and the plain JPDA pulls the tracks towards each other (the
+        // README's 0.425 m against GNN's 0.368 m); JPDA* keeps the pull away (0.369 m).
+        if sc.name.contains("bearing-only") {
+            assert!((by[0].0 - 0.368).abs() < 0.0005, "{}: {by:?}", sc.name);
+            assert!((by[2].0 - 0.425).abs() < 0.0005, "{}: {by:?}", sc.name);
+            assert!((by[3].0 - 0.369).abs() < 0.0005, "{}: {by:?}", sc.name);
+        } else {
+            for b in &by[2..] {
+                assert!(
+                    (b.0 - by[0].0).abs() <= 1e-3 * by[0].0,
+                    "{}: GOSPA {:?}",
+                    sc.name,
+                    by
+                );
+            }
         }
-        // JPDA* keeps the pull away: within 1 % of GNN on every crossing.
-        assert!(
-            (by[3].0 - by[0].0).abs() <= 0.01 * by[0].0,
-            "{}: GOSPA {:?}",
-            sc.name,
-            by
-        );
     }
 }
 
@@ -230,7 +226,8 @@ fn full_jpda_coalesces_in_close_formation_and_jpda_star_does_not() {
         by[0], by[1], by[2]
     );
     assert!(by.iter().all(|b| b.1 == 0), "{by:?}");
-    assert!((by[0].0 - 0.594).abs() < 0.001, "{by:?}");
-    assert!(by[1].0 > 3.0 * by[0].0, "{by:?}");
-    assert!(by[2].0 <= by[0].0, "{by:?}");
+    // The README's figures: 0.594, 2.35 and 0.590 m.
+    assert!((by[0].0 - 0.594).abs() < 0.0005, "{by:?}");
+    assert!((by[1].0 - 2.35).abs() < 0.005, "{by:?}");
+    assert!((by[2].0 - 0.590).abs() < 0.0005, "{by:?}");
 }
