@@ -489,11 +489,11 @@ impl MultiTracker {
     }
 }
 
-/// `obs`'s frame with `detection` as its only detection, without copying the frame's other
-/// detections first (a track's update, and a birth, take one detection of the frame).
 /// A track's full-JPDA weights in one frame: `[(detection, β)]` and β₀.
 type Mixture = (Vec<(usize, f64)>, f64);
 
+/// `obs`'s frame with `detection` as its only detection, without copying the frame's other
+/// detections first (a track's update, and a birth, take one detection of the frame).
 fn with_one(obs: &Observation, detection: &Detection) -> Observation {
     Observation {
         camera: obs.camera.clone(),

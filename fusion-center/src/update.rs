@@ -329,7 +329,8 @@ pub(crate) struct Applied {
     pub nu: Vector5<f64>,
     /// The correction made to the acceleration states (north, east, down).
     pub acc_correction: [f64; 3],
-    /// The variance predicted for that correction, `diag(K S Kᵀ)` of the acceleration states.
+    /// The variance predicted for that correction, `diag(K S Kᵀ)` of the acceleration states
+    /// (times `1 − β₀` in JPDA's mixture update, [`mixture`]).
     pub acc_correction_var: [f64; 3],
 }
 

@@ -212,12 +212,7 @@ impl Tracker {
         report.log_likelihood = log_likelihood(&stats, masked);
         let decision = self.thresholds.decide(d2, masked.geometric_dof());
         if decision == GateDecision::Reject {
-            if let (Some(last), false) = (self.last_accepted, pitch_abs) {
-                self.adaptation
-                    .rejected(&self.cfg.process.adaptive, obs.t_capture, last);
-            }
-            self.cameras[c].counters.rejected += 1;
-            self.cameras[c].rejection_streak = self.cameras[c].rejection_streak.saturating_add(1);
+            self.rejected(c, obs, pitch_abs);
             report.outcome = StepOutcome::Rejected { d2 };
             return report;
         }
@@ -257,6 +252,17 @@ impl Tracker {
             decision,
         };
         report
+    }
+
+    /// What follows a hard rejection of camera `c`'s detection: the adaptation's evidence (a
+    /// maneuver makes the gate miss), the camera's counters and rejection streak.
+    pub(super) fn rejected(&mut self, c: usize, obs: &Observation, pitch_abs: bool) {
+        if let (Some(last), false) = (self.last_accepted, pitch_abs) {
+            self.adaptation
+                .rejected(&self.cfg.process.adaptive, obs.t_capture, last);
+        }
+        self.cameras[c].counters.rejected += 1;
+        self.cameras[c].rejection_streak = self.cameras[c].rejection_streak.saturating_add(1);
     }
 
     /// What follows an applied update of camera `c`'s block (single or mixture): the

@@ -84,9 +84,10 @@ impl Tracker {
             .thresholds
             .decide(d2, candidates[best].1.geometric_dof());
         if decision == GateDecision::Reject {
-            // The multi-target tracker weights gated detections only; a rejected likeliest one
-            // is a miss.
-            self.cameras[c].counters.rejected += 1;
+            // The multi-target tracker weights gated detections only, so this is defensive: a
+            // rejected likeliest detection is a rejection, as in the single update.
+            self.rejected(c, obs, pitch_abs);
+            report.log_likelihood = log_likelihood(&stats, &candidates[best].1);
             report.outcome = StepOutcome::Rejected { d2 };
             return report;
         }

@@ -21,7 +21,7 @@ pub enum Association {
     Jpda,
     /// JPDA* ([`jpda`], Blom & Bloem 2000): the full JPDA over the joint events left when,
     /// of those that give the same tracks the same detections in another order, only the
-    /// likeliest is kept: no coalescence.
+    /// likeliest is kept, against coalescence (on `formation-3` it removed it).
     JpdaStar,
 }
 

@@ -165,8 +165,10 @@ fn marginals(options: &[Vec<(usize, f64)>], miss: &[f64], star: bool) -> Option<
         }
         let mut choice = vec![usize::MAX; members.len()];
         let mut used: Vec<usize> = Vec::new();
-        // Every joint event (weight, choice per member), or under JPDA* the likeliest of each
-        // class of events that assign the same tracks the same set of detections.
+        let mut total = 0.0;
+        // Every joint event is summed as it comes; under JPDA* only the likeliest of each class
+        // of events that assign the same tracks the same set of detections is kept, and summed
+        // afterwards.
         let mut events: Vec<(f64, Vec<usize>)> = Vec::new();
         let mut best: BTreeMap<(u32, Vec<usize>), usize> = BTreeMap::new();
         enumerate(
@@ -179,7 +181,12 @@ fn marginals(options: &[Vec<(usize, f64)>], miss: &[f64], star: bool) -> Option<
             &mut used,
             &mut |w, ch| {
                 if !star {
-                    events.push((w, ch.to_vec()));
+                    total += w;
+                    for (m, &c) in ch.iter().enumerate() {
+                        if c != usize::MAX {
+                            beta[members[m]][c] += w;
+                        }
+                    }
                     return;
                 }
                 let assigned = ch
@@ -208,7 +215,6 @@ fn marginals(options: &[Vec<(usize, f64)>], miss: &[f64], star: bool) -> Option<
                 }
             },
         );
-        let mut total = 0.0;
         for (w, ch) in &events {
             total += w;
             for (m, &c) in ch.iter().enumerate() {

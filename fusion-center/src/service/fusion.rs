@@ -439,33 +439,38 @@ impl Fusion {
     }
 
     /// The second half of [`Fusion::handle_prepared`]: an admitted observation ([`Fusion::admit`])
-    /// to the single-target history and, where it runs here, the multi-target one.
+    /// to the single-target history and, where it runs here, the multi-target one. Its
+    /// camera's counters are the row `admit` made; an observation that did not come through
+    /// `admit` is applied but not counted.
     pub fn apply(&mut self, obs: &protocol::Observation) -> SampleOutcome {
         let ingest = self.history.push(obs.clone());
         if let Some(m) = self.multi.as_mut() {
             let _ = m.push(obs.clone());
         }
-        // Admitted observations have their row already (`admit` made it).
-        let c = self
-            .counters
-            .entry(obs.camera.as_str().to_string())
-            .or_default();
+        let mut c = self.counters.get_mut(obs.camera.as_str());
         match &ingest {
             Ingest::Duplicate => {
-                c.duplicate += 1;
+                if let Some(c) = c {
+                    c.duplicate += 1;
+                }
                 SampleOutcome::Duplicate
             }
             Ingest::TooLate => {
-                c.too_late += 1;
+                if let Some(c) = c {
+                    c.too_late += 1;
+                }
                 SampleOutcome::TooLate
             }
             Ingest::Applied(r) | Ingest::Replayed { result: r, .. } => {
                 if let Ok(rep) = r {
                     self.last_gate = gate_record(obs, &rep.outcome);
-                    if let StepOutcome::Fused {
-                        decision: GateDecision::Soft,
-                        ..
-                    } = rep.outcome
+                    if let (
+                        StepOutcome::Fused {
+                            decision: GateDecision::Soft,
+                            ..
+                        },
+                        Some(c),
+                    ) = (rep.outcome, c.as_mut())
                     {
                         c.soft += 1;
                     }

@@ -60,16 +60,17 @@ pub(crate) fn kalman_update_mixture<const NS: usize>(
         return None;
     }
     let reduction = |i: usize, j: usize| (0..5).map(|k| v[k * n + i] * uk[k][j]).sum::<f64>();
-    let mut acc_correction_var = [0.0; 3];
     for i in 0..n {
-        let r = reduction(i, i);
-        if p[(i, i)] - r <= 0.0 {
+        if p[(i, i)] - reduction(i, i) <= 0.0 {
             return None;
         }
-        if (ACC..ACC + 3).contains(&i) {
-            acc_correction_var[i - ACC] = r;
-        }
     }
+    // The correction's predicted variance for the adaptation: the ordinary update's
+    // `diag(K P_zz Kᵀ) = diag(U Uᵀ)` scaled by the chance that a detection is the target's (the
+    // net reduction above also holds the spread term and can be near zero on ambiguous frames).
+    let acc_correction_var: [f64; 3] = std::array::from_fn(|a| {
+        (1.0 - beta0) * (0..5).map(|k| uk[k][ACC + a] * uk[k][ACC + a]).sum::<f64>()
+    });
     for j in 0..n {
         for i in 0..=j {
             let r = 0.5 * (reduction(i, j) + reduction(j, i));
@@ -122,10 +123,15 @@ mod tests {
         let (x, p, stats, _) = setup();
         let m = masked([0.13, -0.17, 0.0, 0.02, 0.04]);
         let (mut x1, mut p1) = (x.clone(), p.clone());
-        kalman_update(&mut x1, &mut p1, &stats, &m, 2.0).unwrap();
+        let a1 = kalman_update(&mut x1, &mut p1, &stats, &m, 2.0).unwrap();
         let (mut x2, mut p2) = (x.clone(), p.clone());
         let nu = m.innovation(&stats.zbar);
-        kalman_update_mixture(&mut x2, &mut p2, &stats, &m, &[(1.0, nu)], 0.0, 2.0).unwrap();
+        let a2 =
+            kalman_update_mixture(&mut x2, &mut p2, &stats, &m, &[(1.0, nu)], 0.0, 2.0).unwrap();
+        for k in 0..3 {
+            let (v1, v2) = (a1.acc_correction_var[k], a2.acc_correction_var[k]);
+            assert!(v1 > 0.0 && (v1 - v2).abs() < 1e-12 * v1, "{v1} {v2}");
+        }
         assert_close(&x2, &x1, 1e-12);
         assert_close(&p2, &p1, 1e-12);
     }
