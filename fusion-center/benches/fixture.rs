@@ -80,3 +80,25 @@ pub fn imm_warmed_up(cfg: FilterConfig) -> (fusion_center::imm::ImmTracker, i64)
     });
     (bank, t)
 }
+
+/// Times `step` on a fresh clone of `state` per iteration (the clone is made outside the
+/// timing): every benchmark of one tracker step.
+#[allow(dead_code)] // used by the benchmarks, not the example
+pub fn bench_step<T: Clone, R>(
+    c: &mut criterion::Criterion,
+    name: &str,
+    state: &T,
+    size: criterion::BatchSize,
+    step: impl Fn(&mut T) -> R,
+) {
+    c.bench_function(name, |b| {
+        b.iter_batched(
+            || state.clone(),
+            |mut s| {
+                std::hint::black_box(step(&mut s));
+                s
+            },
+            size,
+        )
+    });
+}

@@ -10,7 +10,7 @@ use protocol::Observation;
 use std::hint::black_box;
 
 mod fixture;
-use fixture::{observation, T0};
+use fixture::{bench_step, observation, T0};
 
 const TARGETS: usize = 8;
 
@@ -73,15 +73,8 @@ fn bench_multi(c: &mut Criterion) {
         ),
     ] {
         let (tracker, obs) = warmed_up(association);
-        c.bench_function(name, |b| {
-            b.iter_batched(
-                || tracker.clone(),
-                |mut tr| {
-                    black_box(tr.process(black_box(&obs)).ok());
-                    tr
-                },
-                BatchSize::SmallInput,
-            )
+        bench_step(c, name, &tracker, BatchSize::SmallInput, |tr| {
+            tr.process(black_box(&obs)).ok()
         });
     }
 }

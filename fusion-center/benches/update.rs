@@ -9,7 +9,7 @@ use protocol::geometry::{world_from_cam_from_ypr, CameraPose};
 use std::hint::black_box;
 
 mod fixture;
-use fixture::{imm_warmed_up, observation, warmed_up};
+use fixture::{bench_step, imm_warmed_up, observation, warmed_up};
 
 fn bench_update(c: &mut Criterion) {
     for (name, cfg) in [
@@ -25,15 +25,8 @@ fn bench_update(c: &mut Criterion) {
     ] {
         let (tracker, t) = warmed_up(cfg);
         let obs = observation(0, 1000, t, &Vector3::new(9.0, 0.0, -30.0));
-        c.bench_function(name, |b| {
-            b.iter_batched(
-                || tracker.clone(),
-                |mut tr| {
-                    black_box(tr.process(black_box(&obs)).ok());
-                    tr
-                },
-                BatchSize::SmallInput,
-            )
+        bench_step(c, name, &tracker, BatchSize::SmallInput, |tr| {
+            tr.process(black_box(&obs)).ok()
         });
     }
 }
@@ -43,16 +36,13 @@ fn bench_update(c: &mut Criterion) {
 fn bench_update_imm(c: &mut Criterion) {
     let (bank, t) = imm_warmed_up(FilterConfig::default());
     let obs = observation(0, 1000, t, &Vector3::new(9.0, 0.0, -30.0));
-    c.bench_function("update_3cam_25_states_imm3", |b| {
-        b.iter_batched(
-            || bank.clone(),
-            |mut tr| {
-                black_box(tr.process(black_box(&obs)).ok());
-                tr
-            },
-            BatchSize::SmallInput,
-        )
-    });
+    bench_step(
+        c,
+        "update_3cam_25_states_imm3",
+        &bank,
+        BatchSize::SmallInput,
+        |tr| tr.process(black_box(&obs)).ok(),
+    );
 }
 
 /// The same update in a filter of 100 cameras (510 states, as in `sim-net soak`): the dense
@@ -72,16 +62,13 @@ fn bench_update_100_cameras(c: &mut Criterion) {
     }
     assert_eq!(tracker.state().len(), 510);
     let obs = observation(0, 2000, t + 10_000_000, &p);
-    c.bench_function("update_100cam_510_states", |b| {
-        b.iter_batched(
-            || tracker.clone(),
-            |mut tr| {
-                black_box(tr.process(black_box(&obs)).ok());
-                tr
-            },
-            BatchSize::LargeInput,
-        )
-    });
+    bench_step(
+        c,
+        "update_100cam_510_states",
+        &tracker,
+        BatchSize::LargeInput,
+        |tr| tr.process(black_box(&obs)).ok(),
+    );
 }
 
 fn bench_observation_model(c: &mut Criterion) {
