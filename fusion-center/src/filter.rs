@@ -214,7 +214,13 @@ impl Tracker {
         if x.len() != n || p.nrows() != n || p.ncols() != n {
             return Err(StateError::Dimension(n));
         }
-        if x.iter().chain(p.iter()).any(|v| !v.is_finite()) {
+        // Over plain slices: nalgebra's element iterators cost more than the test itself (the
+        // IMM overwrites every model before every observation: 4 % of its instructions).
+        if x.as_slice()
+            .iter()
+            .chain(p.as_slice())
+            .any(|v| !v.is_finite())
+        {
             return Err(StateError::NonFinite);
         }
         self.x = x;
