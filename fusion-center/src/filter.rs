@@ -7,7 +7,7 @@ use crate::gate::{GateDecision, GateThresholds};
 use crate::init::{InitialFix, Initialiser};
 use crate::layout::{StateLayout, ACC, POS, TARGET_DIM, VEL};
 use crate::motion::{propagate, transition};
-use crate::observe::{components, fused_part, pitch_magnitude_mode, ComponentMeasurement};
+use crate::observe::{components, fused_part, pitch_magnitude_mode};
 use crate::update::{
     block_stats, gate_d2, gate_widening, kalman_update, log_likelihood, BlockContext, Masked,
 };

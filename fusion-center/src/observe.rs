@@ -80,9 +80,21 @@ pub fn components(
     pitch_abs_mode: bool,
 ) -> Vec<ComponentMeasurement> {
     let mut out = Vec::with_capacity(5);
+    each_component(det, use_tilt, pitch_abs_mode, |m| out.push(m));
+    out
+}
+
+/// [`components`] one at a time, in the same order, without collecting them (the gate pass
+/// of every track against every detection of a frame needs only their slots).
+pub(crate) fn each_component(
+    det: &Detection,
+    use_tilt: bool,
+    pitch_abs_mode: bool,
+    mut f: impl FnMut(ComponentMeasurement),
+) {
     let mut push = |component, m: Option<&protocol::Measured>| {
         if let Some(m) = m {
-            out.push(ComponentMeasurement {
+            f(ComponentMeasurement {
                 component,
                 value: m.value,
                 sigma: m.sigma,
@@ -105,7 +117,6 @@ pub fn components(
             push(Component::PitchAbs, det.pitch_abs.as_ref());
         }
     }
-    out
 }
 
 /// The part of the augmented state one camera's observation depends on.

@@ -31,6 +31,7 @@ fn wrap5(d: &Vector5<f64>) -> Vector5<f64> {
 }
 
 /// Unscented statistics of one camera block's predicted observation.
+#[derive(Clone, Copy)]
 pub(crate) struct BlockStats<const NS: usize> {
     /// Full-state indices of the block states.
     pub idx: [usize; NS],
@@ -191,21 +192,27 @@ pub(crate) struct Masked {
 }
 
 impl Masked {
-    /// Slots of the given components.
-    pub fn new(comps: &[ComponentMeasurement]) -> Self {
-        let mut m = Masked {
-            present: [false; 5],
-            value: [0.0; 5],
-            sigma: [1.0; 5],
-        };
-        for c in comps {
-            let k = c.component.slot();
-            m.present[k] = true;
-            m.value[k] = c.value;
-            m.sigma[k] = c.sigma;
-        }
+    /// The slots of a detection's components ([`crate::observe::components`]), without
+    /// collecting them first.
+    pub fn of_detection(det: &protocol::Detection, use_tilt: bool, pitch_abs_mode: bool) -> Self {
+        let mut m = Self::EMPTY;
+        crate::observe::each_component(det, use_tilt, pitch_abs_mode, |c| m.put(&c));
         m
     }
+
+    const EMPTY: Self = Masked {
+        present: [false; 5],
+        value: [0.0; 5],
+        sigma: [1.0; 5],
+    };
+
+    fn put(&mut self, c: &ComponentMeasurement) {
+        let k = c.component.slot();
+        self.present[k] = true;
+        self.value[k] = c.value;
+        self.sigma[k] = c.sigma;
+    }
+
     /// Number of geometric components present.
     pub fn geometric_dof(&self) -> usize {
         self.present[..3].iter().filter(|p| **p).count()
@@ -673,6 +680,60 @@ mod tests {
     use rand_distr::{Distribution, Normal};
 
     /// Against a Monte-Carlo average of `|μ + n|`.
+    /// The slots filled without collecting the components are those of the collected
+    /// components, for every shape of detection and both pitch modes (slot by slot: value,
+    /// σ, presence; a slot left empty is the unit placeholder).
+    #[test]
+    fn slots_of_a_detection_are_those_of_its_components() {
+        use protocol::{Detection, Measured, ObjectClass};
+        let m = |v: f64, s: f64| Some(Measured::new(v, s));
+        let full = Detection {
+            az: Measured::new(0.1, 0.001),
+            el: Measured::new(-0.2, 0.002),
+            range: m(150.0, 3.0),
+            roll: m(0.3, 0.05),
+            pitch: m(-0.4, 0.06),
+            pitch_abs: m(0.45, 0.07),
+            confidence: 0.9,
+            class: ObjectClass::Uav,
+        };
+        let shapes = [
+            full.clone(),
+            Detection {
+                range: None,
+                ..full.clone()
+            },
+            Detection {
+                pitch: None,
+                ..full.clone()
+            },
+            Detection {
+                roll: None,
+                pitch: None,
+                pitch_abs: None,
+                ..full.clone()
+            },
+        ];
+        let mut seen_abs = false;
+        for det in &shapes {
+            for (use_tilt, pitch_abs) in [(false, false), (true, false), (true, true)] {
+                let comps = crate::observe::components(det, use_tilt, pitch_abs);
+                let mut expected = Masked::EMPTY;
+                for c in &comps {
+                    let k = c.component.slot();
+                    expected.present[k] = true;
+                    expected.value[k] = c.value;
+                    expected.sigma[k] = c.sigma;
+                }
+                let got = Masked::of_detection(det, use_tilt, pitch_abs);
+                assert_eq!(got, expected, "{det:?} tilt {use_tilt} |pitch| {pitch_abs}");
+                assert_eq!(got.present.iter().filter(|p| **p).count(), comps.len());
+                seen_abs |= pitch_abs && got.present[4] && got.value[4] == 0.4;
+            }
+        }
+        assert!(seen_abs, "a signed pitch is folded in magnitude mode");
+    }
+
     #[test]
     fn folded_normal_mean_matches_sampling() {
         let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(11);

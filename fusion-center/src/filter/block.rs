@@ -11,7 +11,9 @@ pub(super) struct Prepared<const NS: usize> {
     pub key: BlockKey,
     pub pitch_abs: bool,
     pub stats: crate::update::BlockStats<NS>,
-    pub candidates: Vec<(Vec<ComponentMeasurement>, Masked)>,
+    /// Per detection: its components' slots (the components themselves are collected only
+    /// for the detection fused, [`crate::observe::components`]).
+    pub candidates: Vec<Masked>,
     /// Per detection: its index, `d²` and geometric dof.
     pub scored: Vec<(usize, f64, f64)>,
 }
@@ -142,14 +144,10 @@ impl Tracker {
                 obs.t_capture.seconds_since(t)
             })
             .clamp(0.0, self.cfg.gate.widen_cap_s);
-        let candidates: Vec<(Vec<ComponentMeasurement>, Masked)> = obs
+        let candidates: Vec<Masked> = obs
             .detections
             .iter()
-            .map(|d| {
-                let comps = components(d, use_tilt, pitch_abs);
-                let masked = Masked::new(&comps);
-                (comps, masked)
-            })
+            .map(|d| Masked::of_detection(d, use_tilt, pitch_abs))
             .collect();
         // The most plausible detection: the smallest χ² tail probability of its d² for its own
         // dof (review item: comparing d² across detections with and without range favoured
@@ -158,7 +156,7 @@ impl Tracker {
         let scored: Vec<(usize, f64, f64)> = candidates
             .iter()
             .enumerate()
-            .map(|(k, (_, m))| {
+            .map(|(k, m)| {
                 let d2 = gate_d2(&stats, m, &self.cfg.gate, widening.as_ref());
                 (k, d2, m.geometric_dof() as f64)
             })
@@ -208,7 +206,7 @@ impl Tracker {
                     acc
                 }
             });
-        let (comps, masked) = &candidates[best];
+        let masked = &candidates[best];
         report.log_likelihood = log_likelihood(&stats, masked);
         let decision = self.thresholds.decide(d2, masked.geometric_dof());
         if decision == GateDecision::Reject {
@@ -245,7 +243,8 @@ impl Tracker {
             return report;
         };
         self.accepted(c, obs, &applied, pitch_abs, decision);
-        report.set_fused(comps, &masked.present, &applied.nu);
+        let comps = components(&obs.detections[best], self.cfg.use_tilt, pitch_abs);
+        report.set_fused(&comps, &masked.present, &applied.nu);
         report.outcome = StepOutcome::Fused {
             detection: best,
             d2,

@@ -45,7 +45,10 @@ struct Entry {
     key: BlockKey,
     x: DVector<f64>,
     p: DMatrix<f64>,
+    /// A `BlockStats<NS>`; its allocation and the state copies stay for the next `put`.
     stats: Box<dyn Any + Send + Sync>,
+    /// Whether `stats` is still to be taken (an update takes it once).
+    fresh: bool,
 }
 
 /// The cache slot of a [`Tracker`]. A clone starts empty (a checkpoint needs no cache).
@@ -60,7 +63,7 @@ impl Clone for BlockCache {
 
 impl std::fmt::Debug for BlockCache {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        f.write_str(if self.0.is_some() {
+        f.write_str(if self.0.as_ref().is_some_and(|e| e.fresh) {
             "BlockCache(1)"
         } else {
             "BlockCache(0)"
@@ -77,7 +80,8 @@ impl Tracker {
 }
 
 impl BlockCache {
-    /// Keeps `stats`, computed for `key` at state `(x, p)`.
+    /// Keeps `stats`, computed for `key` at state `(x, p)`, in the previous entry's buffers
+    /// where their sizes fit (the multi-target gate pass keeps one per track and frame).
     pub(super) fn put<const NS: usize>(
         &mut self,
         key: BlockKey,
@@ -85,23 +89,38 @@ impl BlockCache {
         p: &DMatrix<f64>,
         stats: crate::update::BlockStats<NS>,
     ) {
+        if let Some(e) = &mut self.0 {
+            let kept = e.stats.downcast_mut::<crate::update::BlockStats<NS>>();
+            if let (Some(kept), true) = (kept, e.x.len() == x.len() && e.p.shape() == p.shape()) {
+                *kept = stats;
+                e.key = key;
+                e.x.copy_from(x);
+                e.p.copy_from(p);
+                e.fresh = true;
+                return;
+            }
+        }
         self.0 = Some(Entry {
             key,
             x: x.clone(),
             p: p.clone(),
             stats: Box::new(stats),
+            fresh: true,
         });
     }
 
-    /// The statistics kept for `key` at exactly state `(x, p)`, taken out of the slot; `None`
-    /// (and the slot emptied) otherwise.
+    /// The statistics kept for `key` at exactly state `(x, p)`, taken from the slot (once);
+    /// `None` otherwise, and the slot holds nothing to take until the next `put`.
     pub(super) fn take<const NS: usize>(
         &mut self,
         key: &BlockKey,
         x: &DVector<f64>,
         p: &DMatrix<f64>,
     ) -> Option<crate::update::BlockStats<NS>> {
-        let e = self.0.take()?;
+        let e = self.0.as_mut()?;
+        if !std::mem::take(&mut e.fresh) {
+            return None;
+        }
         let same = |a: &[f64], b: &[f64]| {
             a.len() == b.len() && a.iter().zip(b).all(|(u, v)| u.to_bits() == v.to_bits())
         };
@@ -111,8 +130,8 @@ impl BlockCache {
         {
             return None;
         }
-        let stats = e.stats.downcast::<crate::update::BlockStats<NS>>().ok()?;
+        let stats = *e.stats.downcast_ref::<crate::update::BlockStats<NS>>()?;
         self.1 += 1;
-        Some(*stats)
+        Some(stats)
     }
 }

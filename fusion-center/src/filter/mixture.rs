@@ -80,14 +80,12 @@ impl Tracker {
             return report;
         };
         let (_, d2, _) = scored[best];
-        let decision = self
-            .thresholds
-            .decide(d2, candidates[best].1.geometric_dof());
+        let decision = self.thresholds.decide(d2, candidates[best].geometric_dof());
         if decision == GateDecision::Reject {
             // The multi-target tracker weights gated detections only, so this is defensive: a
             // rejected likeliest detection is a rejection, as in the single update.
             self.rejected(c, obs, pitch_abs);
-            report.log_likelihood = log_likelihood(&stats, &candidates[best].1);
+            report.log_likelihood = log_likelihood(&stats, &candidates[best]);
             report.outcome = StepOutcome::Rejected { d2 };
             return report;
         }
@@ -102,7 +100,7 @@ impl Tracker {
         let mut kept: Vec<(f64, Masked)> = Vec::with_capacity(weights.len());
         let total: f64 = weights.iter().map(|(_, b)| b).sum();
         for &(j, beta) in weights {
-            let mut m = candidates[j].1;
+            let mut m = candidates[j];
             let nu = m.innovation(&stats.zbar);
             for k in 3..5 {
                 if m.present[k] {
@@ -147,8 +145,9 @@ impl Tracker {
             return report;
         };
         self.accepted(c, obs, &applied, pitch_abs, decision);
-        report.set_fused(&candidates[best].0, &common, &applied.nu);
-        report.log_likelihood = log_likelihood(&stats, &candidates[best].1);
+        let comps = components(&obs.detections[best], self.cfg.use_tilt, pitch_abs);
+        report.set_fused(&comps, &common, &applied.nu);
+        report.log_likelihood = log_likelihood(&stats, &candidates[best]);
         report.outcome = StepOutcome::Fused {
             detection: best,
             d2,
