@@ -504,6 +504,20 @@ mod tests {
             .unwrap();
     }
 
+    /// `max_queue_wait_s`: positive, `inf` for no limit; zero, negative and NaN are refused
+    /// by name.
+    #[test]
+    fn the_queue_wait_limit_is_positive_or_infinite() {
+        let parse = |v: &str| toml::from_str::<FusionConfig>(&format!("max_queue_wait_s = {v}"));
+        for ok in ["0.2", "inf"] {
+            parse(ok).unwrap().validate().unwrap();
+        }
+        for bad in ["0.0", "-1.0", "nan"] {
+            let err = parse(bad).unwrap().validate().unwrap_err().to_string();
+            assert!(err.contains("max_queue_wait_s"), "{bad}: {err}");
+        }
+    }
+
     #[test]
     fn out_of_range_is_named() {
         let cfg: FilterConfig = toml::from_str("[gate]\nhard_probability = 0.5").unwrap();
@@ -527,6 +541,11 @@ pub struct FusionConfig {
     pub site: String,
     /// Capture-time horizon of the reorder buffer (s): older observations are dropped, counted.
     pub reorder_horizon_s: f64,
+    /// Longest a received sample may wait for the filter (s): one that waited longer is shed
+    /// unprocessed, counted (the status's `shed`) and logged. It bounds how stale the fused
+    /// input, and so the live track, can get when the fusion center falls behind; `inf` keeps
+    /// everything (then only a full receive queue sheds).
+    pub max_queue_wait_s: f64,
     /// Cameras allowed to feed the filter; empty: any valid camera id (up to
     /// `filter.max_cameras`). Observations of other cameras are rejected and counted.
     pub cameras: Vec<String>,
@@ -616,6 +635,7 @@ impl Default for FusionConfig {
         Self {
             site: "default".to_string(),
             reorder_horizon_s: 2.0,
+            max_queue_wait_s: 2.0,
             cameras: Vec::new(),
             signing: SigningConfig::default(),
             clock: crate::clock::ClockConfig::default(),
@@ -691,6 +711,12 @@ impl FusionConfig {
             return Err(InvalidConfig::Range {
                 field: "reorder_horizon_s",
                 rule: "in [0, 60]",
+            });
+        }
+        if self.max_queue_wait_s.is_nan() || self.max_queue_wait_s <= 0.0 {
+            return Err(InvalidConfig::Range {
+                field: "max_queue_wait_s",
+                rule: "> 0 (inf: no limit)",
             });
         }
         if !protocol::observation::is_valid_camera_id(&self.site) {

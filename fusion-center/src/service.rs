@@ -14,7 +14,7 @@ use protocol::keys::{obs_subscription, status_key, track_key, tracks_key};
 use protocol::status::FusionStatus;
 use protocol::transport::ZenohArgs;
 use std::path::PathBuf;
-use std::sync::atomic::{AtomicUsize, Ordering};
+use std::sync::atomic::{AtomicU64, AtomicUsize, Ordering};
 use std::sync::Arc;
 use std::time::{Duration, Instant};
 use zenoh::qos::{CongestionControl, Priority};
@@ -159,6 +159,7 @@ pub fn run(opts: ServiceOptions) -> anyhow::Result<FusionStatus> {
     // them: back-pressure rather than loss); the receive task checks it.
     let (raw_tx, raw) = flume::bounded(RECEIVE_QUEUE);
     let in_flight = Arc::new(AtomicUsize::new(0));
+    let shed = Arc::new(AtomicU64::new(0));
     // Beside a track key of its own (a second fusion center on the same site), the list goes
     // under it too, so that the two do not publish on one key.
     let tracks_topic = opts
@@ -166,10 +167,15 @@ pub fn run(opts: ServiceOptions) -> anyhow::Result<FusionStatus> {
         .as_ref()
         .map_or_else(|| tracks_key(&site), |k| format!("{k}/tracks"));
     let multi_enabled = opts.config.multi.enabled;
+    let max_queue_wait_s = opts.config.max_queue_wait_s;
     let (subscriber, track_pub, status_pub, json_pubs, tracks_pub) = runtime.block_on(async {
         let subscriber = session
             .declare_subscriber(obs_subscription(&site))
-            .callback(io::stamp(raw_tx, in_flight.clone()))
+            .callback(io::stamp(
+                (raw_tx, raw.clone()),
+                in_flight.clone(),
+                shed.clone(),
+            ))
             .await
             .map_err(|e| anyhow::anyhow!("subscribing to {}: {e}", obs_subscription(&site)))?;
         let track = session
@@ -384,6 +390,7 @@ pub fn run(opts: ServiceOptions) -> anyhow::Result<FusionStatus> {
                         status.multi = lists.as_ref().and_then(lists::Lists::status);
                         status.snapshot_failures = snapshots.as_ref().map_or(0, snapshot_failures);
                         status.live_dropped = live.as_ref().map_or(0, LiveView::dropped);
+                        status.shed = shed.load(Ordering::SeqCst);
                         if recorder.is_some()
                             || live.as_ref().is_some_and(|l| l.wants(TOPIC_STATUS))
                         {
@@ -412,6 +419,13 @@ pub fn run(opts: ServiceOptions) -> anyhow::Result<FusionStatus> {
                 prepared,
             } = received;
             idle.sample();
+            // Behind by more than `max_queue_wait_s`: shed what waited that long, so that the
+            // live track stays that fresh (counted and logged, never silent).
+            let waited_s = (now_ns() - arrival) as f64 * 1e-9;
+            if waited_s > max_queue_wait_s {
+                io::count_shed(&shed, &key, "waited longer than max_queue_wait_s");
+                continue;
+            }
             // The raw payload first, before anything can lose it; the verdict after the checks
             // (the payload is decoded once, by the receive task, after its signature is verified).
             let live_verdict = live
@@ -562,6 +576,7 @@ pub fn run(opts: ServiceOptions) -> anyhow::Result<FusionStatus> {
     status.multi = multi_status;
     status.snapshot_failures = snapshots.as_ref().map_or(0, snapshot_failures);
     status.live_dropped = live.as_ref().map_or(0, LiveView::dropped);
+    status.shed = shed.load(Ordering::SeqCst);
     if encode_failures.count > 0 {
         tracing::error!(
             count = encode_failures.count,

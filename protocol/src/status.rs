@@ -119,6 +119,14 @@ pub struct FusionStatus {
     /// up the filter; what it misses is counted here).
     #[serde(default)]
     pub live_dropped: u64,
+    /// Received samples shed unprocessed because the fusion center fell behind (schema v6):
+    /// the oldest waiting when the receive queue was full, and any that waited longer than
+    /// `max_queue_wait_s` for the filter. Shedding keeps Zenoh's receive path from blocking
+    /// (which would hold up the senders and, with blocking publishers, close their sessions)
+    /// and bounds how stale the fused input gets. A shed sample is in no camera's counters:
+    /// on the wire = received + shed, summed over the cameras.
+    #[serde(default)]
+    pub shed: u64,
     /// The multi-target tracker's state and counters, when it runs (schema v5).
     #[serde(default)]
     pub multi: Option<MultiStatus>,

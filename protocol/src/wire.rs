@@ -9,7 +9,7 @@ use serde::{de::DeserializeOwned, Serialize};
 use thiserror::Error;
 
 /// Current schema version of every tiltfuse payload.
-pub const SCHEMA_VERSION: u8 = 5;
+pub const SCHEMA_VERSION: u8 = 6;
 
 /// The kinds of payload tiltfuse publishes. Each names its Zenoh encoding, so a subscriber
 /// that is not Rust, or a router log, can tell what a sample holds and in which version.

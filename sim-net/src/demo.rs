@@ -360,6 +360,13 @@ pub fn format_demo(r: &DemoReport) -> String {
             }
         );
     }
+    if t.status.shed > 0 {
+        let _ = writeln!(
+            s,
+            "  {} samples shed unprocessed: the {} fusion center fell behind (status `shed`)",
+            t.status.shed, t.name
+        );
+    }
     let _ = writeln!(
         s,
         "\nLatency at the {} fusion center: arrival → track published p50 {:.0} µs, p99 {:.0} µs; roll-backs {} ({} observations replayed)",

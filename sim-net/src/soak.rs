@@ -385,10 +385,12 @@ pub fn format_soak(r: &SoakReport) -> String {
     let _ = writeln!(s, "  dropped by harness   {injected}");
     let _ = writeln!(s, "  delivered            {delivered}");
     let _ = writeln!(s, "  received             {received}");
+    // Shed by the fusion center itself, its receive queue full: counted, not lost.
+    let _ = writeln!(s, "  shed unprocessed     {}", r.status.shed);
     let _ = writeln!(
         s,
         "  lost beyond harness  {}",
-        delivered as i64 - received as i64
+        delivered as i64 - received as i64 - r.status.shed as i64
     );
     let _ = writeln!(s, "  fused                {}", sum(|c| c.fused));
     let _ = writeln!(s, "  gated                {}", sum(|c| c.gated));

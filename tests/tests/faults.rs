@@ -94,6 +94,55 @@ fn fused_after(dir: &Path, camera: &str, since_ns: i64) -> (i64, u64, usize) {
     )
 }
 
+/// Issue 13 (overload): a fusion center that falls behind sheds what waited longer than
+/// `max_queue_wait_s` for its filter, counted in its status (`shed`) and in no camera's
+/// counters, rather than fusing ever staler input. A limit below any real wait sheds every
+/// sample: nothing is received, everything the camera put on the wire is shed.
+#[test]
+fn samples_that_waited_past_max_queue_wait_are_shed_and_counted() {
+    let _heavy = heavy_lock();
+    let dir = tmpdir("shed");
+    let text = std::fs::read_to_string(scenario()).unwrap();
+    let short = dir.join("short.toml");
+    std::fs::write(
+        &short,
+        text.replace("duration_s = 300.0", "duration_s = 3.0"),
+    )
+    .unwrap();
+    let cfg = dir.join("fusion.toml");
+    std::fs::write(&cfg, "max_queue_wait_s = 1e-9\n").unwrap();
+    let port = free_port();
+    let mut fc = Guarded::spawn(
+        &mut fusion(port, &dir, &["--config", cfg.to_str().unwrap()]),
+        "fusion-center",
+    );
+    wait_for_port("the fusion center", port, STEP);
+    let out = Command::new(binary("sim-net"))
+        .args(["cameras", "--speed", "4", "--camera", "cam1", "--scenario"])
+        .arg(&short)
+        .args(["--wait-for", "fusion", "--no-multicast-scouting"])
+        .args(["--connect", &format!("tcp/127.0.0.1:{port}")])
+        .stderr(Stdio::null())
+        .output()
+        .unwrap();
+    assert!(out.status.success(), "{out:?}");
+    let report = String::from_utf8_lossy(&out.stdout).to_string();
+    terminate(&mut fc);
+    let summary = summary(&dir);
+    let received: u64 = summary.cameras.iter().map(|c| c.received).sum();
+    assert_eq!(received, 0, "{summary:?}");
+    // The harness's report: "... sent N on wire M ...".
+    let on_wire: u64 = report
+        .split("on wire")
+        .nth(1)
+        .and_then(|r| r.split_whitespace().next())
+        .and_then(|n| n.trim_matches(|c: char| !c.is_ascii_digit()).parse().ok())
+        .unwrap_or_else(|| panic!("no `on wire` count in {report}"));
+    assert!(on_wire > 20, "{report}");
+    assert_eq!(summary.shed, on_wire, "{summary:?}\n{report}");
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
 /// A camera killed and restarted mid-run is fused again. It resumes where the fusion center's
 /// track is (`sim-net cameras --resume-with-track`), so that its observations neither arrive
 /// too late for the reorder buffer nor alone ahead of the other camera, whatever its start-up

@@ -71,6 +71,7 @@ fn a_short_soak_writes_its_report_and_memory_samples() {
     assert_eq!(number(&f, "dropped by harness", &report), 0, "{report}");
     assert_eq!(number(&f, "delivered", &report), sent, "{report}");
     assert_eq!(number(&f, "received", &report), sent, "{report}");
+    assert_eq!(number(&f, "shed unprocessed", &report), 0, "{report}");
     assert_eq!(number(&f, "lost beyond harness", &report), 0, "{report}");
     assert!(number(&f, "fused", &report) > sent / 2, "{report}");
     assert!(
@@ -272,7 +273,8 @@ fn stalled_soak(name: &str, extra: &[&str], stall: Duration, times: u32) -> Stri
 
 /// With `--drop-when-congested`, a fusion center that keeps stalling (SIGSTOP 2 s, 0.1 s running,
 /// four times) makes the cameras' Zenoh queues congest and drop; the report counts that loss as
-/// `lost beyond harness` (= delivered − received, nothing injected), so it is never silent.
+/// `lost beyond harness` (= delivered − received − shed unprocessed, nothing injected), so it is
+/// never silent.
 /// The link's TCP buffers are capped (`--socket-buffer`), as on a constrained link.
 /// (Without the flag the cameras block instead and the same stalls lose nothing: measured
 /// 64001 sent, 0 lost, against 7307 lost with it before the cap; with the cap, 35 032.)
@@ -299,7 +301,8 @@ fn a_congested_camera_that_drops_is_counted_as_lost_in_the_soak_report() {
     );
     assert_eq!(number(&f, "dropped by harness", &report), 0, "{report}");
     assert_eq!(delivered, sent, "{report}");
-    assert_eq!(lost, delivered - received, "{report}");
+    let shed = number(&f, "shed unprocessed", &report);
+    assert_eq!(lost, delivered - received - shed, "{report}");
     assert!(
         lost > 0,
         "the stalled fusion center's congestion cost observations, and they are counted: \
@@ -315,7 +318,8 @@ fn a_congested_camera_that_drops_is_counted_as_lost_in_the_soak_report() {
 /// A fusion center stopped (SIGSTOP) for longer than its `--exit-when-idle` limit is not idle:
 /// once continued it reads what waited in the socket and runs to the end, and the blocking
 /// cameras lose nothing. (Before, the wall time since the last sample tripped the limit at
-/// once and it exited with the samples unread.)
+/// once and it exited with the samples unread.) What was already queued inside it when it
+/// stopped has waited past `max_queue_wait_s` (2 s) by then and is shed, counted.
 #[test]
 fn a_stopped_fusion_center_is_not_idle_and_loses_nothing() {
     let _heavy = heavy_lock();
@@ -328,7 +332,8 @@ fn a_stopped_fusion_center_is_not_idle_and_loses_nothing() {
     );
     assert_eq!(delivered, sent, "{report}");
     assert_eq!(
-        received, delivered,
+        received + number(&f, "shed unprocessed", &report),
+        delivered,
         "a 5 s stop (limit 3 s) lost observations: {report}"
     );
     assert_eq!(number(&f, "lost beyond harness", &report), 0, "{report}");

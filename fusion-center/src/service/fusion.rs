@@ -621,9 +621,11 @@ impl Fusion {
             latency_p99_us: quantile(&self.latency.processing_us, 0.99),
             age_p50_ms: quantile(&self.latency.age_ms, 0.5),
             age_p99_ms: quantile(&self.latency.age_ms, 0.99),
-            // The service loop fills these in: it owns the snapshot writer and the live view.
+            // The service loop fills these in: it owns the snapshot writer, the live view and
+            // the receive queue.
             snapshot_failures: 0,
             live_dropped: 0,
+            shed: 0,
             multi: self.multi_status(),
         }
     }

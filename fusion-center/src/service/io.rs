@@ -13,7 +13,7 @@
 
 use super::{Prepared, Received};
 use crate::service::fusion::Intake;
-use std::sync::atomic::{AtomicUsize, Ordering};
+use std::sync::atomic::{AtomicU64, AtomicUsize, Ordering};
 use std::sync::Arc;
 use std::time::{Duration, Instant};
 use tokio::time::MissedTickBehavior;
@@ -104,19 +104,49 @@ pub(super) type Raw = (i64, String, Vec<u8>);
 
 /// The subscriber's callback, on Zenoh's receive thread: stamps the arrival, copies key and
 /// payload out of Zenoh's receive buffer (a queued `Sample` would keep its buffer for as long
-/// as it waits), counts the sample in `in_flight` (received, not yet taken by the filter thread, which takes it off)
-/// and queues it for [`intake`].
+/// as it waits), counts the sample in `in_flight` (received, not yet taken by the filter
+/// thread, which takes it off) and queues it for [`intake`]. It never blocks: with the queue
+/// full (the fusion center is `RECEIVE_QUEUE` samples behind) the oldest waiting
+/// sample is shed and counted in `shed` (as the filter thread sheds what waited longer than
+/// `max_queue_wait_s`), so that a fusion center that falls behind loses its stalest input,
+/// logged and counted, instead of holding up Zenoh's receive path (and, with blocking
+/// publishers, the senders' sessions).
 pub(super) fn stamp(
-    raw: flume::Sender<Raw>,
+    queue: (flume::Sender<Raw>, flume::Receiver<Raw>),
     in_flight: Arc<AtomicUsize>,
+    shed: Arc<AtomicU64>,
 ) -> impl Fn(Sample) + Send + Sync + 'static {
+    let (raw, oldest) = queue;
     move |sample| {
         let arrival = super::now_ns();
         in_flight.fetch_add(1, Ordering::SeqCst);
         let key = sample.key_expr().as_str().to_string();
         let payload = sample.payload().to_bytes().to_vec();
-        // Fails only once the service has ended.
-        let _ = raw.send((arrival, key, payload));
+        let mut item = (arrival, key, payload);
+        loop {
+            match raw.try_send(item) {
+                Ok(()) => return,
+                // Not while this callback holds a receiver; kept for completeness.
+                Err(flume::TrySendError::Disconnected(_)) => return,
+                Err(flume::TrySendError::Full(back)) => {
+                    item = back;
+                    // The intake thread may have taken it meanwhile: then there is room.
+                    if let Ok((_, key, _)) = oldest.try_recv() {
+                        in_flight.fetch_sub(1, Ordering::SeqCst);
+                        count_shed(&shed, &key, "the receive queue is full");
+                    }
+                }
+            }
+        }
+    }
+}
+
+/// Counts a shed sample; logs the 1st, 2nd, 4th, 8th, … (a fusion center that falls behind
+/// sheds thousands a second: every one logged would slow it further).
+pub(super) fn count_shed(shed: &AtomicU64, key: &str, why: &str) {
+    let n = shed.fetch_add(1, Ordering::SeqCst) + 1;
+    if n.is_power_of_two() {
+        tracing::warn!(shed = n, key, "shedding received samples: {why}");
     }
 }
 
@@ -144,4 +174,45 @@ pub(super) async fn stop_on_signal(signals: protocol::pacing::StopSignals, notif
     let name = signals.first().await;
     tracing::info!("{name}: stopping");
     notify.send(Control::Stop(name));
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use zenoh::Wait;
+
+    /// Issue 13 (overload): a full receive queue sheds its oldest samples, counted, and the
+    /// callback does not block; what stays queued is the newest, in order, and `in_flight`
+    /// counts only those. (A blocking send would hang this test's puts.)
+    #[test]
+    fn a_full_receive_queue_sheds_the_oldest_and_counts_them() {
+        let session = protocol::transport::ZenohArgs::loopback(&[], &[])
+            .open()
+            .unwrap();
+        let (tx, rx) = flume::bounded::<Raw>(2);
+        let in_flight = Arc::new(AtomicUsize::new(0));
+        let shed = Arc::new(AtomicU64::new(0));
+        let _subscriber = session
+            .declare_subscriber("shed/test/**")
+            .callback(stamp((tx, rx.clone()), in_flight.clone(), shed.clone()))
+            .wait()
+            .unwrap();
+        for k in 0..5u8 {
+            session
+                .put(format!("shed/test/{k}"), vec![k])
+                .wait()
+                .unwrap();
+        }
+        // Local delivery runs the callback within each put.
+        let kept: Vec<(String, Vec<u8>)> = rx.try_iter().map(|(_, k, p)| (k, p)).collect();
+        assert_eq!(
+            kept,
+            vec![
+                ("shed/test/3".to_string(), vec![3]),
+                ("shed/test/4".to_string(), vec![4])
+            ]
+        );
+        assert_eq!(shed.load(Ordering::SeqCst), 3);
+        assert_eq!(in_flight.load(Ordering::SeqCst), 2);
+    }
 }
