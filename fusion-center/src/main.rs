@@ -92,7 +92,8 @@ enum Command {
         /// Disable the tilt observations (a baseline instance for comparison).
         #[arg(long)]
         no_tilt: bool,
-        /// Record everything received and published to this MCAP file.
+        /// Record everything received (but what is shed, counted, when behind) and published to
+        /// this MCAP file.
         #[arg(long)]
         record: Option<PathBuf>,
         /// Start a new recording file once the open one is this old (`30s`, `10m`, `1h`) or

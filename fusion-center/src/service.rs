@@ -71,6 +71,8 @@ const RECEIVE_QUEUE: usize = 65_536;
 /// key, payload (recorded as is) and its stateless checks.
 struct Received {
     arrival: i64,
+    /// The same arrival on the monotonic clock (how long the sample waited).
+    arrived: Instant,
     key: String,
     payload: Vec<u8>,
     prepared: Prepared,
@@ -155,8 +157,8 @@ pub fn run(opts: ServiceOptions) -> anyhow::Result<FusionStatus> {
     let session = runtime.block_on(opts.zenoh.open_async())?;
     let track_topic = opts.track_key.clone().unwrap_or_else(|| track_key(&site));
     let status_topic = status_key(&site, &opts.node);
-    // Zenoh's receive threads stamp the arrival and queue the sample (a full queue blocks
-    // them: back-pressure rather than loss); the receive task checks it.
+    // Zenoh's receive threads stamp the arrival and queue the sample (a full queue sheds its
+    // oldest, counted: they never wait); the intake thread checks it.
     let (raw_tx, raw) = flume::bounded(RECEIVE_QUEUE);
     let in_flight = Arc::new(AtomicUsize::new(0));
     let shed = Arc::new(AtomicU64::new(0));
@@ -414,17 +416,19 @@ pub fn run(opts: ServiceOptions) -> anyhow::Result<FusionStatus> {
             in_flight.fetch_sub(1, Ordering::SeqCst);
             let Received {
                 arrival,
+                arrived,
                 key,
                 payload,
                 prepared,
             } = received;
             idle.sample();
-            // Behind by more than `max_queue_wait_s`: shed what waited that long, so that the
-            // live track stays that fresh (counted and logged, never silent).
-            let waited_s = (now_ns() - arrival) as f64 * 1e-9;
-            if waited_s > max_queue_wait_s {
+            // Behind by more than `max_queue_wait_s`: what waited that long is shed, unprocessed
+            // and unrecorded (a replay of the recording fuses what the live filter fused),
+            // counted and logged, so that the live track stays that fresh. It still goes
+            // through the publication below: a track deferred behind it is published.
+            let stale = arrived.elapsed().as_secs_f64() > max_queue_wait_s;
+            if stale {
                 io::count_shed(&shed, &key, "waited longer than max_queue_wait_s");
-                continue;
             }
             // The raw payload first, before anything can lose it; the verdict after the checks
             // (the payload is decoded once, by the receive task, after its signature is verified).
@@ -433,7 +437,7 @@ pub fn run(opts: ServiceOptions) -> anyhow::Result<FusionStatus> {
                 .is_some_and(|l| l.wants(TOPIC_OBS) || l.wants(TOPIC_OBS_REJECTED));
             let verdict_of = (recorder.is_some() || live_verdict)
                 .then(|| (key.clone(), prepared.camera().to_string()));
-            if let Some(r) = recorder.as_ref() {
+            if let (Some(r), false) = (recorder.as_ref(), stale) {
                 r.send(Item::Observation(arrival.max(0) as u64, key, payload))?;
             }
             // Samples queued behind this one: their updates supersede its track, so publish
@@ -443,8 +447,10 @@ pub fn run(opts: ServiceOptions) -> anyhow::Result<FusionStatus> {
                 && last_publish.elapsed() < OUTPUT_COALESCE_AGE;
             // The multi-target tracker gets an admitted observation first, on its own thread,
             // while this one updates the single track.
-            let (outcome, obs) = match fusion.admit(prepared, arrival) {
-                Ok(obs) => {
+            let admitted = (!stale).then(|| fusion.admit(prepared, arrival));
+            let (outcome, obs) = match admitted {
+                None => (SampleOutcome::Shed, None),
+                Some(Ok(obs)) => {
                     if let Some(l) = lists.as_ref() {
                         if l.send(arrival, obs.clone()).is_err() {
                             // The list thread stopped on an error: that error stops the service.
@@ -456,7 +462,7 @@ pub fn run(opts: ServiceOptions) -> anyhow::Result<FusionStatus> {
                     }
                     (fusion.apply(&obs), Some(obs))
                 }
-                Err(refused) => (SampleOutcome::Invalid(refused), None),
+                Some(Err(refused)) => (SampleOutcome::Invalid(refused), None),
             };
             if let Some((key, camera)) = verdict_of {
                 let t = arrival.max(0) as u64;

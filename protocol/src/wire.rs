@@ -46,7 +46,7 @@ impl Payload {
     }
 
     /// The Zenoh encoding string: `application/x-postcard;<schema>/v<SCHEMA_VERSION>`, e.g.
-    /// `application/x-postcard;tiltfuse.TrackEstimate/v5`.
+    /// `application/x-postcard;tiltfuse.TrackEstimate/v6`.
     pub fn encoding(self) -> String {
         format!("{POSTCARD_MIME};{}/v{SCHEMA_VERSION}", self.schema_name())
     }

@@ -385,7 +385,8 @@ pub fn format_soak(r: &SoakReport) -> String {
     let _ = writeln!(s, "  dropped by harness   {injected}");
     let _ = writeln!(s, "  delivered            {delivered}");
     let _ = writeln!(s, "  received             {received}");
-    // Shed by the fusion center itself, its receive queue full: counted, not lost.
+    // Shed by the fusion center itself, behind by a full receive queue or by more than its
+    // `max_queue_wait_s`: counted, not lost.
     let _ = writeln!(s, "  shed unprocessed     {}", r.status.shed);
     let _ = writeln!(
         s,

@@ -47,6 +47,9 @@ pub struct ThroughputRow {
     pub sent: u64,
     /// Observations the fusion center received.
     pub received: u64,
+    /// Observations it shed unprocessed, behind by more than its queue or its
+    /// `max_queue_wait_s` (counted, not lost).
+    pub shed: u64,
     /// Observations fused (accepted by the gate).
     pub fused: u64,
     /// Wall seconds from the first to the last observation put on the wire.
@@ -71,9 +74,14 @@ impl ThroughputRow {
         self.received as f64 / (self.publish_s + self.drain_s).max(1e-9)
     }
 
-    /// Whether nothing was lost.
+    /// Whether every observation sent was received: nothing lost and nothing shed.
     pub fn lossless(&self) -> bool {
         self.received == self.sent
+    }
+
+    /// Observations neither received nor shed: lost on the way, counted by no one else.
+    pub fn lost(&self) -> u64 {
+        self.sent.saturating_sub(self.received + self.shed)
     }
 }
 
@@ -124,6 +132,7 @@ fn one_speed(opts: &ThroughputOptions, speed: f64) -> anyhow::Result<ThroughputR
         speed,
         sent,
         received,
+        shed: status.shed,
         fused,
         publish_s,
         drain_s,
@@ -205,10 +214,11 @@ pub fn format_throughput(rows: &[ThroughputRow]) -> String {
     let mut s = String::new();
     let _ = writeln!(
         s,
-        "{:>7} {:>9} {:>9} {:>9} {:>7} {:>10} {:>10} {:>8} {:>9} {:>9}",
+        "{:>7} {:>9} {:>9} {:>9} {:>9} {:>7} {:>10} {:>10} {:>8} {:>9} {:>9}",
         "speed",
         "sent",
         "received",
+        "shed",
         "lost",
         "fused%",
         "offered/s",
@@ -220,11 +230,12 @@ pub fn format_throughput(rows: &[ThroughputRow]) -> String {
     for r in rows {
         let _ = writeln!(
             s,
-            "{:>6}x {:>9} {:>9} {:>9} {:>6.1}% {:>10.0} {:>10.0} {:>8.3} {:>9.0} {:>9.0}",
+            "{:>6}x {:>9} {:>9} {:>9} {:>9} {:>6.1}% {:>10.0} {:>10.0} {:>8.3} {:>9.0} {:>9.0}",
             r.speed,
             r.sent,
             r.received,
-            r.sent.saturating_sub(r.received),
+            r.shed,
+            r.lost(),
             100.0 * r.fused as f64 / r.received.max(1) as f64,
             r.offered_per_s(),
             r.absorbed_per_s(),

@@ -117,6 +117,7 @@ fn samples_that_waited_past_max_queue_wait_are_shed_and_counted() {
         "fusion-center",
     );
     wait_for_port("the fusion center", port, STEP);
+    let watch = Watch::connect(&format!("tcp/127.0.0.1:{port}"), "fusion");
     let out = Command::new(binary("sim-net"))
         .args(["cameras", "--speed", "4", "--camera", "cam1", "--scenario"])
         .arg(&short)
@@ -127,10 +128,6 @@ fn samples_that_waited_past_max_queue_wait_are_shed_and_counted() {
         .unwrap();
     assert!(out.status.success(), "{out:?}");
     let report = String::from_utf8_lossy(&out.stdout).to_string();
-    terminate(&mut fc);
-    let summary = summary(&dir);
-    let received: u64 = summary.cameras.iter().map(|c| c.received).sum();
-    assert_eq!(received, 0, "{summary:?}");
     // The harness's report: "... sent N on wire M ...".
     let on_wire: u64 = report
         .split("on wire")
@@ -139,6 +136,18 @@ fn samples_that_waited_past_max_queue_wait_are_shed_and_counted() {
         .and_then(|n| n.trim_matches(|c: char| !c.is_ascii_digit()).parse().ok())
         .unwrap_or_else(|| panic!("no `on wire` count in {report}"));
     assert!(on_wire > 20, "{report}");
+    // Stopped only once its status has counted every sample (a stop is handled before what
+    // is still queued).
+    poll_until("every sample on the wire shed", STEP, || {
+        let shed = watch.with(|s| s.status.as_ref().map_or(0, |st| st.shed));
+        (shed >= on_wire)
+            .then_some(())
+            .ok_or_else(|| format!("{shed} of {on_wire} shed"))
+    });
+    terminate(&mut fc);
+    let summary = summary(&dir);
+    let received: u64 = summary.cameras.iter().map(|c| c.received).sum();
+    assert_eq!(received, 0, "{summary:?}");
     assert_eq!(summary.shed, on_wire, "{summary:?}\n{report}");
     let _ = std::fs::remove_dir_all(&dir);
 }

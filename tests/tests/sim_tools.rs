@@ -143,6 +143,7 @@ fn a_short_throughput_run_reports_a_lossless_positive_rate() {
             "speed",
             "sent",
             "received",
+            "shed",
             "lost",
             "fused%",
             "offered/s",
@@ -165,20 +166,23 @@ fn a_short_throughput_run_reports_a_lossless_positive_rate() {
                 .unwrap_or_else(|| panic!("column {i} of {row:?}:\n{table}"))
         };
         assert_eq!(row[0], speed, "{table}");
-        let (sent, received, lost) = (num(1), num(2), num(3));
+        let (sent, received, shed, lost) = (num(1), num(2), num(3), num(4));
         // The default scenario's cameras over 10 s of capture time.
         assert!(sent > 100.0, "{table}");
         assert_eq!(received, sent, "nothing lost at {speed}: {table}");
-        assert_eq!(lost, 0.0, "{table}");
-        assert!(num(4) > 50.0, "most observations fused: {table}");
-        let (offered, absorbed) = (num(5), num(6));
+        assert_eq!((shed, lost), (0.0, 0.0), "{table}");
+        assert!(num(5) > 50.0, "most observations fused: {table}");
+        let (offered, absorbed) = (num(6), num(7));
         assert!(offered > 0.0 && absorbed > 0.0, "{table}");
         // At most the offered rate (the drain time only adds), and not far below it.
         assert!(
             absorbed <= offered * 1.01 && absorbed > offered * 0.3,
             "{table}"
         );
-        assert!(num(7) >= 0.0 && num(8) > 0.0 && num(9) >= num(8), "{table}");
+        assert!(
+            num(8) >= 0.0 && num(9) > 0.0 && num(10) >= num(9),
+            "{table}"
+        );
     }
     println!("throughput smoke: {:?}\n{table}", started.elapsed());
     let _ = std::fs::remove_dir_all(&dir);

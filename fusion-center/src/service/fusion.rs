@@ -280,6 +280,9 @@ pub enum SampleOutcome {
     TooLate,
     /// Went through the filter; the track to publish, if one exists.
     Processed(Option<protocol::TrackEstimate>),
+    /// Waited longer than `max_queue_wait_s` for the filter, and shed unprocessed (the
+    /// service's status counts it in `shed`, no camera's row does).
+    Shed,
 }
 
 impl Fusion {

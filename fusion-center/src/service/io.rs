@@ -78,16 +78,17 @@ pub(super) enum Control {
 /// The intake thread: runs the stateless checks (signature, decoding: [`Intake`]) of every
 /// sample in arrival order, beside the filter thread, and queues it for the filter thread.
 /// Zenoh's receive threads only stamp the arrival (the fusion center's clock) and queue the
-/// sample in `raw` ([`stamp`]). A full queue holds this thread, and a full `raw` Zenoh's
-/// receive thread (back-pressure, as zenoh's own FIFO handler does) rather than lose a
-/// sample. The checks are CPU work, so they run on a thread, not on the runtime's workers
+/// sample in `raw` ([`stamp`]). A full queue to the filter thread holds this thread; a full
+/// `raw` does not hold Zenoh's receive thread: [`stamp`] sheds its oldest sample, counted.
+/// The checks are CPU work, so they run on a thread, not on the runtime's workers
 /// (as a tokio task, the demo's arrival → track p50 read 341–366 µs against 309–319 µs with
 /// this thread: a task wake per sample).
 pub(super) fn intake(raw: flume::Receiver<Raw>, intake: Arc<Intake>, queue: flume::Sender<Input>) {
-    for (arrival, key, payload) in raw.iter() {
+    for (arrival, arrived, key, payload) in raw.iter() {
         let prepared: Prepared = intake.prepare(&key, &payload);
         let received = Received {
             arrival,
+            arrived,
             key,
             payload,
             prepared,
@@ -99,8 +100,10 @@ pub(super) fn intake(raw: flume::Receiver<Raw>, intake: Arc<Intake>, queue: flum
     let _ = queue.send(Input::Closed);
 }
 
-/// A received sample as queued by [`stamp`]: arrival (ns), key, payload.
-pub(super) type Raw = (i64, String, Vec<u8>);
+/// A received sample as queued by [`stamp`]: arrival (ns, the fusion center's wall clock, as
+/// recorded), arrival on the monotonic clock (for how long it waits: a clock step must not
+/// shed a queue, or keep one), key, payload.
+pub(super) type Raw = (i64, Instant, String, Vec<u8>);
 
 /// The subscriber's callback, on Zenoh's receive thread: stamps the arrival, copies key and
 /// payload out of Zenoh's receive buffer (a queued `Sample` would keep its buffer for as long
@@ -118,11 +121,11 @@ pub(super) fn stamp(
 ) -> impl Fn(Sample) + Send + Sync + 'static {
     let (raw, oldest) = queue;
     move |sample| {
-        let arrival = super::now_ns();
+        let (arrival, arrived) = (super::now_ns(), Instant::now());
         in_flight.fetch_add(1, Ordering::SeqCst);
         let key = sample.key_expr().as_str().to_string();
         let payload = sample.payload().to_bytes().to_vec();
-        let mut item = (arrival, key, payload);
+        let mut item = (arrival, arrived, key, payload);
         loop {
             match raw.try_send(item) {
                 Ok(()) => return,
@@ -131,7 +134,7 @@ pub(super) fn stamp(
                 Err(flume::TrySendError::Full(back)) => {
                     item = back;
                     // The intake thread may have taken it meanwhile: then there is room.
-                    if let Ok((_, key, _)) = oldest.try_recv() {
+                    if let Ok((_, _, key, _)) = oldest.try_recv() {
                         in_flight.fetch_sub(1, Ordering::SeqCst);
                         count_shed(&shed, &key, "the receive queue is full");
                     }
@@ -204,7 +207,7 @@ mod tests {
                 .unwrap();
         }
         // Local delivery runs the callback within each put.
-        let kept: Vec<(String, Vec<u8>)> = rx.try_iter().map(|(_, k, p)| (k, p)).collect();
+        let kept: Vec<(String, Vec<u8>)> = rx.try_iter().map(|(_, _, k, p)| (k, p)).collect();
         assert_eq!(
             kept,
             vec![
