@@ -3,6 +3,7 @@
 //! through a 3-model IMM bank, and in a 100-camera filter.
 
 use criterion::{criterion_group, criterion_main, BatchSize, Criterion};
+use fusion_center::config::ManeuverModel;
 use fusion_center::FilterConfig;
 use nalgebra::Vector3;
 use protocol::geometry::{world_from_cam_from_ypr, CameraPose};
@@ -11,15 +12,22 @@ use std::hint::black_box;
 mod fixture;
 use fixture::{bench_step, imm_warmed_up, observation, warmed_up};
 
+/// The single filter (`model = "adaptive"`) of the default configuration.
+fn single() -> FilterConfig {
+    let mut cfg = FilterConfig::default();
+    cfg.process.model = ManeuverModel::Adaptive;
+    cfg
+}
+
 fn bench_update(c: &mut Criterion) {
     for (name, cfg) in [
-        ("update_3cam_25_states", FilterConfig::default()),
+        ("update_3cam_25_states", single()),
         (
             "update_3cam_18_states",
             FilterConfig {
                 drag_state: false,
                 tilt_bias_states: false,
-                ..FilterConfig::default()
+                ..single()
             },
         ),
     ] {
@@ -31,10 +39,12 @@ fn bench_update(c: &mut Criterion) {
     }
 }
 
-/// The same 25-state update through the IMM bank that `sim-net suite` compares the default
-/// adaptation with (three models, mixing and the likelihood weights included).
+/// The same 25-state update through the joint IMM bank (`model = "imm"`: three whole
+/// filters, mixing and the likelihood weights included).
 fn bench_update_imm(c: &mut Criterion) {
-    let (bank, t) = imm_warmed_up(FilterConfig::default());
+    let mut cfg = FilterConfig::default();
+    cfg.process.model = ManeuverModel::Imm;
+    let (bank, t) = imm_warmed_up(cfg);
     let obs = observation(0, 1000, t, &Vector3::new(9.0, 0.0, -30.0));
     bench_step(
         c,
@@ -45,12 +55,27 @@ fn bench_update_imm(c: &mut Criterion) {
     );
 }
 
+/// The same update through the default estimator, the shared-camera bank (`model =
+/// "imm_shared"`): three models of the target states, one sigma-point set, the camera states
+/// shared.
+fn bench_update_imm_shared(c: &mut Criterion) {
+    let (tracker, t) = warmed_up(FilterConfig::default());
+    let obs = observation(0, 1000, t, &Vector3::new(9.0, 0.0, -30.0));
+    bench_step(
+        c,
+        "update_3cam_25_states_imm3_shared",
+        &tracker,
+        BatchSize::SmallInput,
+        |tr| tr.process(black_box(&obs)).ok(),
+    );
+}
+
 /// The same update in a filter of 100 cameras (510 states, as in `sim-net soak`): the dense
 /// covariance update dominates.
 fn bench_update_100_cameras(c: &mut Criterion) {
     let cfg = FilterConfig {
         max_cameras: 100,
-        ..FilterConfig::default()
+        ..single()
     };
     let (mut tracker, mut t) = warmed_up(cfg);
     let p = Vector3::new(9.0, 0.0, -30.0);
@@ -94,6 +119,7 @@ criterion_group!(
     benches,
     bench_update,
     bench_update_imm,
+    bench_update_imm_shared,
     bench_update_100_cameras,
     bench_observation_model
 );

@@ -165,12 +165,13 @@ pub struct ProcessNoiseConfig {
     /// than they turn.
     pub jerk_psd_vertical: f64,
     /// How the filter follows the flight's maneuvers: `adaptive` (one filter whose PSDs
-    /// follow the corrections it makes, [`AdaptiveConfig`]) or `imm` (a bank of fixed-PSD
-    /// filters mixed by their likelihoods, [`ImmConfig`]).
+    /// follow the corrections it makes, [`AdaptiveConfig`]), `imm_shared` (the default: an
+    /// IMM bank of fixed-PSD target models sharing the camera states, [`ImmConfig`]) or `imm`
+    /// (the joint bank: one whole filter per level).
     pub model: ManeuverModel,
     /// Maneuver adaptation of the jerk PSDs (`model = "adaptive"`).
     pub adaptive: AdaptiveConfig,
-    /// The model bank (`model = "imm"`).
+    /// The model banks' levels (`model = "imm_shared"` or `"imm"`).
     pub imm: ImmConfig,
     /// Random walk of each attitude-error angle of a fixed camera (deg/√s).
     pub attitude_rw_deg_per_sqrt_s: f64,
@@ -211,12 +212,18 @@ pub enum ManeuverModel {
     /// One augmented UKF with covariance-matching PSD adaptation (`crate::adapt`): one
     /// filter's cost, the choice for many cameras (the 100-camera soak runs it).
     Adaptive,
-    /// An interacting-multiple-model bank of augmented UKFs (`crate::imm`), the default: the
-    /// more accurate on every flight of the scenario suite, at about 4.5 times the cost per
-    /// update (worse where one camera alone holds a close target for seconds: README, the
-    /// rendered pinhole chain).
-    #[default]
+    /// The joint IMM bank (`crate::imm`): one whole augmented UKF per model, camera states
+    /// included, mixed before every observation; about 3.5 times the single filter's cost
+    /// per update. The default until 2026-12-24.
     Imm,
+    /// The IMM over the target states with the camera states shared by the models
+    /// (`crate::filter::bank`), the default: as accurate as the joint bank on the scenario
+    /// suite and the default scenario, at about 2.5 single filters' cost per update (one
+    /// sigma-point set per observation); worse where one camera alone holds a close target
+    /// for seconds (README, the rendered pinhole chain). Its cost grows with the square of
+    /// the camera states per model: for many cameras `adaptive` is the cheaper choice.
+    #[default]
+    ImmShared,
 }
 
 impl ManeuverModel {
@@ -225,6 +232,7 @@ impl ManeuverModel {
         match self {
             Self::Adaptive => "adaptive",
             Self::Imm => "imm",
+            Self::ImmShared => "imm_shared",
         }
     }
 }

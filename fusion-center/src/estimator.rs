@@ -19,13 +19,17 @@ use serde::{Deserialize, Serialize};
 #[allow(clippy::large_enum_variant)]
 #[derive(Debug, Clone)]
 pub enum Estimator {
-    /// One augmented UKF (`model = "adaptive"`).
+    /// One augmented UKF (`model = "adaptive"`), or one with the shared-camera bank of
+    /// target models inside it (`model = "imm_shared"`, the default).
     Single(Tracker),
-    /// A bank of them (`model = "imm"`).
+    /// A joint bank of whole UKFs (`model = "imm"`).
     Imm(ImmTracker),
 }
 
 /// An [`Estimator`] as plain data (the snapshot's tracker).
+// One per snapshot: the single filter's state (with a shared-camera bank's models) is the
+// larger, and boxing it would change nothing that matters.
+#[allow(clippy::large_enum_variant)]
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub enum EstimatorState {
     /// The single filter's state.
@@ -74,7 +78,7 @@ impl Estimator {
     /// The estimator `cfg.process.model` names.
     pub fn new(cfg: FilterConfig) -> Result<Self, InvalidConfig> {
         Ok(match cfg.process.model {
-            ManeuverModel::Adaptive => Self::Single(Tracker::new(cfg)?),
+            ManeuverModel::Adaptive | ManeuverModel::ImmShared => Self::Single(Tracker::new(cfg)?),
             ManeuverModel::Imm => Self::Imm(ImmTracker::new(cfg)?),
         })
     }
@@ -204,7 +208,7 @@ impl Estimator {
     /// Restores an estimator; refuses a state whose kind is not its configuration's model.
     pub fn from_state(state: EstimatorState) -> Result<Self, StateError> {
         match (state.config().process.model, state) {
-            (ManeuverModel::Adaptive, EstimatorState::Single(s)) => {
+            (ManeuverModel::Adaptive | ManeuverModel::ImmShared, EstimatorState::Single(s)) => {
                 Ok(Self::Single(Tracker::from_state(s)?))
             }
             (ManeuverModel::Imm, EstimatorState::Imm(s)) => {

@@ -14,12 +14,14 @@ use crate::update::{
 use nalgebra::{DMatrix, DVector, Matrix3, Vector3};
 use protocol::{CameraId, CaptureTime, Observation, TrackEstimate};
 
+mod bank;
 mod block;
 mod cache;
 mod mixture;
 mod report;
 mod share;
 mod state;
+pub use bank::{BankState, TargetModel};
 pub use block::GateCost;
 pub use report::{CameraCounters, StepError, StepOutcome, StepReport, TrackerCounters};
 pub use state::{CameraState, TrackerState};
@@ -113,6 +115,8 @@ pub struct Tracker {
     counters: TrackerCounters,
     /// The last gate pass's block statistics ([`Tracker::gate_costs`]), for the update.
     block_cache: cache::BlockCache,
+    /// The shared-camera IMM bank (`model = "imm_shared"`): `(x, P)` is its mixture.
+    bank: Option<bank::TargetBank>,
 }
 
 impl Tracker {
@@ -132,7 +136,10 @@ impl Tracker {
         for i in 0..TARGET_DIM {
             p[(i, i)] = 1.0;
         }
+        let bank = (cfg.process.model == crate::config::ManeuverModel::ImmShared)
+            .then(|| bank::TargetBank::new(&cfg.process));
         Ok(Self {
+            bank,
             thresholds: GateThresholds::new(&cfg.gate),
             adaptation: ManeuverAdaptation::default(),
             cfg,
@@ -237,7 +244,22 @@ impl Tracker {
             }
         }
         self.p = p;
+        self.reset_bank();
         Ok(())
+    }
+
+    /// The shared-camera bank's models all start again from `(x, P)` (after anything that
+    /// replaced the state from outside the bank).
+    pub(super) fn reset_bank(&mut self) {
+        if let Some(bank) = &mut self.bank {
+            bank.reset(&self.x, &self.p);
+        }
+    }
+
+    /// The shared-camera bank's model probabilities and target parts (`model =
+    /// "imm_shared"`), if it runs one.
+    pub fn bank(&self) -> Option<(&[f64], &[TargetModel])> {
+        self.bank.as_ref().map(|b| (b.probabilities(), b.models()))
     }
 
     /// Index of a camera, if it has reported.
@@ -278,6 +300,9 @@ impl Tracker {
             }
         }
         debug_assert_eq!(old + self.layout.camera_block_dim(), n);
+        if let Some(bank) = &mut self.bank {
+            bank.grow(n);
+        }
         self.cameras.push(CameraSlot {
             id: id.clone(),
             last_valid: None,
@@ -326,7 +351,11 @@ impl Tracker {
     pub fn predict_to(&mut self, t: CaptureTime) {
         if let Some(t0) = self.t {
             let dt = t.seconds_since(t0);
-            if dt > 0.0 {
+            if dt > 0.0 && self.bank.is_some() && self.target_valid {
+                if let Some(bank) = &mut self.bank {
+                    bank.predict(dt, &mut self.x, &mut self.p, &self.rw_rate);
+                }
+            } else if dt > 0.0 {
                 let tr = transition(dt, self.adaptation.psd(&self.cfg.process));
                 propagate(
                     &mut self.x,
@@ -472,12 +501,17 @@ impl Tracker {
         self.target_valid = true;
         self.last_accepted = Some(fix.t);
         self.counters.initialisations += 1;
+        self.reset_bank();
     }
 
     /// Position, velocity and acceleration `tau` seconds ahead of the current state, with the
     /// position covariance (CA model, state and covariance propagated together).
     pub fn predict_ahead(&self, tau: f64) -> (nalgebra::SVector<f64, 9>, Matrix3<f64>) {
-        let tr = transition(tau.max(0.0), self.adaptation.psd(&self.cfg.process));
+        let psd = match &self.bank {
+            Some(bank) => bank.mean_psd(),
+            None => self.adaptation.psd(&self.cfg.process),
+        };
+        let tr = transition(tau.max(0.0), psd);
         let x9 = tr.f * self.x.fixed_rows::<TARGET_DIM>(0);
         let p9 = self.p.fixed_view::<TARGET_DIM, TARGET_DIM>(0, 0);
         let pp = tr.f * p9 * tr.f.transpose() + tr.q;

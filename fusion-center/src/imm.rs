@@ -1,10 +1,12 @@
 //! Interacting multiple models (Blom & Bar-Shalom 1988): a bank of augmented UKFs that differ
 //! only in their white-jerk PSDs, mixed before every observation and weighted by the
-//! likelihood of its innovation: the default estimator (`[filter.process] model = "imm"`,
-//! [`crate::config::ImmConfig`]). The alternative is the adaptive single filter
-//! ([`crate::adapt`], covariance matching), which costs about a quarter as much. `sim-net
-//! suite` runs both on every scenario (`other_*` columns; ARCHITECTURE.md, "Maneuver
-//! adaptation and tuning").
+//! likelihood of its innovation: the joint bank (`[filter.process] model = "imm"`,
+//! [`crate::config::ImmConfig`]), the default estimator until 2026-12-24. The default is now
+//! the shared-camera bank ([`crate::filter`]'s `bank`, `model = "imm_shared"`), as accurate
+//! at about 70 % of this one's cost; the adaptive single filter ([`crate::adapt`], covariance
+//! matching) costs about a quarter as much. `sim-net suite` runs the default and the adaptive
+//! filter on every scenario (`other_*` columns; ARCHITECTURE.md, "Maneuver adaptation and
+//! tuning").
 //!
 //! Every model sees every observation, so their layouts and times agree; the mixing is the
 //! textbook one on the full augmented state (the attitude-error angles are small, so a

@@ -76,7 +76,7 @@ pub fn transition(dt: f64, jerk_psd: [f64; 3]) -> Transition {
 }
 
 /// Applies F(Δt) to a `[p, v, a]` vector in place: `p += Δt·v + ½Δt²·a`, `v += Δt·a`.
-fn apply_f(x: &mut [f64; TARGET_DIM], dt: f64) {
+pub(crate) fn apply_f(x: &mut [f64; TARGET_DIM], dt: f64) {
     let half = 0.5 * dt * dt;
     for axis in 0..3 {
         let (p, v, a) = (x[axis], x[3 + axis], x[6 + axis]);

@@ -87,12 +87,18 @@ pub struct MultiTracker {
 }
 
 impl MultiTracker {
-    /// A tracker without tracks. Each track's filter uses `cfg` as it is (the single adaptive
-    /// filter: an IMM bank per track would cost three filters per track); fails on an invalid
-    /// configuration.
+    /// A tracker without tracks. Each track's filter is `cfg`'s as the adaptive single filter,
+    /// or with `multi.imm_per_track` the shared-camera IMM bank (about 2.5 filters' cost per
+    /// track); fails on an invalid configuration.
     pub fn new(cfg: FilterConfig, multi: MultiConfig) -> Result<Self, InvalidConfig> {
         cfg.validate()?;
         multi.validate()?;
+        let mut cfg = cfg;
+        cfg.process.model = if multi.imm_per_track {
+            crate::config::ManeuverModel::ImmShared
+        } else {
+            crate::config::ManeuverModel::Adaptive
+        };
         let merge_gate = chi2_quantile(6.0, multi.merge_probability);
         Ok(Self {
             blank: Tracker::new(cfg.clone())?,

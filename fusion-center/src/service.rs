@@ -313,14 +313,15 @@ pub fn run(opts: ServiceOptions) -> anyhow::Result<FusionStatus> {
     let queued = || in_flight.load(Ordering::SeqCst) > 0;
     let filter = &opts.config.filter;
     tracing::info!(site = %site, node = %opts.node, model = ?filter.process.model, multi = multi_enabled, "fusion center running");
-    if filter.process.model == crate::config::ManeuverModel::Imm
+    if filter.process.model != crate::config::ManeuverModel::Adaptive
         && filter.max_cameras > IMM_CAMERAS_HINT
     {
         tracing::warn!(
             max_cameras = filter.max_cameras,
-            "the IMM bank costs about 4.5 times the single filter per update and triples the \
-             covariance work of many cameras; for more than {IMM_CAMERAS_HINT} cameras \
-             `[filter.process] model = \"adaptive\"` is the cheaper choice"
+            "an IMM bank costs 2.5 (imm_shared) to 3.5 (imm) times the single filter per update \
+             and more with every camera (imm_shared: per model, the square of the camera \
+             states); for more than {IMM_CAMERAS_HINT} cameras `[filter.process] model = \
+             \"adaptive\"` is the cheaper choice"
         );
     }
     let mut rejected_logged = 0u64;

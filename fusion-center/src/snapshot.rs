@@ -9,7 +9,7 @@ use std::io::Write as _;
 use std::path::{Path, PathBuf};
 
 /// First bytes of a snapshot file.
-const MAGIC: &[u8; 8] = b"TFSNAP\0\x05";
+const MAGIC: &[u8; 8] = b"TFSNAP\0\x06";
 
 /// What a restarted fusion center needs to continue.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]

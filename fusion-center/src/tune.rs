@@ -210,11 +210,11 @@ pub fn tune(
                 jerk_psd: base.process.jerk_psd,
                 jerk_psd_vertical: base.process.jerk_psd_vertical,
                 adaptive: false,
-                model: ManeuverModel::Imm,
+                model: ManeuverModel::ImmShared,
             },
             Candidate {
                 adaptive: false,
-                model: ManeuverModel::Imm,
+                model: ManeuverModel::ImmShared,
                 ..single.unwrap_or(horizontal_best.candidate)
             },
         ];

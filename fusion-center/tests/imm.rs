@@ -64,6 +64,41 @@ fn a_bank_of_identical_models_is_the_plain_filter() {
     }
 }
 
+/// The shared-camera bank (`model = "imm_shared"`) of one model, and of two identical ones,
+/// is the plain filter too: with equal models its statistical linearisation is the plain
+/// filter's unscented update, the merge of equal camera updates changes nothing, and equal
+/// likelihoods keep the weights.
+#[test]
+fn a_shared_camera_bank_of_identical_models_is_the_plain_filter() {
+    let obs = common::observations(240, 7);
+    let cfg = fixed(2.0);
+    let plain = match replay(&obs, &cfg, ReplayOptions::default()) {
+        Ok(o) => o,
+        Err(e) => panic!("{e}"),
+    };
+    for factors in [vec![1.0], vec![1.0, 1.0]] {
+        let mut shared = bank(cfg.clone(), &factors);
+        shared.process.model = ManeuverModel::ImmShared;
+        let rows = match replay(&obs, &shared, ReplayOptions::default()) {
+            Ok(r) => r.steps.into_iter().map(|s| s.row).collect::<Vec<_>>(),
+            Err(e) => panic!("{e}"),
+        };
+        assert_eq!(rows.len(), plain.steps.len(), "{factors:?}");
+        for (a, b) in rows.iter().zip(&plain.steps) {
+            for k in 0..3 {
+                assert!(
+                    (a.pred_p[k] - b.row.pred_p[k]).abs() < 1e-6,
+                    "{factors:?} at {}: {:?} vs {:?}",
+                    a.t_ns,
+                    a.pred_p,
+                    b.row.pred_p
+                );
+                assert!((a.sigma_p[k] - b.row.sigma_p[k]).abs() < 1e-6);
+            }
+        }
+    }
+}
+
 /// Mean 0.5 s-prediction error (m) over the second half of a replay of
 /// `common::observations`, whose target flies a 20 m circle at 0.4 rad/s, 30 m up.
 fn late_error(rows: &[protocol::files::EstimateRow]) -> f64 {
@@ -133,4 +168,41 @@ fn the_bank_follows_the_model_that_fits_the_flight() {
     let (e, w_quiet) = run(&[0.1, 10.0]);
     assert!(e < 1.15 * best, "bank {e} vs best fixed {best}");
     assert!(w_quiet > 0.6, "weight of the 0.5 m²/s⁵ model: {w_quiet}");
+}
+
+/// A shared-camera bank restored from its plain data (through the snapshot's encoding)
+/// continues exactly as the original: the models and their probabilities are part of the
+/// state, not only the combined track.
+#[test]
+fn a_shared_camera_bank_continues_exactly_from_its_snapshot() {
+    use fusion_center::filter::{Tracker, TrackerState};
+    let obs = common::observations(120, 11);
+    let mut cfg = fixed(2.0);
+    cfg.process.model = ManeuverModel::ImmShared;
+    let mut original = Tracker::new(cfg).expect("valid config");
+    let (first, rest) = obs.split_at(obs.len() / 2);
+    for o in first {
+        original.process(o).expect("valid observation");
+    }
+    let state = original.to_state();
+    assert!(state.bank.as_ref().is_some_and(|b| b.models.len() == 3));
+    let bytes = postcard::to_allocvec(&state).expect("encodable");
+    let decoded: TrackerState = postcard::from_bytes(&bytes).expect("decodable");
+    let mut restored = Tracker::from_state(decoded).expect("restorable");
+    for o in rest {
+        original.process(o).expect("valid observation");
+        restored.process(o).expect("valid observation");
+        assert_eq!(original.estimate(), restored.estimate());
+    }
+    assert_eq!(
+        original.bank().map(|b| b.0.to_vec()),
+        restored.bank().map(|b| b.0.to_vec())
+    );
+    // A state of the bank is refused by a configuration without one, and the other way round.
+    let mut plain = original.to_state();
+    plain.config.process.model = ManeuverModel::Adaptive;
+    assert!(Tracker::from_state(plain).is_err());
+    let mut bankless = original.to_state();
+    bankless.bank = None;
+    assert!(Tracker::from_state(bankless).is_err());
 }

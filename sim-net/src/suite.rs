@@ -238,8 +238,8 @@ pub fn run_one(sc: &Scenario, opts: &SuiteOptions) -> Result<SuiteRow, SuiteErro
     };
     let mut other_cfg = tilt_cfg.clone();
     other_cfg.process.model = match tilt_cfg.process.model {
-        ManeuverModel::Adaptive => ManeuverModel::Imm,
-        ManeuverModel::Imm => ManeuverModel::Adaptive,
+        ManeuverModel::Adaptive => ManeuverModel::ImmShared,
+        ManeuverModel::Imm | ManeuverModel::ImmShared => ManeuverModel::Adaptive,
     };
     let other_baseline = run_filter(sc, &obs, &other_cfg.clone().baseline(), &sim.truth, from_ns)?;
     let other_tilt = run_filter(sc, &obs, &other_cfg, &sim.truth, from_ns)?;
@@ -366,7 +366,7 @@ pub fn format_table(rows: &[SuiteRow]) -> String {
     let (other_gain, other_orc) = (format!("{other} gain"), format!("{other}/orc"));
     let _ = writeln!(
         s,
-        "{:<24} {:>6} {:>4} {:>9} {:>9} {:>9} {:>7} {:>9} {:>8} {:>8} {:>9} {:>9} {:>9} {:>13} {:>12}",
+        "{:<24} {:>6} {:>4} {:>9} {:>9} {:>9} {:>7} {:>9} {:>10} {:>8} {:>9} {:>9} {:>9} {:>13} {:>12}",
         "scenario",
         "a_rms",
         "cams",
@@ -386,7 +386,7 @@ pub fn format_table(rows: &[SuiteRow]) -> String {
     for r in rows {
         let _ = writeln!(
             s,
-            "{:<24} {:>6.2} {:>4} {:>9.3} {:>9.3} {:>9.3} {:>7} {:>9} {:>8} {:>7.1}% {:>+8.1}% {:>9} {:>9.3} {:>12.1}% {:>+11.1}%",
+            "{:<24} {:>6.2} {:>4} {:>9.3} {:>9.3} {:>9.3} {:>7} {:>9} {:>10} {:>7.1}% {:>+8.1}% {:>9} {:>9.3} {:>12.1}% {:>+11.1}%",
             r.scenario,
             r.accel_rms_mps2,
             r.cameras,

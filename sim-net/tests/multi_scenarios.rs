@@ -355,7 +355,7 @@ fn run_prints_the_multi_target_table_only_with_extra_targets() {
 
 /// README (multi-target set): the single-target fusion center over the whole 60 s flights —
 /// GOSPA 10.2 m and tilt E_cum 187 m·s on `formation-3` (it mixes up targets 5 m apart), GOSPA
-/// 18.7 m on `eight-with-birds`, whose birds leave the main target's E_cum at 12.4 m·s (as on
+/// 18.7 m on `eight-with-birds`, whose birds leave the main target's E_cum at 12.5 m·s (as on
 /// `crossing-3m`, the same main flight without them).
 #[test]
 fn the_single_target_tracker_on_the_multi_target_flights_reads_as_the_readme_says() {
@@ -373,12 +373,12 @@ fn the_single_target_tracker_on_the_multi_target_flights_reads_as_the_readme_say
     };
     let (gospa, e_cum) = run("formation-3.toml");
     assert!((gospa - 10.2).abs() < 0.05, "formation GOSPA {gospa}");
-    assert!((e_cum - 187.4).abs() < 0.5, "formation E_cum {e_cum}");
+    assert!((e_cum - 186.8).abs() < 0.5, "formation E_cum {e_cum}");
     let (gospa, e_cum) = run("eight-with-birds.toml");
     assert!((gospa - 18.71).abs() < 0.01, "eight GOSPA {gospa}");
     let (_, without_birds) = run("crossing-3m.toml");
     assert!(
-        (e_cum - 12.418).abs() < 0.001 && (without_birds - 12.418).abs() < 0.001,
+        (e_cum - 12.454).abs() < 0.001 && (without_birds - 12.454).abs() < 0.001,
         "{e_cum} {without_birds}"
     );
 }

@@ -231,3 +231,32 @@ fn full_jpda_coalesces_in_close_formation_and_jpda_star_does_not() {
     assert!((by[1].0 - 2.35).abs() < 0.005, "{by:?}");
     assert!((by[2].0 - 0.590).abs() < 0.0005, "{by:?}");
 }
+
+/// README (multi-target tracker): with `[multi] imm_per_track` every track runs the
+/// shared-camera IMM bank; on `formation-3` and `crossing-3m` the tilt GOSPA falls from 0.594
+/// to 0.561 m and from 0.332 to 0.318 m, with no ID switch.
+#[test]
+// 0.318 m is a measured GOSPA, not 1/π.
+#[allow(clippy::approx_constant)]
+fn an_imm_bank_per_track_follows_the_formation_and_the_crossing_closer() {
+    for (name, single, banked) in [
+        ("formation-3.toml", 0.594, 0.561),
+        ("crossing-3m.toml", 0.332, 0.318),
+    ] {
+        let mut by = Vec::new();
+        for imm_per_track in [false, true] {
+            let mut sc = load(name);
+            sc.multi.imm_per_track = imm_per_track;
+            let report = run_scenario(&sc, None, false).unwrap();
+            let t = multi(&report, "tilt");
+            by.push((t.score.gospa.mean_d().unwrap(), t.score.id_switches));
+        }
+        println!(
+            "{name}: single filter {:?}, IMM per track {:?}",
+            by[0], by[1]
+        );
+        assert!(by.iter().all(|b| b.1 == 0), "{name}: {by:?}");
+        assert!((by[0].0 - single).abs() < 0.0005, "{name}: {by:?}");
+        assert!((by[1].0 - banked).abs() < 0.0005, "{name}: {by:?}");
+    }
+}

@@ -156,13 +156,13 @@ fn tuning_without_truth_finds_what_truth_would() {
             .fold(f64::INFINITY, f64::min)
     };
     let (imm, single) = (
-        best_of(ManeuverModel::Imm),
+        best_of(ManeuverModel::ImmShared),
         best_of(ManeuverModel::Adaptive),
     );
     assert_eq!(report.evaluated.len(), grid.candidate_count());
     assert!(imm.is_finite() && single.is_finite());
     let expected = if imm <= single * (1.0 + fusion_center::tune::IMM_MARGIN) {
-        ManeuverModel::Imm
+        ManeuverModel::ImmShared
     } else {
         ManeuverModel::Adaptive
     };
@@ -177,9 +177,9 @@ fn tuning_without_truth_finds_what_truth_would() {
 
 /// README and ARCHITECTURE.md (lock-out): on the suite's two-camera flight (the whole 300 s,
 /// as the suite table measures it) the adaptive single filter's mean 0.5 s-prediction error is
-/// 0.591 m, and 0.643 m with the lock-out switched off (`gate.lockout_frames = 0`). The default
-/// IMM bank does not depend on it there: 0.481 m either way (its high level follows the
-/// maneuvers the single filter's gate had refused).
+/// 0.591 m, and 0.643 m with the lock-out switched off (`gate.lockout_frames = 0`). The joint
+/// IMM bank (`model = "imm"`) does not depend on it there: 0.481 m either way (its high level
+/// follows the maneuvers the single filter's gate had refused).
 #[test]
 fn the_lockout_keeps_the_two_camera_flight_on_track() {
     use fusion_center::config::ManeuverModel;
@@ -220,17 +220,18 @@ fn the_lockout_keeps_the_two_camera_flight_on_track() {
 #[test]
 fn the_whole_suite_meets_the_accuracy_acceptance_as_the_readme_prints_it() {
     let rows = sim_net::suite::run_suite(&suite_dir(), &SuiteOptions::default(), |_| {}).unwrap();
-    // README, "Accuracy on flights the defaults were not tuned on" (2026-12-23).
+    // README, "Accuracy on flights the defaults were not tuned on" (2026-12-24, the
+    // shared-camera bank).
     let readme: [(&str, f64, f64); 9] = [
         ("close-six-10hz", 0.188, 0.188),
-        ("long-range-narrow", 1.222, 1.222),
-        ("mobile-high-elevation", 0.154, 0.154),
+        ("long-range-narrow", 1.197, 1.197),
+        ("mobile-high-elevation", 0.155, 0.155),
         ("patrol-moderate", 0.135, 0.135),
         ("physical-drag-bias", 0.236, 0.236),
-        ("poor-detection", 0.477, 0.476),
-        ("racing-aggressive", 0.399, 0.377),
+        ("poor-detection", 0.469, 0.468),
+        ("racing-aggressive", 0.402, 0.378),
         ("survey-gentle", 0.168, 0.148),
-        ("two-cameras-mixed", 0.481, 0.474),
+        ("two-cameras-mixed", 0.505, 0.468),
     ];
     assert_eq!(rows.len(), readme.len());
     for (row, (name, tilt, tuned)) in rows.iter().zip(readme) {

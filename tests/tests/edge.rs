@@ -36,8 +36,12 @@ fn merge(files: &[PathBuf], out: &Path) {
 }
 
 fn e_cum(truth: &Path, estimates: &Path) -> f64 {
+    // GOSPA's cut-off at 1 km: a track that lost the target still counts, as its error, against
+    // the filter that lost it (with the default 10 m the pinhole chain's baseline, never within
+    // 10 m of the target with the default bank, is unassigned and scores no rows at all).
     let out = run(Command::new(binary("sim-net"))
         .arg("score")
+        .args(["--gospa-c", "1000"])
         .arg("--truth")
         .arg(truth)
         .arg("--estimates")
@@ -138,7 +142,7 @@ fn render_edge_fusion(
 #[test]
 fn render_edge_node_fusion_chain() {
     let (scores, _) = render_edge_fusion("edge-chain", "sim-net/scenarios/render.toml", 0.95, 5.0);
-    // README: 5.78 → 3.73 m·s, −35.5 % with the default IMM bank (the band allows ONNX
+    // README: 5.78 → 3.73 m·s, −35.5 % with the joint IMM bank (the band allows ONNX
     // Runtime's CPU kernels to differ a little between machines). The adaptive single filter
     // read 7.03 → 3.92, −44.3 %: the bank cuts the baseline's error more than the tilt filter's.
     let reduction = 100.0 * (scores[0] - scores[1]) / scores[0];
@@ -162,12 +166,13 @@ fn render_edge_node_fusion_chain_through_wide_distorted_pinholes() {
     );
     let reduction = 100.0 * (scores[0] - scores[1]) / scores[0];
     assert!(reduction >= 40.0, "{report}\n{scores:?}: {reduction:.1} %");
-    // The baseline loses the close, fast target in this geometry (E_cum ~460 m·s with the
-    // default IMM bank), so the ratio alone says little: the tilt filter's own error is bounded
-    // too. Measured 31.5 m·s with the IMM bank (README): the flight has two windows of 2 s
-    // where one camera alone sees the target at ~20 m, and every bank or fixed process noise
-    // with a high level coasts them worse (fixed: PSD 0.6× → 10.1, 1× → 13.3, 2.4× → 34.4);
-    // the adaptive single filter read 13.3.
+    // The baseline loses the close, fast target in this geometry (E_cum ~1 370 m·s with the
+    // default shared-camera bank, ~460 with the joint one), so the ratio alone says little:
+    // the tilt filter's own error is bounded too. Measured 31.6 m·s with the default bank
+    // (README; 31.5 with the joint bank): the flight has two windows of 2 s where one camera
+    // alone sees the target at ~20 m, and every bank or fixed process noise with a high level
+    // coasts them worse (fixed: PSD 0.6× → 10.1, 1× → 13.3, 2.4× → 34.4); the adaptive single
+    // filter read 13.3.
     assert!((28.0..=35.0).contains(&scores[1]), "{report}\n{scores:?}");
 }
 

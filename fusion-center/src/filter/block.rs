@@ -237,8 +237,24 @@ impl Tracker {
             }
         }
         let masked = &masked;
-        let Some(applied) = kalman_update(&mut self.x, &mut self.p, &stats, masked, inflation)
-        else {
+        let applied = match &mut self.bank {
+            // The models' likelihoods weigh every component of the detection, the tilt left
+            // out by its own gate included, against the plain R: what tells the models apart
+            // at a maneuver's onset is the very tilt or bearing that one of them did not
+            // expect (with only the fused components and the soft gate's inflated R, the
+            // bank switched late: racing 0.438 against 0.402 m, two cameras 0.584 against
+            // 0.505 m on the suite).
+            Some(bank) => bank.update(
+                &mut self.x,
+                &mut self.p,
+                &stats,
+                masked,
+                &candidates[best],
+                inflation,
+            ),
+            None => kalman_update(&mut self.x, &mut self.p, &stats, masked, inflation),
+        };
+        let Some(applied) = applied else {
             self.cameras[c].counters.numeric_failures += 1;
             return report;
         };

@@ -144,6 +144,9 @@ impl Tracker {
             self.cameras[c].counters.numeric_failures += 1;
             return report;
         };
+        // The mixture update ran on the combined state: a shared-camera bank starts again
+        // from it.
+        self.reset_bank();
         self.accepted(c, obs, &applied, pitch_abs, decision);
         let comps = components(&obs.detections[best], self.cfg.use_tilt, pitch_abs);
         report.set_fused(&comps, &common, &applied.nu);

@@ -72,6 +72,7 @@ impl Tracker {
                 self.p[(is, js)] = other.p[(io, jo)];
             }
         }
+        self.reset_bank();
         Ok(())
     }
 }

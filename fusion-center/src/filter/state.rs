@@ -50,6 +50,8 @@ pub struct TrackerState {
     pub counters: TrackerCounters,
     /// The maneuver adaptation's state.
     pub adaptation: ManeuverAdaptation,
+    /// The shared-camera IMM bank's models (`model = "imm_shared"`; snapshot format 6).
+    pub bank: Option<super::BankState>,
 }
 
 impl Tracker {
@@ -77,6 +79,7 @@ impl Tracker {
             last_accepted: self.last_accepted,
             counters: self.counters,
             adaptation: self.adaptation,
+            bank: self.bank.as_ref().map(super::bank::TargetBank::to_state),
         }
     }
 
@@ -143,6 +146,11 @@ impl Tracker {
             return Err(StateError::Adaptation);
         }
         tracker.adaptation = a;
+        match (&mut tracker.bank, state.bank) {
+            (None, None) => {}
+            (Some(bank), Some(b)) => bank.restore(b, n).ok_or(StateError::Imm)?,
+            _ => return Err(StateError::Model),
+        }
         Ok(tracker)
     }
 }

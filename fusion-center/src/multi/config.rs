@@ -72,6 +72,10 @@ pub struct MultiConfig {
     /// the replays' 99th percentile from 49 frames to 11. The single track keeps the
     /// service's `reorder_horizon_s`. Offline replays are capture-ordered and use every frame.
     pub reorder_horizon_s: f64,
+    /// Each track runs the shared-camera IMM bank (`[filter.process] model = "imm_shared"`,
+    /// three models of its target states) instead of the adaptive single filter: about 2.5
+    /// times the cost per track and update (README, "Multi-target tracking").
+    pub imm_per_track: bool,
 }
 
 impl Default for MultiConfig {
@@ -90,6 +94,7 @@ impl Default for MultiConfig {
             merge_probability: 0.99,
             merge_after_s: 0.5,
             reorder_horizon_s: 0.5,
+            imm_per_track: false,
         }
     }
 }

@@ -1,0 +1,493 @@
+//! The shared-camera IMM bank of a [`Tracker`] (`[filter.process] model = "imm_shared"`, the
+//! default): the interacting multiple models of Blom & Bar-Shalom over the *target* states
+//! only.
+//!
+//! The models differ only in their white-jerk PSDs, which act on the target states
+//! `[p, v, a]`; the camera states (attitude errors, tilt biases) and the drag are one site's
+//! and follow the same random walks in every model. So each model `j` holds its own target
+//! mean `t_j`, target covariance `A_j` and cross-covariance `B_j` with every other state,
+//! and all models share the other states' mean `c̄` and covariance `C̄`: model `j`'s Gaussian
+//! is `N([t_j; c̄], [[A_j, B_j], [B_jᵀ, C̄]])`. The tracker's own `(x, P)` is always the
+//! moment-matched mixture of the models, so everything that reads the tracker (gating, the
+//! estimate, the camera states, the snapshot) sees the combined track.
+//!
+//! Per observation the sigma points are drawn once, from the combined prediction; each
+//! model's update uses the statistical linearisation they give (`H = P_zsᵀ P_ss⁻¹` over the
+//! camera block, the combined nonlinearity `Ω = S̄ − H P̄_ss Hᵀ` added to R), so that its
+//! innovation covariance is `S_j = H P_j,ss Hᵀ + Ω + R`. (Sigma points of each model's own
+//! Gaussian changed the suite's means by at most 1.7 %.) Each model is updated in its
+//! conditional form ([`TargetBank::update`]): the camera states take the mixture of the
+//! models' posteriors, every model keeps its exact posterior of the target given them. The
+//! joint bank (`model = "imm"`, [`crate::imm`]) instead runs one whole augmented UKF per
+//! model, camera states included; this one costs about 70 % of it, 2.5 single filters
+//! (ARCHITECTURE.md, "Maneuver adaptation and tuning").
+
+use crate::config::ProcessNoiseConfig;
+use crate::layout::{ACC, TARGET_DIM};
+use crate::motion::{apply_f, transition, Matrix9};
+use crate::ukf::cholesky_lower;
+use crate::update::{Applied, BlockStats, Masked};
+use nalgebra::{DMatrix, DVector, Matrix5, SVector, Vector5};
+use serde::{Deserialize, Serialize};
+
+mod algebra;
+use algebra::{cholesky_dyn, conditional, log_normal, merged_cov, rejoin, Linearised, Step};
+
+/// Q(Δt) of the target with a white-jerk PSD per axis ([`transition`]'s).
+fn axis_q(dt: f64, psd: [f64; 3]) -> Matrix9 {
+    transition(dt, psd).q
+}
+
+const T: usize = TARGET_DIM;
+type Vector9 = SVector<f64, T>;
+type Matrix9xX = nalgebra::OMatrix<f64, nalgebra::U9, nalgebra::Dyn>;
+
+/// One model's target part ([`BankState`]).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct TargetModel {
+    /// Target mean `[p, v, a]`.
+    pub t: Vector9,
+    /// Target covariance.
+    pub a: Matrix9,
+    /// Cross-covariance of the target with every other state (`9 × (n − 9)`).
+    pub b: Matrix9xX,
+}
+
+/// A bank as plain data (part of [`super::TrackerState`]).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct BankState {
+    /// The model probabilities, in `psd_factors` order.
+    pub mu: Vec<f64>,
+    /// The models' target parts (empty before the first track).
+    pub models: Vec<TargetModel>,
+}
+
+/// The models of a [`Tracker`](super::Tracker) that runs the shared-camera bank.
+#[derive(Debug, Clone)]
+pub(crate) struct TargetBank {
+    /// Per model: the white-jerk PSD per axis (north, east, down).
+    psd: Vec<[f64; 3]>,
+    sojourn_s: f64,
+    mu: Vec<f64>,
+    models: Vec<TargetModel>,
+}
+
+impl TargetBank {
+    /// One model per entry of `process.imm`, equal probabilities, no track yet.
+    pub fn new(process: &ProcessNoiseConfig) -> Self {
+        let psd: Vec<[f64; 3]> = process
+            .imm
+            .factors()
+            .into_iter()
+            .map(|(h, v)| {
+                let (ph, pv) = (process.jerk_psd * h, process.jerk_psd_vertical * v);
+                [ph, ph, pv]
+            })
+            .collect();
+        let m = psd.len().max(1);
+        Self {
+            psd,
+            sojourn_s: process.imm.sojourn_s,
+            mu: vec![1.0 / m as f64; m],
+            models: Vec::new(),
+        }
+    }
+
+    /// The model probabilities.
+    pub fn probabilities(&self) -> &[f64] {
+        &self.mu
+    }
+
+    /// The models' target parts.
+    pub fn models(&self) -> &[TargetModel] {
+        &self.models
+    }
+
+    /// The bank as plain data.
+    pub fn to_state(&self) -> BankState {
+        BankState {
+            mu: self.mu.clone(),
+            models: self.models.clone(),
+        }
+    }
+
+    /// Restores the models of `state` for a state of dimension `n`; `None` when they do not
+    /// fit (model count, dimensions, probabilities that are not a distribution, non-finite
+    /// numbers).
+    pub fn restore(&mut self, state: BankState, n: usize) -> Option<()> {
+        let m = self.psd.len();
+        let total: f64 = state.mu.iter().sum();
+        let fits = state.mu.len() == m
+            && state.mu.iter().all(|v| v.is_finite() && *v >= 0.0)
+            && (total - 1.0).abs() < 1e-6
+            && (state.models.is_empty() || state.models.len() == m)
+            && state.models.iter().all(|md| {
+                md.b.nrows() == T
+                    && md.b.ncols() + T == n
+                    && md
+                        .t
+                        .iter()
+                        .chain(md.a.iter())
+                        .chain(md.b.iter())
+                        .all(|v| v.is_finite())
+            });
+        if !fits {
+            return None;
+        }
+        self.mu = state.mu;
+        self.models = state.models;
+        Some(())
+    }
+
+    /// The probability-weighted PSD per axis: the τ-ahead prediction of the mixture adds
+    /// `Σ μ_j Q_j = Q(Σ μ_j q_j)` (Q is linear in the PSD).
+    pub fn mean_psd(&self) -> [f64; 3] {
+        let mut q = [0.0; 3];
+        for (psd, mu) in self.psd.iter().zip(&self.mu) {
+            for k in 0..3 {
+                q[k] += mu * psd[k];
+            }
+        }
+        q
+    }
+
+    /// Every model starts again from the tracker's combined `(x, P)`, with equal
+    /// probabilities (a new track, or a state replaced from outside the bank).
+    pub fn reset(&mut self, x: &DVector<f64>, p: &DMatrix<f64>) {
+        let n = x.len();
+        let model = TargetModel {
+            t: Vector9::from_fn(|i, _| x[i]),
+            a: Matrix9::from_fn(|i, j| p[(i, j)]),
+            b: Matrix9xX::from_fn(n - T, |i, j| p[(i, T + j)]),
+        };
+        let m = self.psd.len();
+        self.models = vec![model; m];
+        self.mu = vec![1.0 / m as f64; m];
+    }
+
+    /// A camera block was appended: the new states have no cross-covariance with any
+    /// model's target yet.
+    pub fn grow(&mut self, n: usize) {
+        for md in &mut self.models {
+            md.b =
+                std::mem::replace(&mut md.b, Matrix9xX::zeros(0)).resize_horizontally(n - T, 0.0);
+        }
+    }
+
+    /// Transition probabilities over `dt` of keeping a model and of switching to each other
+    /// one: the continuous-time chain of [`crate::imm`] (mean sojourn `sojourn_s`).
+    fn transition(&self, dt: f64) -> (f64, f64) {
+        let m = self.models.len();
+        if m <= 1 {
+            return (1.0, 0.0);
+        }
+        let m = m as f64;
+        let kappa = m / (m - 1.0) * dt.max(0.0) / self.sojourn_s;
+        let decay = (-kappa).exp();
+        let switch = (1.0 - decay) / m;
+        (decay + switch, switch)
+    }
+
+    fn fits(&self, n: usize) -> bool {
+        self.models.len() == self.psd.len() && self.models.iter().all(|md| md.b.ncols() + T == n)
+    }
+
+    /// The IMM cycle's interaction and prediction over `dt > 0`: each model restarts from
+    /// the mixture of all models weighted by `μ_{i|j}`, is predicted with its own PSD, and the
+    /// combined target is written into `(x, P)`; the shared states take their random walks.
+    pub fn predict(
+        &mut self,
+        dt: f64,
+        x: &mut DVector<f64>,
+        p: &mut DMatrix<f64>,
+        rw_rate: &DVector<f64>,
+    ) {
+        let n = x.len();
+        if !self.fits(n) {
+            self.reset(x, p);
+        }
+        let m = self.models.len();
+        let (stay, switch) = self.transition(dt);
+        let c: Vec<f64> = (0..m)
+            .map(|j| {
+                (0..m)
+                    .map(|i| if i == j { stay } else { switch } * self.mu[i])
+                    .sum()
+            })
+            .collect();
+        let mut next = Vec::with_capacity(m);
+        for j in 0..m {
+            let mut md = if c[j] > 0.0 {
+                let w: Vec<f64> = (0..m)
+                    .map(|i| if i == j { stay } else { switch } * self.mu[i] / c[j])
+                    .collect();
+                mixture(&self.models, &w)
+            } else {
+                self.models[j].clone()
+            };
+            let q = axis_q(dt, self.psd[j]);
+            let mut t: [f64; T] = md.t.into();
+            apply_f(&mut t, dt);
+            md.t = Vector9::from(t);
+            // F A Fᵀ: F applied to every column, then to every row (F's block structure).
+            let mut a = md.a;
+            for c in 0..T {
+                let mut v: [f64; T] = a.column(c).into_owned().into();
+                apply_f(&mut v, dt);
+                a.set_column(c, &Vector9::from(v));
+            }
+            for r in 0..T {
+                let mut v: [f64; T] = a.row(r).transpose().into();
+                apply_f(&mut v, dt);
+                a.set_row(r, &Vector9::from(v).transpose());
+            }
+            let a = a + q;
+            // Exactly symmetric, as the update needs (`F A Fᵀ` is not, by rounding).
+            md.a = (a + a.transpose()) * 0.5;
+            for col in md.b.column_iter_mut() {
+                let mut v: [f64; T] = std::array::from_fn(|i| col[i]);
+                apply_f(&mut v, dt);
+                for (o, v) in col.into_iter().zip(v) {
+                    *o = v;
+                }
+            }
+            next.push(md);
+        }
+        self.models = next;
+        let total: f64 = c.iter().sum();
+        if total.is_finite() && total > 0.0 {
+            self.mu = c.iter().map(|v| v / total).collect();
+        }
+        for j in T..n {
+            p[(j, j)] += rw_rate[j] * dt;
+        }
+        self.write_combined(x, p);
+    }
+
+    /// Writes the mixture of the models into the target rows and columns of `(x, P)`.
+    fn write_combined(&self, x: &mut DVector<f64>, p: &mut DMatrix<f64>) {
+        let mixed = mixture(&self.models, &self.mu);
+        let n = x.len();
+        x.as_mut_slice()[..T].copy_from_slice(mixed.t.as_slice());
+        let p_data = p.as_mut_slice();
+        for (k, a_col) in mixed.a.as_slice().chunks_exact(T).enumerate() {
+            p_data[k * n..k * n + T].copy_from_slice(a_col);
+        }
+        // The cross-covariance: the target rows (strided) and the target columns.
+        for (j, b_col) in mixed.b.as_slice().chunks_exact(T).enumerate() {
+            let col = T + j;
+            for (i, v) in b_col.iter().enumerate() {
+                p_data[i * n + col] = *v;
+            }
+            p_data[col * n..col * n + T].copy_from_slice(b_col);
+        }
+    }
+
+    /// The update of every model with one detection's `fused` components (inflated R), from
+    /// the sigma-point statistics of the combined prediction; the model probabilities from
+    /// the likelihood of all its `scored` components (plain R); then the merge of the shared
+    /// states and the combined target in `(x, P)`. `None` (nothing changed) when a model's
+    /// numbers are not finite or a factorisation fails.
+    ///
+    /// Each model is updated in its conditional form: given the shared states `c`, its target
+    /// is `t_j + K_j (c − c̄) + ε`, `ε ~ N(0, Ã_j)` (`K_j = B_j C̄⁻¹`, `Ã_j = A_j − K_j B_jᵀ`),
+    /// and the observation measures `ε` with the noise alone. The model keeps its exact
+    /// conditional posterior of the target (`t_j⁺`, `K_j⁺`, `Ã_j⁺`) while the shared states
+    /// take the mixture of the models' posteriors, so every model's joint covariance stays
+    /// positive definite by construction. (Keeping each model's joint cross-covariance
+    /// against a merged `C̄` does not: a model whose own camera update was smaller than the
+    /// mixture's loses positivity, and the tilt biases, which the models explain
+    /// differently, did within seconds.)
+    pub fn update<const NS: usize>(
+        &mut self,
+        x: &mut DVector<f64>,
+        p: &mut DMatrix<f64>,
+        stats: &BlockStats<NS>,
+        fused: &Masked,
+        scored: &Masked,
+        inflation: f64,
+    ) -> Option<Applied> {
+        let n = x.len();
+        if !self.fits(n) || NS <= T {
+            return None;
+        }
+        let mc = n - T;
+        let upd = Linearised::new(stats, fused, inflation)?;
+        // The likelihood's components and R differ from the update's only after a tilt
+        // rejection or a soft gate.
+        let lik = if scored == fused && inflation == 1.0 {
+            None
+        } else {
+            Some(Linearised::new(stats, scored, 1.0)?)
+        };
+        let tbar = Vector9::from_fn(|i, _| x[i]);
+        let ptt = Matrix9::from_fn(|i, k| p[(i, k)]);
+        let p_data = p.as_slice();
+        // C̄ (column-major, mc × mc) and its lower Cholesky factor.
+        let c_cov: Vec<f64> = (0..mc)
+            .flat_map(|j| p_data[(T + j) * n + T..(T + j + 1) * n].iter().copied())
+            .collect();
+        let l_c = cholesky_dyn(&c_cov, mc)?;
+        // C̄[:, b] H_bᵀ, row by row: the shared part of every model's P_cz = C̄ G_jᵀ.
+        let cz: Vec<Vector5<f64>> = (0..mc)
+            .map(|r| {
+                let mut v = Vector5::zeros();
+                for (col, hq) in &upd.h_c {
+                    v += hq * p_data[(col + T) * n + T + r];
+                }
+                v
+            })
+            .collect();
+        let mut steps = Vec::with_capacity(self.models.len());
+        for md in &self.models {
+            let b = md.b.as_slice();
+            let col9 = |c: &[f64]| -> [f64; T] { std::array::from_fn(|i| c[i]) };
+            let (k, a_cond) = conditional(md, &l_c, mc);
+            // G_j = H_t K_j + H_c and P_cz = C̄ G_jᵀ = B_jᵀ H_tᵀ + C̄[:, b] H_bᵀ, per state.
+            let mut g: Vec<Vector5<f64>> =
+                k.iter().map(|kr| upd.h_t * Vector9::from(*kr)).collect();
+            for (col, hq) in &upd.h_c {
+                g[*col] += hq;
+            }
+            let p_cz: Vec<Vector5<f64>> = b
+                .chunks_exact(T)
+                .zip(&cz)
+                .map(|(b_r, c)| upd.h_t * Vector9::from(col9(b_r)) + c)
+                .collect();
+            // T_j = H_t Ã_j H_tᵀ + R_eff (the target given c) and S_j = T_j + G_j C̄ G_jᵀ.
+            let ht_a = upd.h_t * a_cond;
+            let t_cov = ht_a * upd.h_t.transpose() + upd.r_eff;
+            let t_cov = (t_cov + t_cov.transpose()) * 0.5;
+            let mut s = t_cov;
+            for (gr, pr) in g.iter().zip(&p_cz) {
+                s += gr * pr.transpose();
+            }
+            let s = (s + s.transpose()) * 0.5;
+            let ls = cholesky_lower(&s)?;
+            let ls_inv = ls.solve_lower_triangular(&Matrix5::identity())?;
+            let nu = fused.innovation(&(stats.zbar + upd.h_t * (md.t - tbar)));
+            let ll = match &lik {
+                None => log_normal(&ls, &nu, fused)?,
+                Some(l) => {
+                    let l_s = cholesky_lower(&l.innovation_cov(md, &ptt, p))?;
+                    let nu_s = scored.innovation(&(stats.zbar + l.h_t * (md.t - tbar)));
+                    log_normal(&l_s, &nu_s, scored)?
+                }
+            };
+            let w = ls_inv * nu;
+            // The shared states under this model: c̄ + U_c w and C̄ − U_c U_cᵀ,
+            // U_c = P_cz L_S⁻ᵀ.
+            let u_c: Vec<Vector5<f64>> = p_cz.iter().map(|pr| ls_inv * pr).collect();
+            let e: Vec<f64> = u_c.iter().map(|u| u.dot(&w)).collect();
+            // The target given c: ε measured with R_eff alone.
+            let lt = cholesky_lower(&t_cov)?;
+            let lt_inv = lt.solve_lower_triangular(&Matrix5::identity())?;
+            let v = ht_a.transpose() * lt_inv.transpose();
+            let gain = v * lt_inv;
+            let a_post = a_cond - v * v.transpose();
+            // K_j⁺ = K_j − Γ G_j.
+            let k_post: Vec<[f64; T]> = k
+                .iter()
+                .zip(&g)
+                .map(|(kr, gr)| (Vector9::from(*kr) - gain * gr).into())
+                .collect();
+            let t_post = md.t + gain * nu;
+            if (0..T).any(|i| a_post[(i, i)].is_nan() || a_post[(i, i)] <= 0.0)
+                || t_post
+                    .iter()
+                    .chain(&e)
+                    .chain(k_post.iter().flatten())
+                    .any(|v| !v.is_finite())
+            {
+                return None;
+            }
+            steps.push(Step {
+                ll,
+                u_c,
+                e,
+                t_post,
+                a_post,
+                k_post,
+            });
+        }
+        // Model probabilities: μ_j ∝ c_j · N(ν_j; 0, S_j).
+        let top = steps.iter().map(|s| s.ll).fold(f64::NEG_INFINITY, f64::max);
+        let weights: Vec<f64> = self
+            .mu
+            .iter()
+            .zip(&steps)
+            .map(|(mu, s)| mu * (s.ll - top).exp())
+            .collect();
+        let total: f64 = weights.iter().sum();
+        if !(total.is_finite() && total > 0.0) {
+            return None;
+        }
+        let mu: Vec<f64> = weights.iter().map(|w| w / total).collect();
+        // The shared states: the mixture of the models' posteriors, mean c̄ + ē and
+        // covariance C̄ + Σ μ_j ((e_j − ē)(e_j − ē)ᵀ − U_c,j U_c,jᵀ), its lower triangle
+        // mirrored (exactly symmetric).
+        let ebar: Vec<f64> = (0..mc)
+            .map(|r| steps.iter().zip(&mu).map(|(s, m)| m * s.e[r]).sum())
+            .collect();
+        let c_post = merged_cov(c_cov, &steps, &mu, &ebar, mc);
+        if (0..mc).any(|i| c_post[i * mc + i].is_nan() || c_post[i * mc + i] <= 0.0) {
+            return None;
+        }
+        // Every model's joint again: its conditional re-centred on the new mean of c, with
+        // the shared covariance: t_j⁺ + K_j⁺ ē, B_j = K_j⁺ C̄⁺, A_j = Ã_j⁺ + K_j⁺ C̄⁺ K_j⁺ᵀ.
+        let mut next = Vec::with_capacity(self.models.len());
+        for s in &steps {
+            next.push(rejoin(s, &c_post, &ebar, mc));
+        }
+        let before: [f64; 6] = std::array::from_fn(|k| {
+            if k < 3 {
+                x[ACC + k]
+            } else {
+                p[(ACC + k - 3, ACC + k - 3)]
+            }
+        });
+        {
+            let p_data = p.as_mut_slice();
+            for (j, col) in c_post.chunks_exact(mc).enumerate() {
+                p_data[(T + j) * n + T..(T + j + 1) * n].copy_from_slice(col);
+            }
+        }
+        for (xj, e) in x.as_mut_slice()[T..].iter_mut().zip(&ebar) {
+            *xj += e;
+        }
+        self.models = next;
+        self.mu = mu;
+        self.write_combined(x, p);
+        Some(Applied {
+            nu: fused.innovation(&stats.zbar),
+            acc_correction: std::array::from_fn(|k| x[ACC + k] - before[k]),
+            acc_correction_var: std::array::from_fn(|k| {
+                (before[3 + k] - p[(ACC + k, ACC + k)]).max(0.0)
+            }),
+        })
+    }
+}
+
+/// The mixture of the models' Gaussians with weights `w` (summing to 1): their camera
+/// states are shared, so only the target mean and covariance spread (`A = Σ wᵢ (Aᵢ + dᵢ dᵢᵀ)`)
+/// and the cross-covariance is the weighted mean.
+fn mixture(models: &[TargetModel], w: &[f64]) -> TargetModel {
+    let mut t = Vector9::zeros();
+    for (md, wi) in models.iter().zip(w) {
+        t += md.t * *wi;
+    }
+    let mut a = Matrix9::zeros();
+    let mut b = Matrix9xX::zeros(models[0].b.ncols());
+    for (md, wi) in models.iter().zip(w) {
+        let d = md.t - t;
+        // d dᵀ and every Aᵢ are exactly symmetric, so the sum is too.
+        a += (md.a + d * d.transpose()) * *wi;
+        for (o, v) in b.as_mut_slice().iter_mut().zip(md.b.as_slice()) {
+            *o += v * wi;
+        }
+    }
+    TargetModel { t, a, b }
+}
+
+#[cfg(test)]
+mod tests;

@@ -1,0 +1,406 @@
+//! The shared-camera bank against a dense computation that shares none of its algebra: every
+//! model's joint Gaussian as a full matrix, the textbook IMM mixing and prediction, the
+//! textbook Kalman update of each joint with explicit inverses, and the conditional
+//! re-projection onto the mixture of the camera posteriors written out with `C_j⁺⁻¹`.
+
+use super::*;
+use crate::observe::BlockState;
+use nalgebra::SMatrix;
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+
+const MC: usize = 10;
+const N: usize = T + MC;
+/// Block states: the target, then six of the ten shared states in an arbitrary order.
+const IDX: [usize; 15] = [0, 1, 2, 3, 4, 5, 6, 7, 8, 11, 9, 14, 16, 17, 18];
+
+fn random_pd(rng: &mut ChaCha8Rng, n: usize, scale: f64) -> DMatrix<f64> {
+    let a = DMatrix::from_fn(n, n, |_, _| rng.random_range(-1.0..1.0));
+    (&a * a.transpose() + DMatrix::identity(n, n) * 0.5) * scale
+}
+
+/// Three models over a shared `(c̄, C̄)`: model j's joint is `[[Ã_j + K_j C̄ K_jᵀ, K_j C̄],
+/// [C̄ K_jᵀ, C̄]]`, positive definite by construction.
+fn bank_and_state(seed: u64) -> (TargetBank, DVector<f64>, DMatrix<f64>) {
+    let mut rng = ChaCha8Rng::seed_from_u64(seed);
+    let mut process = crate::config::ProcessNoiseConfig::default();
+    process.imm.psd_factors = vec![0.2, 1.0, 3.0];
+    process.imm.vertical_factors = vec![0.5, 1.0, 2.0];
+    let mut bank = TargetBank::new(&process);
+    let c_cov = random_pd(&mut rng, MC, 0.05);
+    let c_mean = DVector::from_fn(MC, |_, _| rng.random_range(-0.1..0.1));
+    bank.models = (0..3)
+        .map(|_| {
+            let k = Matrix9xX::from_fn(MC, |_, _| rng.random_range(-2.0..2.0));
+            let a_cond = random_pd(&mut rng, T, 1.0);
+            let b: Matrix9xX = &k * &c_cov;
+            let a = Matrix9::from_fn(|i, j| a_cond[(i, j)]) + &b * k.transpose();
+            TargetModel {
+                // Small enough that no innovation wraps (the roll's period is π).
+                t: Vector9::from_fn(|_, _| rng.random_range(-0.2..0.2)),
+                a: (a + a.transpose()) * 0.5,
+                b,
+            }
+        })
+        .collect();
+    bank.mu = vec![0.5, 0.3, 0.2];
+    let mut x = DVector::zeros(N);
+    let mut p = DMatrix::zeros(N, N);
+    x.rows_mut(T, MC).copy_from(&c_mean);
+    p.view_mut((T, T), (MC, MC)).copy_from(&c_cov);
+    bank.write_combined(&mut x, &mut p);
+    (bank, x, p)
+}
+
+/// Model j's joint `(x_j, P_j)` as full matrices.
+fn joint(md: &TargetModel, x: &DVector<f64>, p: &DMatrix<f64>) -> (DVector<f64>, DMatrix<f64>) {
+    let mut xj = x.clone();
+    let mut pj = p.clone();
+    for i in 0..T {
+        xj[i] = md.t[i];
+        for k in 0..T {
+            pj[(i, k)] = md.a[(i, k)];
+        }
+        for c in 0..MC {
+            pj[(i, T + c)] = md.b[(i, c)];
+            pj[(T + c, i)] = md.b[(i, c)];
+        }
+    }
+    (xj, pj)
+}
+
+fn close(a: f64, b: f64, tol: f64) -> bool {
+    (a - b).abs() <= tol * (1.0 + a.abs().max(b.abs()))
+}
+
+fn assert_matches(bank: &TargetBank, want: &[(DVector<f64>, DMatrix<f64>)], tol: f64) {
+    for (md, (xj, pj)) in bank.models.iter().zip(want) {
+        for i in 0..T {
+            assert!(
+                close(md.t[i], xj[i], tol),
+                "t[{i}] {} vs {}",
+                md.t[i],
+                xj[i]
+            );
+            for k in 0..T {
+                assert!(close(md.a[(i, k)], pj[(i, k)], tol), "A[{i},{k}]");
+            }
+            for c in 0..MC {
+                assert!(
+                    close(md.b[(i, c)], pj[(i, T + c)], tol),
+                    "B[{i},{c}] {} vs {}",
+                    md.b[(i, c)],
+                    pj[(i, T + c)]
+                );
+            }
+        }
+    }
+}
+
+/// Mixing and prediction: each model's joint restarts from the mixture of all joints with
+/// the weights of the Markov chain, and is propagated by `F` (identity on the shared states)
+/// with its own `Q` plus the shared random walk.
+#[test]
+fn the_prediction_is_the_textbook_imm_interaction_and_propagation() {
+    let (mut bank, mut x, mut p) = bank_and_state(3);
+    let dt = 0.07;
+    let (stay, switch) = bank.transition(dt);
+    let mu = bank.mu.clone();
+    let joints: Vec<_> = bank.models.iter().map(|m| joint(m, &x, &p)).collect();
+    let rw = DVector::from_fn(N, |i, _| {
+        if i >= T {
+            1e-3 * (i - T + 1) as f64
+        } else {
+            0.0
+        }
+    });
+    let mut f = DMatrix::identity(N, N);
+    let tr = transition(dt, [1.0; 3]);
+    f.view_mut((0, 0), (T, T)).copy_from(&tr.f);
+    let want: Vec<(DVector<f64>, DMatrix<f64>)> = (0..3)
+        .map(|j| {
+            let c: f64 = (0..3)
+                .map(|i| if i == j { stay } else { switch } * mu[i])
+                .sum();
+            let w: Vec<f64> = (0..3)
+                .map(|i| if i == j { stay } else { switch } * mu[i] / c)
+                .collect();
+            let mut x0 = DVector::zeros(N);
+            for ((xi, _), wi) in joints.iter().zip(&w) {
+                x0 += xi * *wi;
+            }
+            let mut p0 = DMatrix::zeros(N, N);
+            for ((xi, pi), wi) in joints.iter().zip(&w) {
+                let d = xi - &x0;
+                p0 += (pi + &d * d.transpose()) * *wi;
+            }
+            let mut q = DMatrix::zeros(N, N);
+            q.view_mut((0, 0), (T, T))
+                .copy_from(&transition(dt, bank.psd[j]).q);
+            for i in T..N {
+                q[(i, i)] = rw[i] * dt;
+            }
+            (&f * x0, &f * p0 * f.transpose() + q)
+        })
+        .collect();
+    bank.predict(dt, &mut x, &mut p, &rw);
+    assert_matches(&bank, &want, 1e-12);
+    // The shared block of every model's joint is the tracker's.
+    for (_, pj) in &want {
+        for i in T..N {
+            for k in T..N {
+                assert!(close(p[(i, k)], pj[(i, k)], 1e-12));
+            }
+        }
+    }
+    for (j, got) in bank.mu.iter().enumerate() {
+        let c: f64 = (0..3)
+            .map(|i| if i == j { stay } else { switch } * mu[i])
+            .sum();
+        assert!(close(*got, c, 1e-14));
+    }
+}
+
+/// Block statistics of a linear observation `z = z̄ + H (s − s̄) + v` with nonlinearity `Ω`,
+/// as the sigma points of the combined prediction would give them.
+fn linear_stats(
+    rng: &mut ChaCha8Rng,
+    x: &DVector<f64>,
+    p: &DMatrix<f64>,
+) -> (BlockStats<15>, SMatrix<f64, 5, 15>, Matrix5<f64>) {
+    let h = SMatrix::<f64, 5, 15>::from_fn(|_, _| rng.random_range(-1.0..1.0));
+    let o = SMatrix::<f64, 5, 5>::from_fn(|_, _| rng.random_range(-0.1..0.1));
+    let omega = o * o.transpose();
+    let p_ss = SMatrix::<f64, 15, 15>::from_fn(|i, j| p[(IDX[i], IDX[j])]);
+    let l = cholesky_lower(&p_ss).expect("positive definite");
+    let m = l
+        .solve_lower_triangular(&(p_ss * h.transpose()))
+        .expect("solvable");
+    let mean: Vec<f64> = IDX.iter().map(|&i| x[i]).collect();
+    let stats = BlockStats {
+        idx: IDX,
+        l,
+        zbar: Vector5::from_fn(|_, _| rng.random_range(-0.5..0.5)),
+        s: h * p_ss * h.transpose() + omega,
+        m,
+        mean: BlockState::from_slice(&mean, true, true),
+        repaired: false,
+    };
+    (stats, h, omega)
+}
+
+/// The linear observation of [`linear_stats`], its present components only.
+struct Linear<'a> {
+    xbar: &'a DVector<f64>,
+    stats: &'a BlockStats<15>,
+    h: &'a SMatrix<f64, 5, 15>,
+    omega: &'a Matrix5<f64>,
+}
+
+impl Linear<'_> {
+    /// The textbook update of a joint with the components of `m` and `R·inflation + Ω`, and
+    /// the log-likelihood of its innovation.
+    fn kalman(
+        &self,
+        xj: &DVector<f64>,
+        pj: &DMatrix<f64>,
+        m: &Masked,
+        inflation: f64,
+    ) -> (DVector<f64>, DMatrix<f64>, f64) {
+        let rows: Vec<usize> = (0..5).filter(|k| m.present[*k]).collect();
+        let r = rows.len();
+        let mut hf = DMatrix::zeros(r, N);
+        for (a, &k) in rows.iter().enumerate() {
+            for (q, &i) in IDX.iter().enumerate() {
+                hf[(a, i)] = self.h[(k, q)];
+            }
+        }
+        let nu = DVector::from_fn(r, |a, _| {
+            let k = rows[a];
+            let dz: f64 = (0..15)
+                .map(|q| self.h[(k, q)] * (xj[IDX[q]] - self.xbar[IDX[q]]))
+                .sum();
+            m.value[k] - (self.stats.zbar[k] + dz)
+        });
+        let rm = DMatrix::from_fn(r, r, |a, b| {
+            let noise = if a == b {
+                inflation * m.sigma[rows[a]].powi(2)
+            } else {
+                0.0
+            };
+            self.omega[(rows[a], rows[b])] + noise
+        });
+        let s = &hf * pj * hf.transpose() + rm;
+        let s_inv = s.clone().try_inverse().expect("invertible");
+        let k = pj * hf.transpose() * &s_inv;
+        let ll = -0.5
+            * ((nu.transpose() * &s_inv * &nu)[(0, 0)]
+                + s.determinant().ln()
+                + r as f64 * (2.0 * std::f64::consts::PI).ln());
+        (xj + &k * &nu, pj - &k * &s * k.transpose(), ll)
+    }
+}
+
+fn masked(present: [bool; 5], rng: &mut ChaCha8Rng) -> Masked {
+    Masked {
+        present,
+        value: std::array::from_fn(|k| {
+            if present[k] {
+                rng.random_range(-0.5..0.5)
+            } else {
+                0.0
+            }
+        }),
+        sigma: std::array::from_fn(|k| {
+            if present[k] {
+                rng.random_range(0.05..0.3)
+            } else {
+                1.0
+            }
+        }),
+    }
+}
+
+type Posterior = (DVector<f64>, DMatrix<f64>, f64);
+
+fn shared_part(q: &Posterior) -> (DVector<f64>, DMatrix<f64>) {
+    (
+        q.0.rows(T, MC).into_owned(),
+        q.1.view((T, T), (MC, MC)).into_owned(),
+    )
+}
+
+/// The update: each model's joint updated by the textbook Kalman equations, the shared
+/// states collapsed to the mixture of the models' camera posteriors (weights from the
+/// likelihood of the scored components with the plain R), each model's target kept as its
+/// exact conditional on the shared states (`K_j⁺ = B_j⁺ C_j⁺⁻¹`) and re-joined with that
+/// mixture. Both with the likelihood's components equal to the fused ones and with a roll
+/// left out of the fusion under a soft gate's inflation.
+#[test]
+fn the_update_is_the_textbook_update_of_each_joint_projected_on_the_shared_mixture() {
+    for (seed, fused_present, scored_present, inflation) in [
+        (
+            5,
+            [true, true, false, true, true],
+            [true, true, false, true, true],
+            1.0,
+        ),
+        (6, [true, true, true, false, true], [true; 5], 2.5),
+    ] {
+        let (mut bank, mut x, mut p) = bank_and_state(seed);
+        let mut rng = ChaCha8Rng::seed_from_u64(seed + 100);
+        let (stats, h, omega) = linear_stats(&mut rng, &x, &p);
+        let scored = masked(scored_present, &mut rng);
+        let mut fused = scored;
+        for (k, keep) in fused_present.iter().enumerate() {
+            if !keep {
+                fused.present[k] = false;
+                fused.value[k] = 0.0;
+                fused.sigma[k] = 1.0;
+            }
+        }
+        let xbar = x.clone();
+        let lin = Linear {
+            xbar: &xbar,
+            stats: &stats,
+            h: &h,
+            omega: &omega,
+        };
+        let posts: Vec<Posterior> = bank
+            .models
+            .iter()
+            .map(|md| {
+                let (xj, pj) = joint(md, &x, &p);
+                let (xu, pu, _) = lin.kalman(&xj, &pj, &fused, inflation);
+                let (_, _, ll) = lin.kalman(&xj, &pj, &scored, 1.0);
+                (xu, pu, ll)
+            })
+            .collect();
+        let top = posts.iter().map(|q| q.2).fold(f64::NEG_INFINITY, f64::max);
+        let w: Vec<f64> = bank
+            .mu
+            .iter()
+            .zip(&posts)
+            .map(|(m, q)| m * (q.2 - top).exp())
+            .collect();
+        let total: f64 = w.iter().sum();
+        let mu: Vec<f64> = w.iter().map(|v| v / total).collect();
+        let mut c_bar = DVector::zeros(MC);
+        for (q, m) in posts.iter().zip(&mu) {
+            c_bar += shared_part(q).0 * *m;
+        }
+        let mut c_cov = DMatrix::zeros(MC, MC);
+        for (q, m) in posts.iter().zip(&mu) {
+            let (c, cc) = shared_part(q);
+            let d = c - &c_bar;
+            c_cov += (cc + &d * d.transpose()) * *m;
+        }
+        let want: Vec<(DVector<f64>, DMatrix<f64>)> = posts
+            .iter()
+            .map(|q| {
+                let (c, cc) = shared_part(q);
+                let a = q.1.view((0, 0), (T, T)).into_owned();
+                let b = q.1.view((0, T), (T, MC)).into_owned();
+                let k = &b * cc.try_inverse().expect("invertible");
+                let t = q.0.rows(0, T) + &k * (&c_bar - c);
+                let mut xj = DVector::zeros(N);
+                let mut pj = DMatrix::zeros(N, N);
+                xj.rows_mut(0, T).copy_from(&t);
+                pj.view_mut((0, 0), (T, T))
+                    .copy_from(&(&a - &k * b.transpose() + &k * &c_cov * k.transpose()));
+                pj.view_mut((0, T), (T, MC)).copy_from(&(&k * &c_cov));
+                (xj, pj)
+            })
+            .collect();
+        let applied = bank.update(&mut x, &mut p, &stats, &fused, &scored, inflation);
+        assert!(applied.is_some(), "seed {seed}");
+        for (a, b) in bank.mu.iter().zip(&mu) {
+            assert!(close(*a, *b, 1e-9), "μ {a} vs {b}");
+        }
+        for i in 0..MC {
+            assert!(
+                close(x[T + i], c_bar[i], 1e-9),
+                "c̄[{i}] {} vs {}",
+                x[T + i],
+                c_bar[i]
+            );
+            for k in 0..MC {
+                assert!(close(p[(T + i, T + k)], c_cov[(i, k)], 1e-9), "C̄[{i},{k}]");
+            }
+        }
+        assert_matches(&bank, &want, 1e-8);
+        // The tracker's (x, P) is the mixture of the new joints.
+        let mix = mixture(&bank.models, &bank.mu);
+        for i in 0..T {
+            assert!(close(x[i], mix.t[i], 1e-12));
+            for c in 0..MC {
+                assert!(close(p[(i, T + c)], mix.b[(i, c)], 1e-12));
+            }
+        }
+    }
+}
+
+/// A bank whose models all hold the tracker's own state is the plain Kalman update of it.
+#[test]
+fn a_bank_reset_to_one_state_updates_like_one_filter() {
+    let (mut bank, mut x, mut p) = bank_and_state(9);
+    bank.reset(&x, &p);
+    let mut rng = ChaCha8Rng::seed_from_u64(19);
+    let (stats, h, omega) = linear_stats(&mut rng, &x, &p);
+    let m = masked([true, true, true, true, false], &mut rng);
+    let xbar = x.clone();
+    let lin = Linear {
+        xbar: &xbar,
+        stats: &stats,
+        h: &h,
+        omega: &omega,
+    };
+    let (xu, pu, _) = lin.kalman(&x, &p, &m, 1.0);
+    assert!(bank.update(&mut x, &mut p, &stats, &m, &m, 1.0).is_some());
+    for i in 0..N {
+        assert!(close(x[i], xu[i], 1e-9), "x[{i}] {} vs {}", x[i], xu[i]);
+        for k in 0..N {
+            assert!(close(p[(i, k)], pu[(i, k)], 1e-9), "P[{i},{k}]");
+        }
+    }
+}
