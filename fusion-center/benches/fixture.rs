@@ -70,7 +70,7 @@ pub fn warmed_up(cfg: FilterConfig) -> (Tracker, i64) {
     (tr, t)
 }
 
-/// The same warm-up through the default 3-model IMM bank.
+/// The same warm-up through the joint 3-model IMM bank (`model = "imm"`).
 #[allow(dead_code)] // used by the update benchmark and the example's `imm` mode
 pub fn imm_warmed_up(cfg: FilterConfig) -> (fusion_center::imm::ImmTracker, i64) {
     use fusion_center::imm::ImmTracker;

@@ -220,8 +220,10 @@ pub enum ManeuverModel {
     /// (`crate::filter::bank`), the default: as accurate as the joint bank on the scenario
     /// suite and the default scenario, at about 2.5 single filters' cost per update (one
     /// sigma-point set per observation); worse where one camera alone holds a close target
-    /// for seconds (README, the rendered pinhole chain). Its cost grows with the square of
-    /// the camera states per model: for many cameras `adaptive` is the cheaper choice.
+    /// for seconds (README, the rendered pinhole chain). Its cost grows faster with cameras
+    /// than the single filter's (the factor of the camera states' covariance, cubic in their
+    /// number, and per model the regression on them, quadratic): for many cameras `adaptive`
+    /// is the cheaper choice.
     #[default]
     ImmShared,
 }
@@ -237,9 +239,10 @@ impl ManeuverModel {
     }
 }
 
-/// The IMM bank (Blom & Bar-Shalom): one augmented UKF per white-jerk level, each running
-/// with the adaptation off, mixed before every observation and weighted by its innovation
-/// likelihood.
+/// The IMM banks' levels (Blom & Bar-Shalom): one model per white-jerk level, mixed before
+/// every observation and weighted by its innovation likelihood, the adaptation off — three
+/// target models sharing the camera states (`imm_shared`) or three whole augmented UKFs
+/// (`imm`).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct ImmConfig {

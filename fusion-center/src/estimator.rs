@@ -148,6 +148,14 @@ impl Estimator {
         self.models().len()
     }
 
+    /// The number of models of a shared-camera bank inside the single filter, if it runs one.
+    pub fn bank_models(&self) -> Option<usize> {
+        match self {
+            Self::Single(t) => t.bank().map(|(mu, _)| mu.len()),
+            Self::Imm(_) => None,
+        }
+    }
+
     /// The state layout (cameras and their blocks).
     pub fn layout(&self) -> &StateLayout {
         self.primary().layout()

@@ -319,8 +319,8 @@ pub fn run(opts: ServiceOptions) -> anyhow::Result<FusionStatus> {
         tracing::warn!(
             max_cameras = filter.max_cameras,
             "an IMM bank costs 2.5 (imm_shared) to 3.5 (imm) times the single filter per update \
-             and more with every camera (imm_shared: per model, the square of the camera \
-             states); for more than {IMM_CAMERAS_HINT} cameras `[filter.process] model = \
+             and more with every camera (imm_shared: the cube of the camera states, the \
+             factor of their covariance); for more than {IMM_CAMERAS_HINT} cameras `[filter.process] model = \
              \"adaptive\"` is the cheaper choice"
         );
     }

@@ -24,8 +24,9 @@ pub const TRIM: f64 = 0.02;
 /// How much worse (relative score) the IMM bank may score than the best single filter and still
 /// be chosen. The single filter's score is the least of some twenty searched candidates, biased
 /// low by the search itself; the bank is tried twice. And the residual is cross-range only: on
-/// the suite's two-camera flight the bank scored 2.3 % worse than a fixed single filter whose
-/// true error was 20 % larger (0.578 against 0.481 m), its range error unseen by the bearings.
+/// the suite's two-camera flight the (joint) bank scored 2.3 % worse than a fixed single filter
+/// whose true error was 20 % larger (0.578 against 0.481 m), its range error unseen by the
+/// bearings. The tuner tries the configuration's kind of bank (`imm`, else `imm_shared`).
 pub const IMM_MARGIN: f64 = 0.05;
 
 /// Why tuning failed.
@@ -205,16 +206,22 @@ pub fn tune(
         // The bank's levels are factors of the PSDs: once around the base configuration's, once
         // around the best single filter's (a flight that wants less noise everywhere).
         let single = best.map(|b| b.candidate);
+        // The base configuration's kind of bank (the joint one if it asks for it).
+        let bank_kind = if base.process.model == ManeuverModel::Imm {
+            ManeuverModel::Imm
+        } else {
+            ManeuverModel::ImmShared
+        };
         let around = [
             Candidate {
                 jerk_psd: base.process.jerk_psd,
                 jerk_psd_vertical: base.process.jerk_psd_vertical,
                 adaptive: false,
-                model: ManeuverModel::ImmShared,
+                model: bank_kind,
             },
             Candidate {
                 adaptive: false,
-                model: ManeuverModel::ImmShared,
+                model: bank_kind,
                 ..single.unwrap_or(horizontal_best.candidate)
             },
         ];

@@ -87,18 +87,26 @@ pub fn robust_cholesky(m: &DMatrix<f64>) -> Option<(Cholesky<f64, Dyn>, Factoris
 /// (a camera block's `P_ss`, the innovation covariance) go through here: written out for the
 /// fixed size it costs a third of nalgebra's general routine in callgrind.
 pub fn cholesky_lower<const N: usize>(a: &SMatrix<f64, N, N>) -> Option<SMatrix<f64, N, N>> {
+    let mut l = *a;
+    cholesky_in_place(l.as_mut_slice(), N).then_some(l)
+}
+
+/// The lower Cholesky factor of the `n × n` column-major matrix in `data`, in place (its lower
+/// triangle is read, the strict upper triangle zeroed); `false` unless it is positive
+/// definite with finite entries. Shared by [`cholesky_lower`] and the shared-camera bank's
+/// factor of the camera covariance (`crate::filter`'s `bank`).
+#[inline(always)]
+pub(crate) fn cholesky_in_place(data: &mut [f64], n: usize) -> bool {
     // Right-looking over the column-major data: each column is finished, then the trailing
     // lower triangle is reduced, always walking down contiguous columns. A non-finite entry
     // of the lower triangle reaches a later diagonal (`l_ii −= l_ij²`) and fails its test.
-    let mut l = *a;
-    let data = l.as_mut_slice();
-    for j in 0..N {
-        let (done, rest) = data.split_at_mut((j + 1) * N);
-        let col_j = &mut done[j * N..];
+    for j in 0..n {
+        let (done, rest) = data.split_at_mut((j + 1) * n);
+        let col_j = &mut done[j * n..];
         let d = col_j[j];
         // Also refuses NaN.
         if !(d > 0.0 && d.is_finite()) {
-            return None;
+            return false;
         }
         let root = d.sqrt();
         let inv = 1.0 / root;
@@ -108,14 +116,14 @@ pub fn cholesky_lower<const N: usize>(a: &SMatrix<f64, N, N>) -> Option<SMatrix<
         }
         col_j[..j].fill(0.0);
         let col_j = &*col_j;
-        for (k, col_k) in ((j + 1)..N).zip(rest.chunks_exact_mut(N)) {
+        for (k, col_k) in ((j + 1)..n).zip(rest.chunks_exact_mut(n)) {
             let lkj = col_j[k];
             for (v, lij) in col_k[k..].iter_mut().zip(&col_j[k..]) {
                 *v -= lij * lkj;
             }
         }
     }
-    Some(l)
+    true
 }
 
 /// Makes a matrix exactly symmetric.

@@ -194,7 +194,8 @@ fn random_shuffles_within_the_horizon_equal_the_sorted_run() {
     // The IMM bank rolls back the same way (its mixing and probabilities included).
     let runs = (0..6u64)
         .map(|s| (ManeuverModel::Adaptive, s))
-        .chain((0..2u64).map(|s| (ManeuverModel::Imm, s)));
+        .chain((0..2u64).map(|s| (ManeuverModel::Imm, s)))
+        .chain((0..2u64).map(|s| (ManeuverModel::ImmShared, s)));
     for (model, seed) in runs {
         let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(100 + seed);
         let arrival = arrival_order(&obs, &mut rng, 0.2, 0.1);
@@ -278,7 +279,11 @@ fn a_checkpoint_budget_spaces_checkpoints_without_changing_the_result() {
 fn a_restored_tracker_continues_and_refuses_what_is_older() {
     let obs = observations(60, 1);
     let (first, second) = obs.split_at(obs.len() / 2);
-    for model in [ManeuverModel::Adaptive, ManeuverModel::Imm] {
+    for model in [
+        ManeuverModel::Adaptive,
+        ManeuverModel::Imm,
+        ManeuverModel::ImmShared,
+    ] {
         let mut before = History::new(estimator(model), 2.0, 8);
         for o in first {
             before.push(o.clone());

@@ -44,22 +44,32 @@ fn a_bank_of_identical_models_is_the_plain_filter() {
     };
     assert!(plain.steps.len() > 600, "{}", plain.steps.len());
     for factors in [vec![1.0], vec![1.0, 1.0]] {
-        let rows = match replay(&obs, &bank(cfg.clone(), &factors), ReplayOptions::default()) {
-            Ok(r) => r.steps.into_iter().map(|s| s.row).collect::<Vec<_>>(),
-            Err(e) => panic!("{e}"),
-        };
-        assert_eq!(rows.len(), plain.steps.len(), "{factors:?}");
-        for (a, b) in rows.iter().zip(&plain.steps) {
-            for k in 0..3 {
-                assert!(
-                    (a.pred_p[k] - b.row.pred_p[k]).abs() < 1e-6,
-                    "{factors:?} at {}: {:?} vs {:?}",
-                    a.t_ns,
-                    a.pred_p,
-                    b.row.pred_p
-                );
-                assert!((a.sigma_p[k] - b.row.sigma_p[k]).abs() < 1e-6);
-            }
+        assert_same_track(&obs, &bank(cfg.clone(), &factors), &plain, &factors);
+    }
+}
+
+/// Replays `obs` with `cfg`: every prediction and its σ equal `plain`'s to 1e-6 m.
+fn assert_same_track(
+    obs: &[protocol::Observation],
+    cfg: &FilterConfig,
+    plain: &fusion_center::replay::ReplayOutput,
+    factors: &[f64],
+) {
+    let rows = match replay(obs, cfg, ReplayOptions::default()) {
+        Ok(r) => r.steps.into_iter().map(|s| s.row).collect::<Vec<_>>(),
+        Err(e) => panic!("{e}"),
+    };
+    assert_eq!(rows.len(), plain.steps.len(), "{factors:?}");
+    for (a, b) in rows.iter().zip(&plain.steps) {
+        for k in 0..3 {
+            assert!(
+                (a.pred_p[k] - b.row.pred_p[k]).abs() < 1e-6,
+                "{factors:?} at {}: {:?} vs {:?}",
+                a.t_ns,
+                a.pred_p,
+                b.row.pred_p
+            );
+            assert!((a.sigma_p[k] - b.row.sigma_p[k]).abs() < 1e-6);
         }
     }
 }
@@ -79,23 +89,7 @@ fn a_shared_camera_bank_of_identical_models_is_the_plain_filter() {
     for factors in [vec![1.0], vec![1.0, 1.0]] {
         let mut shared = bank(cfg.clone(), &factors);
         shared.process.model = ManeuverModel::ImmShared;
-        let rows = match replay(&obs, &shared, ReplayOptions::default()) {
-            Ok(r) => r.steps.into_iter().map(|s| s.row).collect::<Vec<_>>(),
-            Err(e) => panic!("{e}"),
-        };
-        assert_eq!(rows.len(), plain.steps.len(), "{factors:?}");
-        for (a, b) in rows.iter().zip(&plain.steps) {
-            for k in 0..3 {
-                assert!(
-                    (a.pred_p[k] - b.row.pred_p[k]).abs() < 1e-6,
-                    "{factors:?} at {}: {:?} vs {:?}",
-                    a.t_ns,
-                    a.pred_p,
-                    b.row.pred_p
-                );
-                assert!((a.sigma_p[k] - b.row.sigma_p[k]).abs() < 1e-6);
-            }
-        }
+        assert_same_track(&obs, &shared, &plain, &factors);
     }
 }
 

@@ -142,9 +142,10 @@ fn render_edge_fusion(
 #[test]
 fn render_edge_node_fusion_chain() {
     let (scores, _) = render_edge_fusion("edge-chain", "sim-net/scenarios/render.toml", 0.95, 5.0);
-    // README: 5.78 → 3.73 m·s, −35.5 % with the joint IMM bank (the band allows ONNX
-    // Runtime's CPU kernels to differ a little between machines). The adaptive single filter
-    // read 7.03 → 3.92, −44.3 %: the bank cuts the baseline's error more than the tilt filter's.
+    // README: 5.76 → 3.76 m·s, −34.7 % with the default shared-camera bank (the joint bank:
+    // 5.78 → 3.73, −35.5 %; the band allows ONNX Runtime's CPU kernels to differ a little
+    // between machines). The adaptive single filter read 7.03 → 3.92, −44.3 %: the banks cut
+    // the baseline's error more than the tilt filter's.
     let reduction = 100.0 * (scores[0] - scores[1]) / scores[0];
     assert!(
         (32.5..=38.5).contains(&reduction),

@@ -12,7 +12,7 @@
 //! estimate, the camera states, the snapshot) sees the combined track.
 //!
 //! Per observation the sigma points are drawn once, from the combined prediction; each
-//! model's update uses the statistical linearisation they give (`H = P_zsᵀ P_ss⁻¹` over the
+//! model's update uses the statistical linearisation they give (`H = P_zs P_ss⁻¹` over the
 //! camera block, the combined nonlinearity `Ω = S̄ − H P̄_ss Hᵀ` added to R), so that its
 //! innovation covariance is `S_j = H P_j,ss Hᵀ + Ω + R`. (Sigma points of each model's own
 //! Gaussian changed the suite's means by at most 1.7 %.) Each model is updated in its
@@ -84,11 +84,11 @@ impl TargetBank {
                 [ph, ph, pv]
             })
             .collect();
-        let m = psd.len().max(1);
+        let m = psd.len();
         Self {
             psd,
             sojourn_s: process.imm.sojourn_s,
-            mu: vec![1.0 / m as f64; m],
+            mu: vec![1.0 / m.max(1) as f64; m],
             models: Vec::new(),
         }
     }

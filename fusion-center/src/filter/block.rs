@@ -244,14 +244,31 @@ impl Tracker {
             // expect (with only the fused components and the soft gate's inflated R, the
             // bank switched late: racing 0.438 against 0.402 m, two cameras 0.584 against
             // 0.505 m on the suite).
-            Some(bank) => bank.update(
-                &mut self.x,
-                &mut self.p,
-                &stats,
-                masked,
-                &candidates[best],
-                inflation,
-            ),
+            Some(bank) => {
+                match bank.update(
+                    &mut self.x,
+                    &mut self.p,
+                    &stats,
+                    masked,
+                    &candidates[best],
+                    inflation,
+                ) {
+                    Some(applied) => Some(applied),
+                    // A model whose update cannot be factorised (its conditional `T_j` with an
+                    // indefinite nonlinearity Ω, the camera covariance): the combined track is
+                    // updated as the single filter would, counted as a repair, and the
+                    // models start again from it.
+                    None => {
+                        let applied =
+                            kalman_update(&mut self.x, &mut self.p, &stats, masked, inflation);
+                        if applied.is_some() {
+                            self.counters.repaired_factorisations += 1;
+                            self.reset_bank();
+                        }
+                        applied
+                    }
+                }
+            }
             None => kalman_update(&mut self.x, &mut self.p, &stats, masked, inflation),
         };
         let Some(applied) = applied else {

@@ -132,6 +132,7 @@ pub struct TrackerCounters {
     pub initialisations: u64,
     /// Tracks dropped after `lost_after_s` without an accepted update.
     pub track_losses: u64,
-    /// Factorisations that needed jitter or eigenvalue clamping.
+    /// Factorisations that needed jitter or eigenvalue clamping, and shared-camera bank
+    /// updates that could not be factorised and fell back to the combined track's update.
     pub repaired_factorisations: u64,
 }

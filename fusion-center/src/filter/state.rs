@@ -148,7 +148,13 @@ impl Tracker {
         tracker.adaptation = a;
         match (&mut tracker.bank, state.bank) {
             (None, None) => {}
-            (Some(bank), Some(b)) => bank.restore(b, n).ok_or(StateError::Imm)?,
+            (Some(bank), Some(b)) => {
+                bank.restore(b, n).ok_or(StateError::Imm)?;
+                // A track without models (a state written before any) starts them from it.
+                if tracker.target_valid && bank.models().is_empty() {
+                    bank.reset(&tracker.x, &tracker.p);
+                }
+            }
             _ => return Err(StateError::Model),
         }
         Ok(tracker)

@@ -142,6 +142,13 @@ impl MultiConfig {
                 "finite and >= 0",
                 self.reorder_horizon_s.is_finite() && self.reorder_horizon_s >= 0.0,
             ),
+            // JPDA's mixture update works on the combined track: a bank per track would start
+            // again from it at every frame, a fixed filter at the mean PSD.
+            (
+                "multi.imm_per_track",
+                "false unless association = \"gnn\"",
+                !self.imm_per_track || self.association == Association::Gnn,
+            ),
         ];
         match checks.iter().find(|c| !c.2) {
             Some((field, rule, _)) => Err(InvalidConfig::Range { field, rule }),

@@ -452,6 +452,14 @@ fn invalid_configs_and_observations_are_refused() {
         assert!(MultiTracker::new(FilterConfig::default(), cfg).is_err());
     };
     refused("multi.confirm_hits", with(&|c| c.confirm_hits = 0));
+    refused(
+        "multi.imm_per_track",
+        with(&|c| {
+            c.imm_per_track = true;
+            c.association = Association::JpdaStar;
+        }),
+    );
+    assert!(with(&|c| c.imm_per_track = true).validate().is_ok());
     // `confirm_window < confirm_hits` may be blamed on either field.
     refused(
         "multi.confirm_",

@@ -89,32 +89,10 @@ pub(super) fn rejoin(s: &Step, c_post: &[f64], ebar: &[f64], mc: usize) -> Targe
 
 /// Lower Cholesky factor (column-major, `m × m`) of a symmetric matrix (its lower triangle
 /// is read), or `None` unless it is positive definite with finite entries: the dynamic-size
-/// sibling of [`cholesky_lower`].
+/// sibling of [`crate::ukf::cholesky_lower`].
 pub(super) fn cholesky_dyn(a: &[f64], m: usize) -> Option<Vec<f64>> {
     let mut l = a.to_vec();
-    for j in 0..m {
-        let (done, rest) = l.split_at_mut((j + 1) * m);
-        let col_j = &mut done[j * m..];
-        let d = col_j[j];
-        if !(d > 0.0 && d.is_finite()) {
-            return None;
-        }
-        let root = d.sqrt();
-        let inv = 1.0 / root;
-        col_j[j] = root;
-        for v in &mut col_j[j + 1..] {
-            *v *= inv;
-        }
-        col_j[..j].fill(0.0);
-        let col_j = &*col_j;
-        for (k, col_k) in ((j + 1)..m).zip(rest.chunks_exact_mut(m)) {
-            let lkj = col_j[k];
-            for (v, lij) in col_k[k..].iter_mut().zip(&col_j[k..]) {
-                *v -= lij * lkj;
-            }
-        }
-    }
-    Some(l)
+    crate::ukf::cholesky_in_place(&mut l, m).then_some(l)
 }
 
 /// Solves `L Lᵀ X = Y` in place for `Y` given as `m` rows of nine (`L` from

@@ -161,13 +161,16 @@ fn the_prediction_is_the_textbook_imm_interaction_and_propagation() {
     }
 }
 
-/// Block statistics of a linear observation `z = z̄ + H (s − s̄) + v` with nonlinearity `Ω`,
-/// as the sigma points of the combined prediction would give them.
-fn linear_stats(
-    rng: &mut ChaCha8Rng,
-    x: &DVector<f64>,
-    p: &DMatrix<f64>,
-) -> (BlockStats<15>, SMatrix<f64, 5, 15>, Matrix5<f64>) {
+/// A linear observation `z = z̄ + H (s − s̄) + v` with nonlinearity `Ω`, and the block
+/// statistics the sigma points of the combined prediction `(x̄, P̄)` would give it.
+struct Linear {
+    xbar: DVector<f64>,
+    stats: BlockStats<15>,
+    h: SMatrix<f64, 5, 15>,
+    omega: Matrix5<f64>,
+}
+
+fn linear_stats(rng: &mut ChaCha8Rng, x: &DVector<f64>, p: &DMatrix<f64>) -> Linear {
     let h = SMatrix::<f64, 5, 15>::from_fn(|_, _| rng.random_range(-1.0..1.0));
     let o = SMatrix::<f64, 5, 5>::from_fn(|_, _| rng.random_range(-0.1..0.1));
     let omega = o * o.transpose();
@@ -186,18 +189,15 @@ fn linear_stats(
         mean: BlockState::from_slice(&mean, true, true),
         repaired: false,
     };
-    (stats, h, omega)
+    Linear {
+        xbar: x.clone(),
+        stats,
+        h,
+        omega,
+    }
 }
 
-/// The linear observation of [`linear_stats`], its present components only.
-struct Linear<'a> {
-    xbar: &'a DVector<f64>,
-    stats: &'a BlockStats<15>,
-    h: &'a SMatrix<f64, 5, 15>,
-    omega: &'a Matrix5<f64>,
-}
-
-impl Linear<'_> {
+impl Linear {
     /// The textbook update of a joint with the components of `m` and `R·inflation + Ω`, and
     /// the log-likelihood of its innovation.
     fn kalman(
@@ -289,7 +289,7 @@ fn the_update_is_the_textbook_update_of_each_joint_projected_on_the_shared_mixtu
     ] {
         let (mut bank, mut x, mut p) = bank_and_state(seed);
         let mut rng = ChaCha8Rng::seed_from_u64(seed + 100);
-        let (stats, h, omega) = linear_stats(&mut rng, &x, &p);
+        let lin = linear_stats(&mut rng, &x, &p);
         let scored = masked(scored_present, &mut rng);
         let mut fused = scored;
         for (k, keep) in fused_present.iter().enumerate() {
@@ -299,13 +299,6 @@ fn the_update_is_the_textbook_update_of_each_joint_projected_on_the_shared_mixtu
                 fused.sigma[k] = 1.0;
             }
         }
-        let xbar = x.clone();
-        let lin = Linear {
-            xbar: &xbar,
-            stats: &stats,
-            h: &h,
-            omega: &omega,
-        };
         let posts: Vec<Posterior> = bank
             .models
             .iter()
@@ -352,7 +345,7 @@ fn the_update_is_the_textbook_update_of_each_joint_projected_on_the_shared_mixtu
                 (xj, pj)
             })
             .collect();
-        let applied = bank.update(&mut x, &mut p, &stats, &fused, &scored, inflation);
+        let applied = bank.update(&mut x, &mut p, &lin.stats, &fused, &scored, inflation);
         assert!(applied.is_some(), "seed {seed}");
         for (a, b) in bank.mu.iter().zip(&mu) {
             assert!(close(*a, *b, 1e-9), "μ {a} vs {b}");
@@ -386,17 +379,12 @@ fn a_bank_reset_to_one_state_updates_like_one_filter() {
     let (mut bank, mut x, mut p) = bank_and_state(9);
     bank.reset(&x, &p);
     let mut rng = ChaCha8Rng::seed_from_u64(19);
-    let (stats, h, omega) = linear_stats(&mut rng, &x, &p);
+    let lin = linear_stats(&mut rng, &x, &p);
     let m = masked([true, true, true, true, false], &mut rng);
-    let xbar = x.clone();
-    let lin = Linear {
-        xbar: &xbar,
-        stats: &stats,
-        h: &h,
-        omega: &omega,
-    };
     let (xu, pu, _) = lin.kalman(&x, &p, &m, 1.0);
-    assert!(bank.update(&mut x, &mut p, &stats, &m, &m, 1.0).is_some());
+    assert!(bank
+        .update(&mut x, &mut p, &lin.stats, &m, &m, 1.0)
+        .is_some());
     for i in 0..N {
         assert!(close(x[i], xu[i], 1e-9), "x[{i}] {} vs {}", x[i], xu[i]);
         for k in 0..N {
