@@ -213,6 +213,37 @@ impl Masked {
         self.sigma[k] = c.sigma;
     }
 
+    /// `a` (a covariance over the five slots) plus `inflation·σ²` on the present components'
+    /// diagonal, each absent component's row and column a unit block: the innovation
+    /// covariance of the reduced vector, kept at a fixed 5×5.
+    pub fn with_noise(&self, mut a: Matrix5<f64>, inflation: f64) -> Matrix5<f64> {
+        for k in 0..5 {
+            if self.present[k] {
+                a[(k, k)] += inflation * self.sigma[k] * self.sigma[k];
+            } else {
+                for i in 0..5 {
+                    a[(k, i)] = 0.0;
+                    a[(i, k)] = 0.0;
+                }
+                a[(k, k)] = 1.0;
+            }
+        }
+        a
+    }
+
+    /// `m` with the columns of absent components zero (their cross-covariance).
+    pub fn present_columns<const NS: usize>(
+        &self,
+        mut m: SMatrix<f64, NS, 5>,
+    ) -> SMatrix<f64, NS, 5> {
+        for k in 0..5 {
+            if !self.present[k] {
+                m.column_mut(k).fill(0.0);
+            }
+        }
+        m
+    }
+
     /// Number of geometric components present.
     pub fn geometric_dof(&self) -> usize {
         self.present[..3].iter().filter(|p| **p).count()
@@ -309,20 +340,8 @@ pub(crate) fn gate_d2<const NS: usize>(
 /// when the innovation covariance is not positive definite.
 pub(crate) fn log_likelihood<const NS: usize>(stats: &BlockStats<NS>, m: &Masked) -> Option<f64> {
     let nu = m.innovation(&stats.zbar);
-    let mut s = stats.s;
-    let mut dof = 0usize;
-    for k in 0..5 {
-        if m.present[k] {
-            s[(k, k)] += m.sigma[k] * m.sigma[k];
-            dof += 1;
-        } else {
-            for i in 0..5 {
-                s[(k, i)] = 0.0;
-                s[(i, k)] = 0.0;
-            }
-            s[(k, k)] = 1.0;
-        }
-    }
+    let s = m.with_noise(stats.s, 1.0);
+    let dof = m.present.iter().filter(|p| **p).count();
     let ch = Cholesky::new(s)?;
     let log_det: f64 = (0..5).map(|k| 2.0 * ch.l_dirty()[(k, k)].ln()).sum();
     let ll =
@@ -352,20 +371,8 @@ pub(crate) fn gain_factor<const NS: usize>(
     m: &Masked,
     inflation: f64,
 ) -> Option<(Vec<f64>, Matrix5<f64>)> {
-    let mut pzz = stats.s;
-    let mut m_cols = stats.m;
-    for k in 0..5 {
-        if m.present[k] {
-            pzz[(k, k)] += inflation * m.sigma[k] * m.sigma[k];
-        } else {
-            for i in 0..5 {
-                pzz[(k, i)] = 0.0;
-                pzz[(i, k)] = 0.0;
-            }
-            pzz[(k, k)] = 1.0;
-            m_cols.column_mut(k).fill(0.0);
-        }
-    }
+    let pzz = m.with_noise(stats.s, inflation);
+    let m_cols = m.present_columns(stats.m);
     // G = P_ss⁻¹ P_sz = L⁻ᵀ L⁻¹ L M = L⁻ᵀ M: one triangular solve.
     let g = stats.l.transpose().solve_upper_triangular(&m_cols)?;
     // With P_zz = L_z L_zᵀ, the update is P ← P − U Uᵀ and x ← x + U w, where

@@ -150,27 +150,9 @@ impl Linearised {
         m: &Masked,
         inflation: f64,
     ) -> Option<Self> {
-        let mut m_cols = stats.m;
-        for k in 0..5 {
-            if !m.present[k] {
-                m_cols.column_mut(k).fill(0.0);
-            }
-        }
+        let m_cols = m.present_columns(stats.m);
         let g = stats.l.transpose().solve_upper_triangular(&m_cols)?;
-        let mask = |mut a: Matrix5<f64>| {
-            for k in 0..5 {
-                if m.present[k] {
-                    a[(k, k)] += inflation * m.sigma[k] * m.sigma[k];
-                } else {
-                    for i in 0..5 {
-                        a[(k, i)] = 0.0;
-                        a[(i, k)] = 0.0;
-                    }
-                    a[(k, k)] = 1.0;
-                }
-            }
-            a
-        };
+        let mask = |a: Matrix5<f64>| m.with_noise(a, inflation);
         Some(Self {
             h_t: g.fixed_rows::<T>(0).transpose(),
             h_c: (T..NS)
