@@ -85,16 +85,41 @@ pub fn robust_cholesky(m: &DMatrix<f64>) -> Option<(Cholesky<f64, Dyn>, Factoris
 /// Lower Cholesky factor of a small fixed-size symmetric matrix (its lower triangle is read),
 /// or `None` unless it is positive definite with finite entries. The per-update factorisations
 /// (a camera block's `P_ss`, the innovation covariance) go through here: written out for the
-/// fixed size it costs a third of nalgebra's general routine in callgrind.
+/// fixed size it costs a third of nalgebra's general routine in callgrind. The same
+/// right-looking steps as [`cholesky_in_place`], in the same order (bit for bit the same
+/// factor), as plain index loops: at these sizes the set-up of vectorised loops costs more
+/// than it saves (5 × 5: a third of the instructions).
 pub fn cholesky_lower<const N: usize>(a: &SMatrix<f64, N, N>) -> Option<SMatrix<f64, N, N>> {
     let mut l = *a;
-    cholesky_in_place(l.as_mut_slice(), N).then_some(l)
+    for j in 0..N {
+        let d = l[(j, j)];
+        // Also refuses NaN.
+        if !(d > 0.0 && d.is_finite()) {
+            return None;
+        }
+        let root = d.sqrt();
+        let inv = 1.0 / root;
+        l[(j, j)] = root;
+        for i in j + 1..N {
+            l[(i, j)] *= inv;
+        }
+        for i in 0..j {
+            l[(i, j)] = 0.0;
+        }
+        for k in j + 1..N {
+            let lkj = l[(k, j)];
+            for i in k..N {
+                l[(i, k)] -= l[(i, j)] * lkj;
+            }
+        }
+    }
+    Some(l)
 }
 
 /// The lower Cholesky factor of the `n × n` column-major matrix in `data`, in place (its lower
 /// triangle is read, the strict upper triangle zeroed); `false` unless it is positive
-/// definite with finite entries. Shared by [`cholesky_lower`] and the shared-camera bank's
-/// factor of the camera covariance (`crate::filter`'s `bank`).
+/// definite with finite entries. Used for the shared-camera bank's factor of the camera
+/// covariance (`crate::filter`'s `bank`), whose size is only known at run time.
 #[inline(always)]
 pub(crate) fn cholesky_in_place(data: &mut [f64], n: usize) -> bool {
     // Right-looking over the column-major data: each column is finished, then the trailing

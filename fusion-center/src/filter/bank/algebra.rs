@@ -16,14 +16,25 @@ pub(super) fn conditional(md: &TargetModel, l_c: &[f64], mc: usize) -> (Vec<[f64
         .map(|c| std::array::from_fn(|i| c[i]))
         .collect();
     solve_rows(l_c, mc, &mut k);
+    // Ã = A − Σ_r B[:, r] K[:, r]ᵀ, column by column over contiguous columns.
     let mut a_cond = md.a;
-    for (b_r, k_r) in b.chunks_exact(T).zip(&k) {
-        a_cond.ger(
-            -1.0,
-            &Vector9::from_column_slice(b_r),
-            &Vector9::from(*k_r),
-            1.0,
-        );
+    let (b_cols, _) = b.as_chunks::<T>();
+    for (c, col) in a_cond
+        .as_mut_slice()
+        .as_chunks_mut::<T>()
+        .0
+        .iter_mut()
+        .enumerate()
+    {
+        // Accumulated in a local column, which stays in registers.
+        let mut acc = *col;
+        for (b_r, k_r) in b_cols.iter().zip(&k) {
+            let kc = k_r[c];
+            for i in 0..T {
+                acc[i] -= b_r[i] * kc;
+            }
+        }
+        *col = acc;
     }
     (k, (a_cond + a_cond.transpose()) * 0.5)
 }
@@ -62,23 +73,43 @@ pub(super) fn merged_cov(
 /// `A_j = Ã_j⁺ + K_j⁺ C̄⁺ K_j⁺ᵀ`.
 pub(super) fn rejoin(s: &Step, c_post: &[f64], ebar: &[f64], mc: usize) -> TargetModel {
     let mut b = Matrix9xX::zeros(mc);
-    let mut a = s.a_post;
-    let k: Vec<Vector9> = s.k_post.iter().map(|kr| Vector9::from(*kr)).collect();
-    for ((col, b_c), k_c) in c_post
+    // B_j = K_j⁺ C̄⁺, column by column: B[:, c] = Σ_r K[:, r] C̄⁺[r, c].
+    for (col, b_c) in c_post
         .chunks_exact(mc)
-        .zip(b.as_mut_slice().chunks_exact_mut(T))
-        .zip(&k)
+        .zip(b.as_mut_slice().as_chunks_mut::<T>().0)
     {
-        let mut acc = Vector9::zeros();
-        for (kr, v) in k.iter().zip(col) {
-            acc.axpy(*v, kr, 1.0);
+        let mut acc = [0.0; T];
+        for (kr, v) in s.k_post.iter().zip(col) {
+            for i in 0..T {
+                acc[i] += v * kr[i];
+            }
         }
-        a.ger(1.0, &acc, k_c, 1.0);
-        b_c.copy_from_slice(acc.as_slice());
+        *b_c = acc;
+    }
+    // A_j = Ã_j⁺ + Σ_r B[:, r] K[:, r]ᵀ, column by column.
+    let mut a = s.a_post;
+    let (b_cols, _) = b.as_slice().as_chunks::<T>();
+    for (c, a_col) in a
+        .as_mut_slice()
+        .as_chunks_mut::<T>()
+        .0
+        .iter_mut()
+        .enumerate()
+    {
+        let mut acc = *a_col;
+        for (b_r, k_r) in b_cols.iter().zip(&s.k_post) {
+            let kc = k_r[c];
+            for i in 0..T {
+                acc[i] += b_r[i] * kc;
+            }
+        }
+        *a_col = acc;
     }
     let mut t = s.t_post;
-    for (kr, e) in k.iter().zip(ebar) {
-        t.axpy(*e, kr, 1.0);
+    for (kr, e) in s.k_post.iter().zip(ebar) {
+        for (o, k) in t.iter_mut().zip(kr) {
+            *o += e * k;
+        }
     }
     TargetModel {
         t,
