@@ -254,16 +254,28 @@ pub struct ImmConfig {
     pub vertical_factors: Vec<f64>,
     /// Mean time a model stays in force (s).
     pub sojourn_s: f64,
+    /// The probability that a roll or pitch the tilt gate left out of the fusion is an
+    /// outlier (a near-square box's wrong roll) rather than a maneuver one of the models did
+    /// not expect. The shared-camera bank (`imm_shared`) weighs each model with the
+    /// likelihood of all the detection's components, as a mixture: with this probability
+    /// such a tilt is uniform over its period (π) and only the fused components count, so a
+    /// gross outlier cannot move the model probabilities while a maneuver's tilt still
+    /// does. 0 weighs every component as Gaussian. (The joint bank, `imm`, weighs all
+    /// components as Gaussian.)
+    pub tilt_outlier_probability: f64,
 }
 
 impl Default for ImmConfig {
     /// Three levels: horizontal 0.5, 3 and 12 m²/s⁵ and vertical 0.2, 1 and 4 m²/s⁵ with
-    /// the default PSDs (5 and 1), spanning the scenario suite's oracles; a 4 s sojourn.
+    /// the default PSDs (5 and 1), spanning the scenario suite's oracles; a 4 s sojourn; a
+    /// 0.1 % chance that a gated-out tilt is an outlier (1 % cost the two-camera flight 4 % of
+    /// its mean error: its maneuvers' tilts are often gated out).
     fn default() -> Self {
         Self {
             psd_factors: vec![0.1, 0.6, 2.4],
             vertical_factors: vec![0.2, 1.0, 4.0],
             sojourn_s: 4.0,
+            tilt_outlier_probability: 0.001,
         }
     }
 }
@@ -305,6 +317,12 @@ impl ImmConfig {
             return Err(InvalidConfig::Range {
                 field: "process.imm.sojourn_s",
                 rule: "finite and positive",
+            });
+        }
+        if !(0.0..1.0).contains(&self.tilt_outlier_probability) {
+            return Err(InvalidConfig::Range {
+                field: "process.imm.tilt_outlier_probability",
+                rule: "at least 0 and below 1",
             });
         }
         Ok(())

@@ -28,6 +28,7 @@ fn bank(base: FilterConfig, factors: &[f64]) -> FilterConfig {
         psd_factors: factors.to_vec(),
         vertical_factors: Vec::new(),
         sojourn_s: 4.0,
+        ..ImmConfig::default()
     };
     cfg
 }

@@ -68,6 +68,8 @@ pub(crate) struct TargetBank {
     /// Per model: the white-jerk PSD per axis (north, east, down).
     psd: Vec<[f64; 3]>,
     sojourn_s: f64,
+    /// [`crate::config::ImmConfig::tilt_outlier_probability`].
+    tilt_outlier: f64,
     mu: Vec<f64>,
     models: Vec<TargetModel>,
 }
@@ -88,6 +90,7 @@ impl TargetBank {
         Self {
             psd,
             sojourn_s: process.imm.sojourn_s,
+            tilt_outlier: process.imm.tilt_outlier_probability,
             mu: vec![1.0 / m.max(1) as f64; m],
             models: Vec::new(),
         }
@@ -285,7 +288,9 @@ impl TargetBank {
 
     /// The update of every model with one detection's `fused` components (inflated R), from
     /// the sigma-point statistics of the combined prediction; the model probabilities from
-    /// the likelihood of all its `scored` components (plain R); then the merge of the shared
+    /// the likelihood of all its `scored` components (plain R; a tilt the gate left out
+    /// weighed as the mixture of a Gaussian and, with probability `tilt_outlier`, an outlier
+    /// uniform over its period); then the merge of the shared
     /// states and the combined target in `(x, P)`. `None` (nothing changed) when a model's
     /// numbers are not finite or a factorisation fails.
     ///
@@ -319,6 +324,19 @@ impl TargetBank {
             None
         } else {
             Some(Linearised::new(stats, scored, 1.0)?)
+        };
+        // The tilts the tilt gate left out: each model's likelihood is the mixture of all
+        // components' (probability 1 − ε) and the fused ones' with those tilts uniform over
+        // their period (ε), so a gross outlier cannot decide between the models.
+        let left_out = (0..5)
+            .filter(|&k| scored.present[k] && !fused.present[k])
+            .count();
+        let outlier = if left_out > 0 && self.tilt_outlier > 0.0 {
+            let kept = Linearised::new(stats, fused, 1.0)?;
+            let ln_weight = self.tilt_outlier.ln() - left_out as f64 * std::f64::consts::PI.ln();
+            Some((kept, ln_weight, (1.0 - self.tilt_outlier).ln()))
+        } else {
+            None
         };
         let tbar = Vector9::from_fn(|i, _| x[i]);
         let ptt = Matrix9::from_fn(|i, k| p[(i, k)]);
@@ -371,7 +389,15 @@ impl TargetBank {
                 Some(l) => {
                     let l_s = cholesky_lower(&l.innovation_cov(md, &ptt, p))?;
                     let nu_s = scored.innovation(&(stats.zbar + l.h_t * (md.t - tbar)));
-                    log_normal(&l_s, &nu_s, scored)?
+                    let ll = log_normal(&l_s, &nu_s, scored)?;
+                    match &outlier {
+                        None => ll,
+                        Some((kept, ln_weight, ln_inlier)) => {
+                            let l_k = cholesky_lower(&kept.innovation_cov(md, &ptt, p))?;
+                            let ll_kept = log_normal(&l_k, &nu, fused)?;
+                            log_sum_exp(ln_inlier + ll, ln_weight + ll_kept)
+                        }
+                    }
                 }
             };
             let w = ls_inv * nu;
@@ -466,6 +492,12 @@ impl TargetBank {
             }),
         })
     }
+}
+
+/// `ln(eᵃ + eᵇ)` without overflow.
+fn log_sum_exp(a: f64, b: f64) -> f64 {
+    let top = a.max(b);
+    top + ((a - top).exp() + (b - top).exp()).ln()
 }
 
 /// The mixture of the models' Gaussians with weights `w` (summing to 1): their camera

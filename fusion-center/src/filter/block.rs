@@ -243,7 +243,8 @@ impl Tracker {
             // at a maneuver's onset is the very tilt or bearing that one of them did not
             // expect (with only the fused components and the soft gate's inflated R, the
             // bank switched late: racing 0.438 against 0.402 m, two cameras 0.584 against
-            // 0.505 m on the suite).
+            // 0.505 m on the suite). A tilt the gate left out may also be a gross outlier:
+            // the bank weighs it as one with `[filter.process.imm] tilt_outlier_probability`.
             Some(bank) => {
                 match bank.update(
                     &mut self.x,

@@ -9,6 +9,7 @@ fn config(psd_factors: Vec<f64>, vertical_factors: Vec<f64>, sojourn_s: f64) -> 
         psd_factors,
         vertical_factors,
         sojourn_s,
+        ..ImmConfig::default()
     };
     cfg
 }
@@ -121,6 +122,14 @@ fn invalid_banks_are_refused() {
             "`config` refuses what `run` refuses"
         );
     }
+    for eps in [-0.1, 1.0, f64::NAN] {
+        let mut cfg = config(vec![1.0], vec![], 4.0);
+        cfg.process.imm.tilt_outlier_probability = eps;
+        assert!(cfg.validate().is_err(), "tilt_outlier_probability {eps}");
+    }
+    let mut cfg = config(vec![1.0], vec![], 4.0);
+    cfg.process.imm.tilt_outlier_probability = 0.0;
+    assert!(cfg.validate().is_ok());
 }
 
 /// Each model scales the horizontal and the vertical PSD by its own factor, runs with the
@@ -152,7 +161,8 @@ fn the_models_take_their_own_horizontal_and_vertical_levels() {
         ImmConfig {
             psd_factors: vec![0.3, 3.0],
             vertical_factors: Vec::new(),
-            sojourn_s: 1.0
+            sojourn_s: 1.0,
+            ..ImmConfig::default()
         }
         .factors(),
         vec![(0.3, 0.3), (3.0, 3.0)]

@@ -171,8 +171,19 @@ struct Linear {
 }
 
 fn linear_stats(rng: &mut ChaCha8Rng, x: &DVector<f64>, p: &DMatrix<f64>) -> Linear {
-    let h = SMatrix::<f64, 5, 15>::from_fn(|_, _| rng.random_range(-1.0..1.0));
-    let o = SMatrix::<f64, 5, 5>::from_fn(|_, _| rng.random_range(-0.1..0.1));
+    linear_stats_scaled(rng, x, p, [1.0; 5])
+}
+
+/// [`linear_stats`] with each component's row of `H` and of the nonlinearity's factor
+/// scaled (a component the models predict sharply).
+fn linear_stats_scaled(
+    rng: &mut ChaCha8Rng,
+    x: &DVector<f64>,
+    p: &DMatrix<f64>,
+    scale: [f64; 5],
+) -> Linear {
+    let h = SMatrix::<f64, 5, 15>::from_fn(|k, _| scale[k] * rng.random_range(-1.0..1.0));
+    let o = SMatrix::<f64, 5, 5>::from_fn(|k, _| scale[k] * rng.random_range(-0.1..0.1));
     let omega = o * o.transpose();
     let p_ss = SMatrix::<f64, 15, 15>::from_fn(|i, j| p[(IDX[i], IDX[j])]);
     let l = cholesky_lower(&p_ss).expect("positive definite");
@@ -263,6 +274,27 @@ fn masked(present: [bool; 5], rng: &mut ChaCha8Rng) -> Masked {
 
 type Posterior = (DVector<f64>, DMatrix<f64>, f64);
 
+/// The likelihood with the default outlier probability ε of the tilts in `scored` that
+/// `fused` lacks: `ln((1 − ε) N(all) + ε π⁻ⁿ N(fused))`, written out.
+fn robust(
+    ll_all: f64,
+    lin: &Linear,
+    xj: &DVector<f64>,
+    pj: &DMatrix<f64>,
+    fused: &Masked,
+    scored: &Masked,
+) -> f64 {
+    let eps = crate::config::ImmConfig::default().tilt_outlier_probability;
+    let n = (0..5)
+        .filter(|&k| scored.present[k] && !fused.present[k])
+        .count();
+    if n == 0 {
+        return ll_all;
+    }
+    let (_, _, ll_kept) = lin.kalman(xj, pj, fused, 1.0);
+    ((1.0 - eps) * ll_all.exp() + eps * std::f64::consts::PI.powi(-(n as i32)) * ll_kept.exp()).ln()
+}
+
 fn shared_part(q: &Posterior) -> (DVector<f64>, DMatrix<f64>) {
     (
         q.0.rows(T, MC).into_owned(),
@@ -306,7 +338,7 @@ fn the_update_is_the_textbook_update_of_each_joint_projected_on_the_shared_mixtu
                 let (xj, pj) = joint(md, &x, &p);
                 let (xu, pu, _) = lin.kalman(&xj, &pj, &fused, inflation);
                 let (_, _, ll) = lin.kalman(&xj, &pj, &scored, 1.0);
-                (xu, pu, ll)
+                (xu, pu, robust(ll, &lin, &xj, &pj, &fused, &scored))
             })
             .collect();
         let top = posts.iter().map(|q| q.2).fold(f64::NEG_INFINITY, f64::max);
@@ -391,4 +423,47 @@ fn a_bank_reset_to_one_state_updates_like_one_filter() {
             assert!(close(p[(i, k)], pu[(i, k)], 1e-9), "P[{i},{k}]");
         }
     }
+}
+
+/// A roll the tilt gate left out because it is grossly wrong (a near-square box's roll, far
+/// outside what every model predicts) leaves the model probabilities where the fused
+/// components put them; weighed as Gaussian (ε = 0), it hands the bank to whichever model
+/// predicts the widest roll.
+#[test]
+fn a_grossly_wrong_roll_left_out_by_the_gate_does_not_move_the_model_probabilities() {
+    let (bank, x, p) = bank_and_state(8);
+    let mut rng = ChaCha8Rng::seed_from_u64(108);
+    let lin = linear_stats_scaled(&mut rng, &x, &p, [1.0, 1.0, 1.0, 0.01, 1.0]);
+    let mut scored = masked([true, true, false, true, true], &mut rng);
+    scored.sigma[3] = 0.01;
+    scored.value[3] = lin.stats.zbar[3] + 1.2;
+    let mut fused = scored;
+    fused.present[3] = false;
+    fused.value[3] = 0.0;
+    fused.sigma[3] = 1.0;
+    let probabilities = |eps: f64, scored: &Masked| {
+        let (mut b, mut x, mut p) = (bank.clone(), x.clone(), p.clone());
+        b.tilt_outlier = eps;
+        assert!(b
+            .update(&mut x, &mut p, &lin.stats, &fused, scored, 1.0)
+            .is_some());
+        b.mu
+    };
+    let without_roll = probabilities(1e-3, &fused);
+    let robust = probabilities(1e-3, &scored);
+    let gaussian = probabilities(0.0, &scored);
+    let gap = |a: &[f64], b: &[f64]| {
+        a.iter()
+            .zip(b)
+            .map(|(u, v)| (u - v).abs())
+            .fold(0.0, f64::max)
+    };
+    assert!(
+        gap(&robust, &without_roll) < 1e-6,
+        "{robust:?} vs {without_roll:?}"
+    );
+    assert!(
+        gap(&gaussian, &without_roll) > 0.1,
+        "{gaussian:?} vs {without_roll:?}"
+    );
 }
