@@ -201,3 +201,40 @@ fn a_shared_camera_bank_continues_exactly_from_its_snapshot() {
     bankless.bank = None;
     assert!(Tracker::from_state(bankless).is_err());
 }
+
+/// The shared-camera bank's models set its process noise; the maneuver adaptation gathers
+/// no evidence under it (it would be work and snapshot state for nothing), while the same
+/// flight moves the adaptive single filter's.
+#[test]
+fn the_maneuver_adaptation_rests_under_the_shared_camera_bank() {
+    use fusion_center::adapt::ManeuverAdaptation;
+    use fusion_center::filter::Tracker;
+    // 10 s: past the adaptation's start-up transient (2 window_s).
+    let obs = common::observations(300, 11);
+    let run = |model: ManeuverModel| {
+        let mut cfg = FilterConfig {
+            use_tilt: true,
+            ..FilterConfig::default()
+        };
+        cfg.process.model = model;
+        assert!(cfg.process.adaptive.enabled);
+        let mut tracker = Tracker::new(cfg).expect("valid config");
+        for o in &obs {
+            tracker.process(o).expect("valid observation");
+        }
+        *tracker.adaptation()
+    };
+    let rested = run(ManeuverModel::ImmShared);
+    assert_eq!(
+        rested,
+        ManeuverAdaptation {
+            start: rested.start,
+            ..ManeuverAdaptation::default()
+        }
+    );
+    let adaptive = run(ManeuverModel::Adaptive);
+    assert!(
+        adaptive.made[0] > 0.0 && adaptive.t.is_some(),
+        "{adaptive:?}"
+    );
+}

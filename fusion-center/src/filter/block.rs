@@ -290,7 +290,9 @@ impl Tracker {
     /// What follows a hard rejection of camera `c`'s detection: the adaptation's evidence (a
     /// maneuver makes the gate miss), the camera's counters and rejection streak.
     pub(super) fn rejected(&mut self, c: usize, obs: &Observation, pitch_abs: bool) {
-        if let (Some(last), false) = (self.last_accepted, pitch_abs) {
+        // The shared-camera bank sets its process noise by its models' probabilities, not by
+        // the adaptation: its evidence is not gathered there.
+        if let (Some(last), false, true) = (self.last_accepted, pitch_abs, self.bank.is_none()) {
             self.adaptation
                 .rejected(&self.cfg.process.adaptive, obs.t_capture, last);
         }
@@ -311,8 +313,9 @@ impl Tracker {
         // Soft-gated updates count too: at a maneuver's onset they are the evidence. A
         // magnitude-only pitch is left out: its folded, sign-ambiguous correction is far from
         // the Gaussian the matching assumes, and fed to it the scale ran away (the default
-        // scenario with |pitch| cameras diverged); such blocks keep the PSD in force.
-        if !pitch_abs {
+        // scenario with |pitch| cameras diverged); such blocks keep the PSD in force. The
+        // shared-camera bank does not use the adaptation (its models set the process noise).
+        if !pitch_abs && self.bank.is_none() {
             self.adaptation.observe(
                 &self.cfg.process.adaptive,
                 obs.t_capture,
