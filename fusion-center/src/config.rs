@@ -218,12 +218,12 @@ pub enum ManeuverModel {
     Imm,
     /// The IMM over the target states with the camera states shared by the models
     /// (`crate::filter::bank`), the default: as accurate as the joint bank on the scenario
-    /// suite and the default scenario, at about 2.5 single filters' cost per update (one
-    /// sigma-point set per observation); worse where one camera alone holds a close target
-    /// for seconds (README, the rendered pinhole chain). Its cost grows faster with cameras
-    /// than the single filter's (the factor of the camera states' covariance, cubic in their
-    /// number, and per model the regression on them, quadratic): for many cameras `adaptive`
-    /// is the cheaper choice.
+    /// suite and the default scenario, at about two single filters' cost per update (one
+    /// sigma-point set per observation, one regression of the target on the camera states);
+    /// worse where one camera alone holds a close target for seconds (README, the rendered
+    /// pinhole chain). Its cost grows faster with cameras than the single filter's (the
+    /// factor of the camera states' covariance, cubic in their number, and the regression on
+    /// them, quadratic): for many cameras `adaptive` is the cheaper choice.
     #[default]
     ImmShared,
 }

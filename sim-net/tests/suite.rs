@@ -221,17 +221,18 @@ fn the_lockout_keeps_the_two_camera_flight_on_track() {
 fn the_whole_suite_meets_the_accuracy_acceptance_as_the_readme_prints_it() {
     let rows = sim_net::suite::run_suite(&suite_dir(), &SuiteOptions::default(), |_| {}).unwrap();
     // README, "Accuracy on flights the defaults were not tuned on" (2026-12-24, the
-    // shared-camera bank).
+    // shared-camera bank with one regression on the camera states).
     let readme: [(&str, f64, f64); 9] = [
-        ("close-six-10hz", 0.188, 0.188),
-        ("long-range-narrow", 1.197, 1.197),
+        // 0.1885 and 0.4715: the CSV's digits where the table's last one is a tie.
+        ("close-six-10hz", 0.1885, 0.188),
+        ("long-range-narrow", 1.202, 1.202),
         ("mobile-high-elevation", 0.155, 0.155),
-        ("patrol-moderate", 0.135, 0.135),
+        ("patrol-moderate", 0.135, 0.136),
         ("physical-drag-bias", 0.236, 0.236),
         ("poor-detection", 0.469, 0.468),
         ("racing-aggressive", 0.402, 0.378),
         ("survey-gentle", 0.168, 0.148),
-        ("two-cameras-mixed", 0.505, 0.468),
+        ("two-cameras-mixed", 0.507, 0.4715),
     ];
     assert_eq!(rows.len(), readme.len());
     for (row, (name, tilt, tuned)) in rows.iter().zip(readme) {

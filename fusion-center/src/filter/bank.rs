@@ -5,9 +5,10 @@
 //! The models differ only in their white-jerk PSDs, which act on the target states
 //! `[p, v, a]`; the camera states (attitude errors, tilt biases) and the drag are one site's
 //! and follow the same random walks in every model. So each model `j` holds its own target
-//! mean `t_j`, target covariance `A_j` and cross-covariance `B_j` with every other state,
-//! and all models share the other states' mean `c̄` and covariance `C̄`: model `j`'s Gaussian
-//! is `N([t_j; c̄], [[A_j, B_j], [B_jᵀ, C̄]])`. The tracker's own `(x, P)` is always the
+//! mean `t_j` and covariance `A_j`, and all models share the other states' mean `c̄` and
+//! covariance `C̄` and the target's cross-covariance `B̄` with them, i.e. one regression
+//! `K = B̄ C̄⁻¹` of the target on the shared states: model `j`'s Gaussian is
+//! `N([t_j; c̄], [[A_j, B̄], [B̄ᵀ, C̄]])`. The tracker's own `(x, P)` is always the
 //! moment-matched mixture of the models, so everything that reads the tracker (gating, the
 //! estimate, the camera states, the snapshot) sees the combined track.
 //!
@@ -15,23 +16,27 @@
 //! model's update uses the statistical linearisation they give (`H = P_zs P_ss⁻¹` over the
 //! camera block, the combined nonlinearity `Ω = S̄ − H P̄_ss Hᵀ` added to R), so that its
 //! innovation covariance is `S_j = H P_j,ss Hᵀ + Ω + R`. (Sigma points of each model's own
-//! Gaussian changed the suite's means by at most 1.7 %.) Each model is updated in its
-//! conditional form ([`TargetBank::update`]): the camera states take the mixture of the
-//! models' posteriors, every model keeps its exact posterior of the target given them. The
-//! joint bank (`model = "imm"`, [`crate::imm`]) instead runs one whole augmented UKF per
-//! model, camera states included; this one costs about 70 % of it, 2.5 single filters
-//! (ARCHITECTURE.md, "Maneuver adaptation and tuning").
+//! Gaussian changed the suite's means by at most 1.7 %.) Each model is updated exactly, in
+//! its conditional form ([`TargetBank::update`]); the camera states take the mixture of the
+//! models' posteriors and the models the mean of their updated regressions, each keeping its
+//! spread about it in its own target covariance, so that the mixture is that of the exact
+//! posteriors. With one regression the work that grows with the camera states is done once,
+//! not once per model. The joint bank (`model = "imm"`, [`crate::imm`]) instead runs one
+//! whole augmented UKF per model, camera states included; this one costs about 60 % of it, 2.1
+//! single filters (ARCHITECTURE.md, "Maneuver adaptation and tuning").
 
 use crate::config::ProcessNoiseConfig;
 use crate::layout::{ACC, TARGET_DIM};
 use crate::motion::{apply_f, transition, Matrix9};
 use crate::ukf::cholesky_lower;
 use crate::update::{Applied, BlockStats, Masked};
-use nalgebra::{DMatrix, DVector, Matrix5, SVector, Vector5};
+use nalgebra::{DMatrix, DVector, Matrix5, SMatrix, SVector, Vector5};
 use serde::{Deserialize, Serialize};
 
 mod algebra;
-use algebra::{cholesky_dyn, conditional, log_normal, merged_cov, rejoin, Linearised, Step};
+use algebra::{
+    cholesky_dyn, conditional, log_normal, merged_cov, rejoin, Linearised, Shared, Step,
+};
 
 /// Q(Δt) of the target with a white-jerk PSD per axis ([`transition`]'s).
 fn axis_q(dt: f64, psd: [f64; 3]) -> Matrix9 {
@@ -49,7 +54,9 @@ pub struct TargetModel {
     pub t: Vector9,
     /// Target covariance.
     pub a: Matrix9,
-    /// Cross-covariance of the target with every other state (`9 × (n − 9)`).
+    /// Cross-covariance of the target with every other state (`9 × (n − 9)`): the same in
+    /// every model of a bank the update or the prediction left (one regression on the shared
+    /// states); a restored bank whose models differ takes their mean at its next step.
     pub b: Matrix9xX,
 }
 
@@ -218,22 +225,29 @@ impl TargetBank {
                     .sum()
             })
             .collect();
+        // The models' one cross-covariance with the shared states (their μ-weighted mean
+        // where a restored bank's differ), propagated once.
+        let mut b = mixed_cross(&self.models, &self.mu);
+        for col in b.as_mut_slice().chunks_exact_mut(T) {
+            let mut v: [f64; T] = std::array::from_fn(|i| col[i]);
+            apply_f(&mut v, dt);
+            col.copy_from_slice(&v);
+        }
         let mut next = Vec::with_capacity(m);
         for j in 0..m {
-            let mut md = if c[j] > 0.0 {
+            let (t, a) = if c[j] > 0.0 {
                 let w: Vec<f64> = (0..m)
                     .map(|i| if i == j { stay } else { switch } * self.mu[i] / c[j])
                     .collect();
-                mixture(&self.models, &w)
+                mixed_target(&self.models, &w)
             } else {
-                self.models[j].clone()
+                (self.models[j].t, self.models[j].a)
             };
             let q = axis_q(dt, self.psd[j]);
-            let mut t: [f64; T] = md.t.into();
+            let mut t: [f64; T] = t.into();
             apply_f(&mut t, dt);
-            md.t = Vector9::from(t);
             // F A Fᵀ: F applied to every column, then to every row (F's block structure).
-            let mut a = md.a;
+            let mut a = a;
             for c in 0..T {
                 let mut v: [f64; T] = a.column(c).into_owned().into();
                 apply_f(&mut v, dt);
@@ -245,16 +259,12 @@ impl TargetBank {
                 a.set_row(r, &Vector9::from(v).transpose());
             }
             let a = a + q;
-            // Exactly symmetric, as the update needs (`F A Fᵀ` is not, by rounding).
-            md.a = (a + a.transpose()) * 0.5;
-            for col in md.b.column_iter_mut() {
-                let mut v: [f64; T] = std::array::from_fn(|i| col[i]);
-                apply_f(&mut v, dt);
-                for (o, v) in col.into_iter().zip(v) {
-                    *o = v;
-                }
-            }
-            next.push(md);
+            next.push(TargetModel {
+                t: Vector9::from(t),
+                // Exactly symmetric, as the update needs (`F A Fᵀ` is not, by rounding).
+                a: (a + a.transpose()) * 0.5,
+                b: b.clone(),
+            });
         }
         self.models = next;
         let total: f64 = c.iter().sum();
@@ -264,20 +274,25 @@ impl TargetBank {
         for j in T..n {
             p[(j, j)] += rw_rate[j] * dt;
         }
-        self.write_combined(x, p);
+        self.write_combined_with(x, p, &b);
     }
 
     /// Writes the mixture of the models into the target rows and columns of `(x, P)`.
     fn write_combined(&self, x: &mut DVector<f64>, p: &mut DMatrix<f64>) {
-        let mixed = mixture(&self.models, &self.mu);
+        self.write_combined_with(x, p, &mixed_cross(&self.models, &self.mu));
+    }
+
+    /// [`Self::write_combined`] with the models' common cross-covariance `b` known.
+    fn write_combined_with(&self, x: &mut DVector<f64>, p: &mut DMatrix<f64>, b: &Matrix9xX) {
+        let (t, a) = mixed_target(&self.models, &self.mu);
         let n = x.len();
-        x.as_mut_slice()[..T].copy_from_slice(mixed.t.as_slice());
+        x.as_mut_slice()[..T].copy_from_slice(t.as_slice());
         let p_data = p.as_mut_slice();
-        for (k, a_col) in mixed.a.as_slice().chunks_exact(T).enumerate() {
+        for (k, a_col) in a.as_slice().chunks_exact(T).enumerate() {
             p_data[k * n..k * n + T].copy_from_slice(a_col);
         }
         // The cross-covariance: the target rows (strided) and the target columns.
-        for (j, b_col) in mixed.b.as_slice().chunks_exact(T).enumerate() {
+        for (j, b_col) in b.as_slice().chunks_exact(T).enumerate() {
             let col = T + j;
             for (i, v) in b_col.iter().enumerate() {
                 p_data[i * n + col] = *v;
@@ -295,14 +310,18 @@ impl TargetBank {
     /// numbers are not finite or a factorisation fails.
     ///
     /// Each model is updated in its conditional form: given the shared states `c`, its target
-    /// is `t_j + K_j (c − c̄) + ε`, `ε ~ N(0, Ã_j)` (`K_j = B_j C̄⁻¹`, `Ã_j = A_j − K_j B_jᵀ`),
-    /// and the observation measures `ε` with the noise alone. The model keeps its exact
-    /// conditional posterior of the target (`t_j⁺`, `K_j⁺`, `Ã_j⁺`) while the shared states
-    /// take the mixture of the models' posteriors, so every model's joint covariance stays
-    /// positive definite by construction. (Keeping each model's joint cross-covariance
-    /// against a merged `C̄` does not: a model whose own camera update was smaller than the
-    /// mixture's loses positivity, and the tilt biases, which the models explain
-    /// differently, did within seconds.)
+    /// is `t_j + K (c − c̄) + ε`, `ε ~ N(0, Ã_j)` (`K = B̄ C̄⁻¹`, `Ã_j = A_j − K B̄ᵀ`), and the
+    /// observation measures `ε` with the noise alone: the exact posterior has the gain
+    /// `Γ_j = Ã_j H_tᵀ T_j⁻¹` and the regression `K − Γ_j G` (`G = H_t K + H_c`). The shared
+    /// states take the mixture of the models' posteriors, a rank-5 change of `C̄` because
+    /// `P_cz = C̄ Gᵀ` is every model's; the models take the mean regression and keep their
+    /// spread about it ([`rejoin`]), so every model's joint stays positive definite and the
+    /// mixture's mean, target covariance and cross-covariance are those of the exact
+    /// posteriors. Nothing but the factor of `C̄` and the regression `K` is quadratic or
+    /// worse in the shared states. (Keeping each model's own exact regression costs
+    /// `O(9·m²)` per model and changed no suite flight by more than 0.4 %. Keeping each
+    /// model's joint cross-covariance against a merged `C̄` loses positivity: the tilt
+    /// biases, which the models explain differently, did within seconds.)
     pub fn update<const NS: usize>(
         &mut self,
         x: &mut DVector<f64>,
@@ -342,44 +361,56 @@ impl TargetBank {
         let ptt = Matrix9::from_fn(|i, k| p[(i, k)]);
         let p_data = p.as_slice();
         // C̄ (column-major, mc × mc) and its lower Cholesky factor.
-        let c_cov: Vec<f64> = (0..mc)
-            .flat_map(|j| p_data[(T + j) * n + T..(T + j + 1) * n].iter().copied())
-            .collect();
+        let mut c_cov = Vec::with_capacity(mc * mc);
+        for j in 0..mc {
+            c_cov.extend_from_slice(&p_data[(T + j) * n + T..(T + j + 1) * n]);
+        }
         let l_c = cholesky_dyn(&c_cov, mc)?;
-        // C̄[:, b] H_bᵀ, row by row: the shared part of every model's P_cz = C̄ G_jᵀ.
-        let cz: Vec<Vector5<f64>> = (0..mc)
-            .map(|r| {
-                let mut v = Vector5::zeros();
+        // The models' one regression on the shared states: their cross-covariance B̄ (the
+        // combined track's, equal to every model's) and K = B̄ C̄⁻¹, with K B̄ᵀ, so that
+        // model j's conditional covariance is Ã_j = A_j − K B̄ᵀ.
+        let shared = TargetModel {
+            t: Vector9::zeros(),
+            a: Matrix9::zeros(),
+            b: Matrix9xX::from_fn(mc, |i, j| p_data[(T + j) * n + i]),
+        };
+        let (k, minus_kb) = conditional(&shared, &l_c, mc);
+        // G = H_t K + H_c and P_cz = C̄ Gᵀ = B̄ᵀ H_tᵀ + C̄[:, b] H_bᵀ, per shared state, and
+        // G C̄ Gᵀ: the part of every model's innovation covariance the shared states make.
+        let mut g: Vec<Vector5<f64>> = k.iter().map(|kr| upd.h_t * Vector9::from(*kr)).collect();
+        for (col, hq) in &upd.h_c {
+            g[*col] += hq;
+        }
+        let p_cz: Vec<Vector5<f64>> = shared
+            .b
+            .as_slice()
+            .chunks_exact(T)
+            .enumerate()
+            .map(|(r, b_r)| {
+                let mut v = upd.h_t * Vector9::from_column_slice(b_r);
                 for (col, hq) in &upd.h_c {
                     v += hq * p_data[(col + T) * n + T + r];
                 }
                 v
             })
             .collect();
+        // G C̄ Gᵀ = Σ_r G[:, r] P_cz[r, :] and B̄ Gᵀ = K C̄ Gᵀ = Σ_r B̄[:, r] G[:, r]ᵀ.
+        let mut gcg = Matrix5::zeros();
+        let mut bg = SMatrix::<f64, T, 5>::zeros();
+        for ((gr, pr), b_r) in g.iter().zip(&p_cz).zip(shared.b.as_slice().chunks_exact(T)) {
+            gcg += gr * pr.transpose();
+            bg += Vector9::from_column_slice(b_r) * gr.transpose();
+        }
+        let gcg = (gcg + gcg.transpose()) * 0.5;
         let mut steps = Vec::with_capacity(self.models.len());
         for md in &self.models {
-            let b = md.b.as_slice();
-            let col9 = |c: &[f64]| -> [f64; T] { std::array::from_fn(|i| c[i]) };
-            let (k, a_cond) = conditional(md, &l_c, mc);
-            // G_j = H_t K_j + H_c and P_cz = C̄ G_jᵀ = B_jᵀ H_tᵀ + C̄[:, b] H_bᵀ, per state.
-            let mut g: Vec<Vector5<f64>> =
-                k.iter().map(|kr| upd.h_t * Vector9::from(*kr)).collect();
-            for (col, hq) in &upd.h_c {
-                g[*col] += hq;
-            }
-            let p_cz: Vec<Vector5<f64>> = b
-                .chunks_exact(T)
-                .zip(&cz)
-                .map(|(b_r, c)| upd.h_t * Vector9::from(col9(b_r)) + c)
-                .collect();
-            // T_j = H_t Ã_j H_tᵀ + R_eff (the target given c) and S_j = T_j + G_j C̄ G_jᵀ.
+            let a_cond = md.a + minus_kb;
+            let a_cond = (a_cond + a_cond.transpose()) * 0.5;
+            // T_j = H_t Ã_j H_tᵀ + R_eff (the target given c) and S_j = T_j + G C̄ Gᵀ.
             let ht_a = upd.h_t * a_cond;
             let t_cov = ht_a * upd.h_t.transpose() + upd.r_eff;
             let t_cov = (t_cov + t_cov.transpose()) * 0.5;
-            let mut s = t_cov;
-            for (gr, pr) in g.iter().zip(&p_cz) {
-                s += gr * pr.transpose();
-            }
+            let s = t_cov + gcg;
             let s = (s + s.transpose()) * 0.5;
             let ls = cholesky_lower(&s)?;
             let ls_inv = ls.solve_lower_triangular(&Matrix5::identity())?;
@@ -400,40 +431,34 @@ impl TargetBank {
                     }
                 }
             };
-            let w = ls_inv * nu;
-            // The shared states under this model: c̄ + U_c w and C̄ − U_c U_cᵀ,
-            // U_c = P_cz L_S⁻ᵀ.
-            let u_c: Vec<Vector5<f64>> = p_cz.iter().map(|pr| ls_inv * pr).collect();
-            let e: Vec<f64> = u_c.iter().map(|u| u.dot(&w)).collect();
-            // The target given c: ε measured with R_eff alone.
+            // The shared states under this model: c̄ + P_cz y_j and C̄ − P_cz S_j⁻¹ P_czᵀ,
+            // y_j = S_j⁻¹ ν_j (P_cz is every model's).
+            let s_inv = ls_inv.transpose() * ls_inv;
+            let y = ls_inv.transpose() * (ls_inv * nu);
+            // The target given c: ε measured with R_eff alone, gain Γ_j = Ã_j H_tᵀ T_j⁻¹;
+            // the model's regression becomes K − Γ_j G.
             let lt = cholesky_lower(&t_cov)?;
             let lt_inv = lt.solve_lower_triangular(&Matrix5::identity())?;
             let v = ht_a.transpose() * lt_inv.transpose();
             let gain = v * lt_inv;
             let a_post = a_cond - v * v.transpose();
-            // K_j⁺ = K_j − Γ G_j.
-            let k_post: Vec<[f64; T]> = k
-                .iter()
-                .zip(&g)
-                .map(|(kr, gr)| (Vector9::from(*kr) - gain * gr).into())
-                .collect();
             let t_post = md.t + gain * nu;
             if (0..T).any(|i| a_post[(i, i)].is_nan() || a_post[(i, i)] <= 0.0)
                 || t_post
                     .iter()
-                    .chain(&e)
-                    .chain(k_post.iter().flatten())
+                    .chain(y.iter())
+                    .chain(gain.iter())
                     .any(|v| !v.is_finite())
             {
                 return None;
             }
             steps.push(Step {
                 ll,
-                u_c,
-                e,
+                y,
+                s_inv: (s_inv + s_inv.transpose()) * 0.5,
                 t_post,
                 a_post,
-                k_post,
+                gain,
             });
         }
         // Model probabilities: μ_j ∝ c_j · N(ν_j; 0, S_j).
@@ -449,22 +474,37 @@ impl TargetBank {
             return None;
         }
         let mu: Vec<f64> = weights.iter().map(|w| w / total).collect();
-        // The shared states: the mixture of the models' posteriors, mean c̄ + ē and
-        // covariance C̄ + Σ μ_j ((e_j − ē)(e_j − ē)ᵀ − U_c,j U_c,jᵀ), its lower triangle
-        // mirrored (exactly symmetric).
-        let ebar: Vec<f64> = (0..mc)
-            .map(|r| steps.iter().zip(&mu).map(|(s, m)| m * s.e[r]).sum())
-            .collect();
-        let c_post = merged_cov(c_cov, &steps, &mu, &ebar, mc);
+        // The shared states: the mixture of the models' posteriors, mean c̄ + ē, ē = P_cz ȳ,
+        // and covariance C̄ − P_cz (Σ μ_j S_j⁻¹ − Σ μ_j (y_j − ȳ)(y_j − ȳ)ᵀ) P_czᵀ: one
+        // rank-5 update, as P_cz is every model's.
+        let mut ybar = Vector5::zeros();
+        for (st, m) in steps.iter().zip(&mu) {
+            ybar += st.y * *m;
+        }
+        let mut spread = Matrix5::zeros();
+        for (st, m) in steps.iter().zip(&mu) {
+            let d = st.y - ybar;
+            spread += (st.s_inv - d * d.transpose()) * *m;
+        }
+        let spread = (spread + spread.transpose()) * 0.5;
+        let ebar: Vec<f64> = p_cz.iter().map(|pr| pr.dot(&ybar)).collect();
+        let c_post = merged_cov(c_cov, &p_cz, &spread, mc);
         if (0..mc).any(|i| c_post[i * mc + i].is_nan() || c_post[i * mc + i] <= 0.0) {
             return None;
         }
-        // Every model's joint again: its conditional re-centred on the new mean of c, with
-        // the shared covariance: t_j⁺ + K_j⁺ ē, B_j = K_j⁺ C̄⁺, A_j = Ã_j⁺ + K_j⁺ C̄⁺ K_j⁺ᵀ.
-        let mut next = Vec::with_capacity(self.models.len());
-        for s in &steps {
-            next.push(rejoin(s, &c_post, &ebar, mc));
-        }
+        let next = rejoin(
+            &steps,
+            &mu,
+            &Shared {
+                b: &shared.b,
+                kb: -minus_kb,
+                bg,
+                gcg,
+                p_cz: &p_cz,
+                spread,
+                ybar,
+            },
+        );
         let before: [f64; 6] = std::array::from_fn(|k| {
             if k < 3 {
                 x[ACC + k]
@@ -483,7 +523,10 @@ impl TargetBank {
         }
         self.models = next;
         self.mu = mu;
-        self.write_combined(x, p);
+        match self.models.first() {
+            Some(first) => self.write_combined_with(x, p, &first.b),
+            None => self.write_combined(x, p),
+        }
         Some(Applied {
             nu: fused.innovation(&stats.zbar),
             acc_correction: std::array::from_fn(|k| x[ACC + k] - before[k]),
@@ -503,22 +546,41 @@ fn log_sum_exp(a: f64, b: f64) -> f64 {
 /// The mixture of the models' Gaussians with weights `w` (summing to 1): their camera
 /// states are shared, so only the target mean and covariance spread (`A = Σ wᵢ (Aᵢ + dᵢ dᵢᵀ)`)
 /// and the cross-covariance is the weighted mean.
+#[cfg(test)]
 fn mixture(models: &[TargetModel], w: &[f64]) -> TargetModel {
+    let (t, a) = mixed_target(models, w);
+    TargetModel {
+        t,
+        a,
+        b: mixed_cross(models, w),
+    }
+}
+
+/// The target mean and covariance of the models' mixture with weights `w`.
+fn mixed_target(models: &[TargetModel], w: &[f64]) -> (Vector9, Matrix9) {
     let mut t = Vector9::zeros();
     for (md, wi) in models.iter().zip(w) {
         t += md.t * *wi;
     }
     let mut a = Matrix9::zeros();
-    let mut b = Matrix9xX::zeros(models[0].b.ncols());
     for (md, wi) in models.iter().zip(w) {
         let d = md.t - t;
         // d dᵀ and every Aᵢ are exactly symmetric, so the sum is too.
         a += (md.a + d * d.transpose()) * *wi;
+    }
+    (t, a)
+}
+
+/// The weighted mean of the models' cross-covariances: the one they share, as the update and
+/// the prediction leave them, to rounding (a restored bank's may differ).
+fn mixed_cross(models: &[TargetModel], w: &[f64]) -> Matrix9xX {
+    let mut b = Matrix9xX::zeros(models.first().map_or(0, |md| md.b.ncols()));
+    for (md, wi) in models.iter().zip(w) {
         for (o, v) in b.as_mut_slice().iter_mut().zip(md.b.as_slice()) {
             *o += v * wi;
         }
     }
-    TargetModel { t, a, b }
+    b
 }
 
 #[cfg(test)]

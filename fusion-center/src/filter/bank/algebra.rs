@@ -39,25 +39,19 @@ pub(super) fn conditional(md: &TargetModel, l_c: &[f64], mc: usize) -> (Vec<[f64
     (k, (a_cond + a_cond.transpose()) * 0.5)
 }
 
-/// The shared states' covariance after the update: `C̄ + Σ μ_j ((e_j − ē)(e_j − ē)ᵀ −
-/// U_c,j U_c,jᵀ)`, its lower triangle mirrored (exactly symmetric).
+/// The shared states' covariance after the update, `C̄ − P_cz M P_czᵀ` for the symmetric
+/// `M` (5 × 5), its lower triangle computed and mirrored (exactly symmetric).
 pub(super) fn merged_cov(
     mut c: Vec<f64>,
-    steps: &[Step],
-    mu: &[f64],
-    ebar: &[f64],
+    p_cz: &[Vector5<f64>],
+    m: &Matrix5<f64>,
     mc: usize,
 ) -> Vec<f64> {
-    for (s, m) in steps.iter().zip(mu) {
-        let root = m.sqrt();
-        let d: Vec<f64> = s.e.iter().zip(ebar).map(|(e, b)| root * (e - b)).collect();
-        let u: Vec<Vector5<f64>> = s.u_c.iter().map(|u| u * root).collect();
-        // The lower triangle, column by column over contiguous rows j..mc.
-        for (j, col) in c.chunks_exact_mut(mc).enumerate() {
-            let (dj, uj) = (d[j], u[j]);
-            for ((o, di), ui) in col[j..].iter_mut().zip(&d[j..]).zip(&u[j..]) {
-                *o += di * dj - ui.dot(&uj);
-            }
+    let q: Vec<Vector5<f64>> = p_cz.iter().map(|pr| m * pr).collect();
+    for (j, col) in c.chunks_exact_mut(mc).enumerate() {
+        let pj = p_cz[j];
+        for (o, qi) in col[j..].iter_mut().zip(&q[j..]) {
+            *o -= qi.dot(&pj);
         }
     }
     for j in 0..mc {
@@ -68,54 +62,72 @@ pub(super) fn merged_cov(
     c
 }
 
-/// A model's joint again from its conditional, re-centred on the new mean of the shared
-/// states and with their new covariance: `t_j⁺ + K_j⁺ ē`, `B_j = K_j⁺ C̄⁺`,
-/// `A_j = Ã_j⁺ + K_j⁺ C̄⁺ K_j⁺ᵀ`.
-pub(super) fn rejoin(s: &Step, c_post: &[f64], ebar: &[f64], mc: usize) -> TargetModel {
-    let mut b = Matrix9xX::zeros(mc);
-    // B_j = K_j⁺ C̄⁺, column by column: B[:, c] = Σ_r K[:, r] C̄⁺[r, c].
-    for (col, b_c) in c_post
-        .chunks_exact(mc)
-        .zip(b.as_mut_slice().as_chunks_mut::<T>().0)
-    {
-        let mut acc = [0.0; T];
-        for (kr, v) in s.k_post.iter().zip(col) {
-            for i in 0..T {
-                acc[i] += v * kr[i];
+/// What the models of [`rejoin`] have in common: the shared states' statistics of the
+/// prediction and of the update.
+pub(super) struct Shared<'a> {
+    /// `B̄`, every model's cross-covariance of the target with the shared states.
+    pub(super) b: &'a Matrix9xX,
+    /// `K B̄ᵀ = B̄ C̄⁻¹ B̄ᵀ`.
+    pub(super) kb: Matrix9,
+    /// `B̄ Gᵀ = K C̄ Gᵀ`.
+    pub(super) bg: SMatrix<f64, T, 5>,
+    /// `G C̄ Gᵀ`.
+    pub(super) gcg: Matrix5<f64>,
+    /// `P_cz = C̄ Gᵀ`, by shared state.
+    pub(super) p_cz: &'a [Vector5<f64>],
+    /// `M = Σ μ_j S_j⁻¹ − Σ μ_j (y_j − ȳ)(y_j − ȳ)ᵀ`: `C̄⁺ = C̄ − P_cz M P_czᵀ`.
+    pub(super) spread: Matrix5<f64>,
+    /// `ȳ = Σ μ_j y_j`: `ē = P_cz ȳ`.
+    pub(super) ybar: Vector5<f64>,
+}
+
+/// The models' joints again after an update, with the one regression on the shared states
+/// they keep in common: each model's update moved its regression to `K − Γ_j G`; the models
+/// take their mean `K̄⁺ = K − Γ̄ G` (`Γ̄ = Σ μ_j Γ_j`), so `B_j = B̄⁺ = K̄⁺ C̄⁺` for every
+/// model, and each keeps its spread about it in its conditional covariance:
+/// `A_j = Ã_j⁺ + K̄⁺ C̄⁺ K̄⁺ᵀ + (Γ_j − Γ̄) G C̄⁺ Gᵀ (Γ_j − Γ̄)ᵀ`; each mean is re-centred on the
+/// new mean of the shared states, `t_j⁺ + (K − Γ_j G) ē`. The mixture of the models (mean,
+/// target covariance, cross-covariance) is that of the models' exact posteriors.
+///
+/// `C̄⁺ = C̄ − P_cz M P_czᵀ` is a rank-5 change of `C̄` and `G C̄ = P_czᵀ`, so nothing here
+/// is quadratic in the shared states: with `W = K̄⁺ P_cz = B̄ Gᵀ − Γ̄ G C̄ Gᵀ`,
+/// `B̄⁺ = B̄ − (Γ̄ + W M) P_czᵀ`, `G C̄⁺ Gᵀ = G C̄ Gᵀ − (G C̄ Gᵀ) M (G C̄ Gᵀ)`,
+/// `K̄⁺ C̄⁺ K̄⁺ᵀ = K B̄ᵀ − Γ̄ (B̄ Gᵀ)ᵀ − (B̄ Gᵀ) Γ̄ᵀ + Γ̄ G C̄ Gᵀ Γ̄ᵀ − W M Wᵀ`, `K ē = B̄ Gᵀ ȳ` and
+/// `G ē = G C̄ Gᵀ ȳ`.
+pub(super) fn rejoin(steps: &[Step], mu: &[f64], sh: &Shared) -> Vec<TargetModel> {
+    let mut gamma = SMatrix::<f64, T, 5>::zeros();
+    for (s, m) in steps.iter().zip(mu) {
+        gamma += s.gain * *m;
+    }
+    let (m, gcg) = (&sh.spread, &sh.gcg);
+    let w = sh.bg - gamma * gcg;
+    let z = gamma + w * m;
+    let mut b = sh.b.clone();
+    for (b_r, pr) in b.as_mut_slice().chunks_exact_mut(T).zip(sh.p_cz) {
+        let d = z * pr;
+        for (o, v) in b_r.iter_mut().zip(d.iter()) {
+            *o -= v;
+        }
+    }
+    let gcg_post = gcg - gcg * m * gcg;
+    let gcg_post = (gcg_post + gcg_post.transpose()) * 0.5;
+    let cross = gamma * sh.bg.transpose();
+    let kck =
+        sh.kb - cross - cross.transpose() + gamma * gcg * gamma.transpose() - w * m * w.transpose();
+    let k_e = sh.bg * sh.ybar;
+    let g_e = gcg * sh.ybar;
+    steps
+        .iter()
+        .map(|s| {
+            let d = s.gain - gamma;
+            let a = s.a_post + kck + d * gcg_post * d.transpose();
+            TargetModel {
+                t: s.t_post + k_e - s.gain * g_e,
+                a: (a + a.transpose()) * 0.5,
+                b: b.clone(),
             }
-        }
-        *b_c = acc;
-    }
-    // A_j = Ã_j⁺ + Σ_r B[:, r] K[:, r]ᵀ, column by column.
-    let mut a = s.a_post;
-    let (b_cols, _) = b.as_slice().as_chunks::<T>();
-    for (c, a_col) in a
-        .as_mut_slice()
-        .as_chunks_mut::<T>()
-        .0
-        .iter_mut()
-        .enumerate()
-    {
-        let mut acc = *a_col;
-        for (b_r, k_r) in b_cols.iter().zip(&s.k_post) {
-            let kc = k_r[c];
-            for i in 0..T {
-                acc[i] += b_r[i] * kc;
-            }
-        }
-        *a_col = acc;
-    }
-    let mut t = s.t_post;
-    for (kr, e) in s.k_post.iter().zip(ebar) {
-        for (o, k) in t.iter_mut().zip(kr) {
-            *o += e * k;
-        }
-    }
-    TargetModel {
-        t,
-        a: (a + a.transpose()) * 0.5,
-        b,
-    }
+        })
+        .collect()
 }
 
 /// Lower Cholesky factor (column-major, `m × m`) of a symmetric matrix (its lower triangle
@@ -218,14 +230,15 @@ impl Linearised {
 pub(super) struct Step {
     /// `ln N(ν_j; 0, S_j)` over the scored components.
     pub(super) ll: f64,
-    /// The shared states' rows of `U = P_xz L_S⁻ᵀ` under this model.
-    pub(super) u_c: Vec<Vector5<f64>>,
-    /// The correction of the shared states under this model, `U_c w`.
-    pub(super) e: Vec<f64>,
+    /// `y_j = S_j⁻¹ ν_j`: the shared states' correction under this model is `P_cz y_j`.
+    pub(super) y: Vector5<f64>,
+    /// `S_j⁻¹`: their covariance under this model is `C̄ − P_cz S_j⁻¹ P_czᵀ`.
+    pub(super) s_inv: Matrix5<f64>,
     /// The conditional target mean at the prior `c̄`.
     pub(super) t_post: Vector9,
     /// The conditional target covariance `Ã_j⁺`.
     pub(super) a_post: Matrix9,
-    /// The regression of the target on the shared states, `K_j⁺`, column by column.
-    pub(super) k_post: Vec<[f64; T]>,
+    /// The gain of the target given the shared states, `Γ_j = Ã_j H_tᵀ T_j⁻¹`: the model's
+    /// regression moved to `K − Γ_j G`.
+    pub(super) gain: SMatrix<f64, T, 5>,
 }

@@ -1,7 +1,8 @@
 //! The shared-camera bank against a dense computation that shares none of its algebra: every
 //! model's joint Gaussian as a full matrix, the textbook IMM mixing and prediction, the
 //! textbook Kalman update of each joint with explicit inverses, and the conditional
-//! re-projection onto the mixture of the camera posteriors written out with `C_j⁺⁻¹`.
+//! re-projection onto the mixture of the camera posteriors, through the models' mean
+//! regression, written out with `C_j⁺⁻¹`.
 
 use super::*;
 use crate::observe::BlockState;
@@ -19,8 +20,8 @@ fn random_pd(rng: &mut ChaCha8Rng, n: usize, scale: f64) -> DMatrix<f64> {
     (&a * a.transpose() + DMatrix::identity(n, n) * 0.5) * scale
 }
 
-/// Three models over a shared `(c̄, C̄)`: model j's joint is `[[Ã_j + K_j C̄ K_jᵀ, K_j C̄],
-/// [C̄ K_jᵀ, C̄]]`, positive definite by construction.
+/// Three models over a shared `(c̄, C̄)` and one regression `K` on it: model j's joint is
+/// `[[Ã_j + K C̄ Kᵀ, K C̄], [C̄ Kᵀ, C̄]]`, positive definite by construction.
 fn bank_and_state(seed: u64) -> (TargetBank, DVector<f64>, DMatrix<f64>) {
     let mut rng = ChaCha8Rng::seed_from_u64(seed);
     let mut process = crate::config::ProcessNoiseConfig::default();
@@ -29,9 +30,9 @@ fn bank_and_state(seed: u64) -> (TargetBank, DVector<f64>, DMatrix<f64>) {
     let mut bank = TargetBank::new(&process);
     let c_cov = random_pd(&mut rng, MC, 0.05);
     let c_mean = DVector::from_fn(MC, |_, _| rng.random_range(-0.1..0.1));
+    let k = Matrix9xX::from_fn(MC, |_, _| rng.random_range(-2.0..2.0));
     bank.models = (0..3)
         .map(|_| {
-            let k = Matrix9xX::from_fn(MC, |_, _| rng.random_range(-2.0..2.0));
             let a_cond = random_pd(&mut rng, T, 1.0);
             let b: Matrix9xX = &k * &c_cov;
             let a = Matrix9::from_fn(|i, j| a_cond[(i, j)]) + &b * k.transpose();
@@ -304,10 +305,13 @@ fn shared_part(q: &Posterior) -> (DVector<f64>, DMatrix<f64>) {
 
 /// The update: each model's joint updated by the textbook Kalman equations, the shared
 /// states collapsed to the mixture of the models' camera posteriors (weights from the
-/// likelihood of the scored components with the plain R), each model's target kept as its
-/// exact conditional on the shared states (`K_j⁺ = B_j⁺ C_j⁺⁻¹`) and re-joined with that
-/// mixture. Both with the likelihood's components equal to the fused ones and with a roll
-/// left out of the fusion under a soft gate's inflation.
+/// likelihood of the scored components with the plain R), and each model re-joined with that
+/// mixture through the models' mean regression `K̄⁺ = Σ μ_j K_j⁺` (`K_j⁺ = B_j⁺ C_j⁺⁻¹`, the
+/// exact conditional of each posterior): its target mean the exact conditional mean at the
+/// mixture's mean, `B_j = K̄⁺ C̄⁺`, `A_j = Ã_j⁺ + K̄⁺ C̄⁺ K̄⁺ᵀ + (K_j⁺ − K̄⁺) C̄⁺ (K_j⁺ − K̄⁺)ᵀ`
+/// — so the mixture of the models is that of the exact posteriors. Both with the
+/// likelihood's components equal to the fused ones and with a roll left out of the fusion
+/// under a soft gate's inflation.
 #[test]
 fn the_update_is_the_textbook_update_of_each_joint_projected_on_the_shared_mixture() {
     for (seed, fused_present, scored_present, inflation) in [
@@ -360,7 +364,9 @@ fn the_update_is_the_textbook_update_of_each_joint_projected_on_the_shared_mixtu
             let d = c - &c_bar;
             c_cov += (cc + &d * d.transpose()) * *m;
         }
-        let want: Vec<(DVector<f64>, DMatrix<f64>)> = posts
+        // Each posterior's conditional: K_j⁺ = B_j⁺ C_j⁺⁻¹, Ã_j⁺ = A_j⁺ − K_j⁺ B_j⁺ᵀ and
+        // the target mean at c̄⁺; then the mean regression.
+        let conds: Vec<(DVector<f64>, DMatrix<f64>, DMatrix<f64>)> = posts
             .iter()
             .map(|q| {
                 let (c, cc) = shared_part(q);
@@ -368,12 +374,25 @@ fn the_update_is_the_textbook_update_of_each_joint_projected_on_the_shared_mixtu
                 let b = q.1.view((0, T), (T, MC)).into_owned();
                 let k = &b * cc.try_inverse().expect("invertible");
                 let t = q.0.rows(0, T) + &k * (&c_bar - c);
+                let a_cond = &a - &k * b.transpose();
+                (t, a_cond, k)
+            })
+            .collect();
+        let mut k_bar = DMatrix::zeros(T, MC);
+        for (q, m) in conds.iter().zip(&mu) {
+            k_bar += &q.2 * *m;
+        }
+        let want: Vec<(DVector<f64>, DMatrix<f64>)> = conds
+            .iter()
+            .map(|(t, a_cond, k)| {
+                let dk = k - &k_bar;
                 let mut xj = DVector::zeros(N);
                 let mut pj = DMatrix::zeros(N, N);
-                xj.rows_mut(0, T).copy_from(&t);
-                pj.view_mut((0, 0), (T, T))
-                    .copy_from(&(&a - &k * b.transpose() + &k * &c_cov * k.transpose()));
-                pj.view_mut((0, T), (T, MC)).copy_from(&(&k * &c_cov));
+                xj.rows_mut(0, T).copy_from(t);
+                pj.view_mut((0, 0), (T, T)).copy_from(
+                    &(a_cond + &k_bar * &c_cov * k_bar.transpose() + &dk * &c_cov * dk.transpose()),
+                );
+                pj.view_mut((0, T), (T, MC)).copy_from(&(&k_bar * &c_cov));
                 (xj, pj)
             })
             .collect();
@@ -400,6 +419,27 @@ fn the_update_is_the_textbook_update_of_each_joint_projected_on_the_shared_mixtu
             assert!(close(x[i], mix.t[i], 1e-12));
             for c in 0..MC {
                 assert!(close(p[(i, T + c)], mix.b[(i, c)], 1e-12));
+            }
+        }
+        // …and that of the exact posteriors, each re-joined with its own regression.
+        let mut t_exact = DVector::zeros(T);
+        for ((t, _, _), m) in conds.iter().zip(&mu) {
+            t_exact += t * *m;
+        }
+        let mut a_exact = DMatrix::zeros(T, T);
+        let mut b_exact = DMatrix::zeros(T, MC);
+        for ((t, a_cond, k), m) in conds.iter().zip(&mu) {
+            let d = t - &t_exact;
+            a_exact += (a_cond + k * &c_cov * k.transpose() + &d * d.transpose()) * *m;
+            b_exact += k * &c_cov * *m;
+        }
+        for i in 0..T {
+            assert!(close(x[i], t_exact[i], 1e-8), "t̄[{i}]");
+            for c in 0..T {
+                assert!(close(p[(i, c)], a_exact[(i, c)], 1e-8), "Ā[{i},{c}]");
+            }
+            for c in 0..MC {
+                assert!(close(p[(i, T + c)], b_exact[(i, c)], 1e-8), "B̄[{i},{c}]");
             }
         }
     }
