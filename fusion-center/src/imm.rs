@@ -3,7 +3,7 @@
 //! likelihood of its innovation: the joint bank (`[filter.process] model = "imm"`,
 //! [`crate::config::ImmConfig`]), the default estimator until 2026-12-24. The default is now
 //! the shared-camera bank ([`crate::filter`]'s `bank`, `model = "imm_shared"`), as accurate
-//! at about 55 % of this one's cost; the adaptive single filter ([`crate::adapt`], covariance
+//! at about half this one's cost; the adaptive single filter ([`crate::adapt`], covariance
 //! matching) costs about a quarter as much. `sim-net suite` runs the default and the adaptive
 //! filter on every scenario (`other_*` columns; ARCHITECTURE.md, "Maneuver adaptation and
 //! tuning").

@@ -19,11 +19,12 @@
 //! Gaussian changed the suite's means by at most 1.7 %.) Each model is updated exactly, in
 //! its conditional form ([`TargetBank::update`]); the camera states take the mixture of the
 //! models' posteriors and the models the mean of their updated regressions, each keeping its
-//! spread about it in its own target covariance, so that the mixture is that of the exact
-//! posteriors. With one regression the work that grows with the camera states is done once,
+//! spread about it in its own target covariance, so that the mixture is that of the models'
+//! exact conditional posteriors, each re-joined with its own regression and the merged camera
+//! covariance. With one regression the work that grows with the camera states is done once,
 //! not once per model. The joint bank (`model = "imm"`, [`crate::imm`]) instead runs one
-//! whole augmented UKF per model, camera states included; this one costs about 60 % of it, 2.1
-//! single filters (ARCHITECTURE.md, "Maneuver adaptation and tuning").
+//! whole augmented UKF per model, camera states included; this one costs about half of it,
+//! two single filters (ARCHITECTURE.md, "Maneuver adaptation and tuning").
 
 use crate::config::ProcessNoiseConfig;
 use crate::layout::{ACC, TARGET_DIM};
@@ -34,9 +35,7 @@ use nalgebra::{DMatrix, DVector, Matrix5, SMatrix, SVector, Vector5};
 use serde::{Deserialize, Serialize};
 
 mod algebra;
-use algebra::{
-    cholesky_dyn, conditional, log_normal, merged_cov, rejoin, Linearised, Shared, Step,
-};
+use algebra::{cholesky_dyn, log_normal, merged_cov, regression, rejoin, Linearised, Shared, Step};
 
 /// Q(Δt) of the target with a white-jerk PSD per axis ([`transition`]'s).
 fn axis_q(dt: f64, psd: [f64; 3]) -> Matrix9 {
@@ -55,8 +54,8 @@ pub struct TargetModel {
     /// Target covariance.
     pub a: Matrix9,
     /// Cross-covariance of the target with every other state (`9 × (n − 9)`): the same in
-    /// every model of a bank the update or the prediction left (one regression on the shared
-    /// states); a restored bank whose models differ takes their mean at its next step.
+    /// every model (one regression on the shared states); a restored bank whose models'
+    /// differ starts its models again from the combined track.
     pub b: Matrix9xX,
 }
 
@@ -123,7 +122,7 @@ impl TargetBank {
 
     /// Restores the models of `state` for a state of dimension `n`; `None` when they do not
     /// fit (model count, dimensions, probabilities that are not a distribution, non-finite
-    /// numbers).
+    /// numbers). Models whose cross-covariances differ are dropped (the track restarts them).
     pub fn restore(&mut self, state: BankState, n: usize) -> Option<()> {
         let m = self.psd.len();
         let total: f64 = state.mu.iter().sum();
@@ -144,8 +143,16 @@ impl TargetBank {
         if !fits {
             return None;
         }
+        // Models with cross-covariances of their own (snapshots of the first version of the
+        // bank, with a regression per model) do not fit one regression: they start again
+        // from the combined track, which the caller restores.
+        let shared = state.models.split_first().is_none_or(|(first, others)| {
+            others
+                .iter()
+                .all(|md| md.b.as_slice() == first.b.as_slice())
+        });
         self.mu = state.mu;
-        self.models = state.models;
+        self.models = if shared { state.models } else { Vec::new() };
         Some(())
     }
 
@@ -278,11 +285,13 @@ impl TargetBank {
     }
 
     /// Writes the mixture of the models into the target rows and columns of `(x, P)`.
+    #[cfg(test)]
     fn write_combined(&self, x: &mut DVector<f64>, p: &mut DMatrix<f64>) {
         self.write_combined_with(x, p, &mixed_cross(&self.models, &self.mu));
     }
 
-    /// [`Self::write_combined`] with the models' common cross-covariance `b` known.
+    /// Writes the mixture of the models, whose common cross-covariance is `b`, into the target
+    /// rows and columns of `(x, P)`.
     fn write_combined_with(&self, x: &mut DVector<f64>, p: &mut DMatrix<f64>, b: &Matrix9xX) {
         let (t, a) = mixed_target(&self.models, &self.mu);
         let n = x.len();
@@ -316,8 +325,8 @@ impl TargetBank {
     /// states take the mixture of the models' posteriors, a rank-5 change of `C̄` because
     /// `P_cz = C̄ Gᵀ` is every model's; the models take the mean regression and keep their
     /// spread about it ([`rejoin`]), so every model's joint stays positive definite and the
-    /// mixture's mean, target covariance and cross-covariance are those of the exact
-    /// posteriors. Nothing but the factor of `C̄` and the regression `K` is quadratic or
+    /// mixture's mean, target covariance and cross-covariance are those of the models' exact
+    /// conditional posteriors, each re-joined with its own regression. Nothing but the factor of `C̄` and the regression `K` is quadratic or
     /// worse in the shared states. (Keeping each model's own exact regression costs
     /// `O(9·m²)` per model and changed no suite flight by more than 0.4 %. Keeping each
     /// model's joint cross-covariance against a merged `C̄` loses positivity: the tilt
@@ -369,20 +378,15 @@ impl TargetBank {
         // The models' one regression on the shared states: their cross-covariance B̄ (the
         // combined track's, equal to every model's) and K = B̄ C̄⁻¹, with K B̄ᵀ, so that
         // model j's conditional covariance is Ã_j = A_j − K B̄ᵀ.
-        let shared = TargetModel {
-            t: Vector9::zeros(),
-            a: Matrix9::zeros(),
-            b: Matrix9xX::from_fn(mc, |i, j| p_data[(T + j) * n + i]),
-        };
-        let (k, minus_kb) = conditional(&shared, &l_c, mc);
+        let b_bar = Matrix9xX::from_fn(mc, |i, j| p_data[(T + j) * n + i]);
+        let (k, kb) = regression(&b_bar, &l_c, mc);
         // G = H_t K + H_c and P_cz = C̄ Gᵀ = B̄ᵀ H_tᵀ + C̄[:, b] H_bᵀ, per shared state, and
         // G C̄ Gᵀ: the part of every model's innovation covariance the shared states make.
         let mut g: Vec<Vector5<f64>> = k.iter().map(|kr| upd.h_t * Vector9::from(*kr)).collect();
         for (col, hq) in &upd.h_c {
             g[*col] += hq;
         }
-        let p_cz: Vec<Vector5<f64>> = shared
-            .b
+        let p_cz: Vec<Vector5<f64>> = b_bar
             .as_slice()
             .chunks_exact(T)
             .enumerate()
@@ -397,14 +401,14 @@ impl TargetBank {
         // G C̄ Gᵀ = Σ_r G[:, r] P_cz[r, :] and B̄ Gᵀ = K C̄ Gᵀ = Σ_r B̄[:, r] G[:, r]ᵀ.
         let mut gcg = Matrix5::zeros();
         let mut bg = SMatrix::<f64, T, 5>::zeros();
-        for ((gr, pr), b_r) in g.iter().zip(&p_cz).zip(shared.b.as_slice().chunks_exact(T)) {
+        for ((gr, pr), b_r) in g.iter().zip(&p_cz).zip(b_bar.as_slice().chunks_exact(T)) {
             gcg += gr * pr.transpose();
             bg += Vector9::from_column_slice(b_r) * gr.transpose();
         }
         let gcg = (gcg + gcg.transpose()) * 0.5;
         let mut steps = Vec::with_capacity(self.models.len());
         for md in &self.models {
-            let a_cond = md.a + minus_kb;
+            let a_cond = md.a - kb;
             let a_cond = (a_cond + a_cond.transpose()) * 0.5;
             // T_j = H_t Ã_j H_tᵀ + R_eff (the target given c) and S_j = T_j + G C̄ Gᵀ.
             let ht_a = upd.h_t * a_cond;
@@ -492,12 +496,12 @@ impl TargetBank {
         if (0..mc).any(|i| c_post[i * mc + i].is_nan() || c_post[i * mc + i] <= 0.0) {
             return None;
         }
-        let next = rejoin(
+        let (next, b_post) = rejoin(
             &steps,
             &mu,
             &Shared {
-                b: &shared.b,
-                kb: -minus_kb,
+                b: &b_bar,
+                kb,
                 bg,
                 gcg,
                 p_cz: &p_cz,
@@ -523,10 +527,7 @@ impl TargetBank {
         }
         self.models = next;
         self.mu = mu;
-        match self.models.first() {
-            Some(first) => self.write_combined_with(x, p, &first.b),
-            None => self.write_combined(x, p),
-        }
+        self.write_combined_with(x, p, &b_post);
         Some(Applied {
             nu: fused.innovation(&stats.zbar),
             acc_correction: std::array::from_fn(|k| x[ACC + k] - before[k]),

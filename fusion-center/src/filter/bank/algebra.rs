@@ -7,36 +7,37 @@ use crate::motion::Matrix9;
 use crate::update::{BlockStats, Masked};
 use nalgebra::{DMatrix, Matrix5, SMatrix, Vector5};
 
-/// A model's conditional form: the columns of `K_j = B_j C̄⁻¹` (`K_jᵀ = C̄⁻¹ B_jᵀ`) and
-/// `Ã_j = A_j − K_j B_jᵀ`.
-pub(super) fn conditional(md: &TargetModel, l_c: &[f64], mc: usize) -> (Vec<[f64; T]>, Matrix9) {
-    let b = md.b.as_slice();
+/// The models' one regression on the shared states: the columns of `K = B̄ C̄⁻¹`
+/// (`Kᵀ = C̄⁻¹ B̄ᵀ`, `l_c` the factor of `C̄`) and `K B̄ᵀ`, so that a model's conditional
+/// covariance is `Ã_j = A_j − K B̄ᵀ`.
+pub(super) fn regression(b: &Matrix9xX, l_c: &[f64], mc: usize) -> (Vec<[f64; T]>, Matrix9) {
+    let b = b.as_slice();
     let mut k: Vec<[f64; T]> = b
         .chunks_exact(T)
         .map(|c| std::array::from_fn(|i| c[i]))
         .collect();
     solve_rows(l_c, mc, &mut k);
-    // Ã = A − Σ_r B[:, r] K[:, r]ᵀ, column by column over contiguous columns.
-    let mut a_cond = md.a;
+    // K B̄ᵀ = Σ_r K[:, r] B̄[:, r]ᵀ, column by column over contiguous columns (each
+    // accumulated in a local, which stays in registers).
+    let mut kb = Matrix9::zeros();
     let (b_cols, _) = b.as_chunks::<T>();
-    for (c, col) in a_cond
+    for (c, col) in kb
         .as_mut_slice()
         .as_chunks_mut::<T>()
         .0
         .iter_mut()
         .enumerate()
     {
-        // Accumulated in a local column, which stays in registers.
         let mut acc = *col;
         for (b_r, k_r) in b_cols.iter().zip(&k) {
             let kc = k_r[c];
             for i in 0..T {
-                acc[i] -= b_r[i] * kc;
+                acc[i] += b_r[i] * kc;
             }
         }
         *col = acc;
     }
-    (k, (a_cond + a_cond.transpose()) * 0.5)
+    (k, (kb + kb.transpose()) * 0.5)
 }
 
 /// The shared states' covariance after the update, `C̄ − P_cz M P_czᵀ` for the symmetric
@@ -87,14 +88,16 @@ pub(super) struct Shared<'a> {
 /// model, and each keeps its spread about it in its conditional covariance:
 /// `A_j = Ã_j⁺ + K̄⁺ C̄⁺ K̄⁺ᵀ + (Γ_j − Γ̄) G C̄⁺ Gᵀ (Γ_j − Γ̄)ᵀ`; each mean is re-centred on the
 /// new mean of the shared states, `t_j⁺ + (K − Γ_j G) ē`. The mixture of the models (mean,
-/// target covariance, cross-covariance) is that of the models' exact posteriors.
+/// target covariance, cross-covariance) is that of the models' exact conditional posteriors,
+/// each re-joined with its own regression and `C̄⁺`: `Σ μ_j (Γ_j − Γ̄) = 0` cancels the
+/// cross terms. Returns the models and their common `B̄⁺`.
 ///
 /// `C̄⁺ = C̄ − P_cz M P_czᵀ` is a rank-5 change of `C̄` and `G C̄ = P_czᵀ`, so nothing here
 /// is quadratic in the shared states: with `W = K̄⁺ P_cz = B̄ Gᵀ − Γ̄ G C̄ Gᵀ`,
 /// `B̄⁺ = B̄ − (Γ̄ + W M) P_czᵀ`, `G C̄⁺ Gᵀ = G C̄ Gᵀ − (G C̄ Gᵀ) M (G C̄ Gᵀ)`,
 /// `K̄⁺ C̄⁺ K̄⁺ᵀ = K B̄ᵀ − Γ̄ (B̄ Gᵀ)ᵀ − (B̄ Gᵀ) Γ̄ᵀ + Γ̄ G C̄ Gᵀ Γ̄ᵀ − W M Wᵀ`, `K ē = B̄ Gᵀ ȳ` and
 /// `G ē = G C̄ Gᵀ ȳ`.
-pub(super) fn rejoin(steps: &[Step], mu: &[f64], sh: &Shared) -> Vec<TargetModel> {
+pub(super) fn rejoin(steps: &[Step], mu: &[f64], sh: &Shared) -> (Vec<TargetModel>, Matrix9xX) {
     let mut gamma = SMatrix::<f64, T, 5>::zeros();
     for (s, m) in steps.iter().zip(mu) {
         gamma += s.gain * *m;
@@ -116,7 +119,7 @@ pub(super) fn rejoin(steps: &[Step], mu: &[f64], sh: &Shared) -> Vec<TargetModel
         sh.kb - cross - cross.transpose() + gamma * gcg * gamma.transpose() - w * m * w.transpose();
     let k_e = sh.bg * sh.ybar;
     let g_e = gcg * sh.ybar;
-    steps
+    let models = steps
         .iter()
         .map(|s| {
             let d = s.gain - gamma;
@@ -127,7 +130,8 @@ pub(super) fn rejoin(steps: &[Step], mu: &[f64], sh: &Shared) -> Vec<TargetModel
                 b: b.clone(),
             }
         })
-        .collect()
+        .collect();
+    (models, b)
 }
 
 /// Lower Cholesky factor (column-major, `m × m`) of a symmetric matrix (its lower triangle

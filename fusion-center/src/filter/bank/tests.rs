@@ -507,3 +507,20 @@ fn a_grossly_wrong_roll_left_out_by_the_gate_does_not_move_the_model_probabiliti
         "{gaussian:?} vs {without_roll:?}"
     );
 }
+
+/// A bank whose models hold cross-covariances of their own (a snapshot of the first version,
+/// a regression per model) does not fit one regression: restoring it drops the models, which
+/// the track then starts again from its combined state; a bank of one regression is restored
+/// as it was.
+#[test]
+fn a_restored_bank_with_a_regression_per_model_starts_again() {
+    let (bank, _, _) = bank_and_state(9);
+    let mut fresh = TargetBank::new(&crate::config::ProcessNoiseConfig::default());
+    assert!(fresh.restore(bank.to_state(), N).is_some());
+    assert_eq!(fresh.models(), bank.models());
+    let mut own = bank.to_state();
+    own.models[1].b[(0, 0)] += 1e-3;
+    assert!(fresh.restore(own, N).is_some());
+    assert!(fresh.models().is_empty());
+    assert_eq!(fresh.probabilities(), bank.probabilities());
+}
