@@ -151,7 +151,7 @@ impl Estimator {
     /// The number of models of a shared-camera bank inside the single filter, if it runs one.
     pub fn bank_models(&self) -> Option<usize> {
         match self {
-            Self::Single(t) => t.bank().map(|(mu, _)| mu.len()),
+            Self::Single(t) => t.bank_probabilities().map(<[f64]>::len),
             Self::Imm(_) => None,
         }
     }

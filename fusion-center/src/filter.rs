@@ -256,10 +256,9 @@ impl Tracker {
         }
     }
 
-    /// The shared-camera bank's model probabilities and target parts (`model =
-    /// "imm_shared"`), if it runs one.
-    pub fn bank(&self) -> Option<(&[f64], &[TargetModel])> {
-        self.bank.as_ref().map(|b| (b.probabilities(), b.models()))
+    /// The shared-camera bank's model probabilities (`model = "imm_shared"`), if it runs one.
+    pub fn bank_probabilities(&self) -> Option<&[f64]> {
+        self.bank.as_ref().map(|b| b.probabilities())
     }
 
     /// Index of a camera, if it has reported.

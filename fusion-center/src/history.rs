@@ -50,10 +50,11 @@ impl Rewindable for Estimator {
     }
     fn checkpoint_bytes(&self) -> usize {
         let n = self.state().len();
-        // A shared-camera bank adds each model's target mean, covariance and cross-covariance.
+        // A shared-camera bank adds each model's target mean and covariance, and the
+        // cross-covariance they share.
         let bank = self
             .bank_models()
-            .map_or(0, |m| m * (9 + 81 + 9 * n.saturating_sub(9)));
+            .map_or(0, |m| m * (9 + 81) + 9 * n.saturating_sub(9));
         (self.model_count() * (n * n + 4 * n) + bank) * std::mem::size_of::<f64>() + 4096
     }
 }

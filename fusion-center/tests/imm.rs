@@ -190,8 +190,8 @@ fn a_shared_camera_bank_continues_exactly_from_its_snapshot() {
         assert_eq!(original.estimate(), restored.estimate());
     }
     assert_eq!(
-        original.bank().map(|b| b.0.to_vec()),
-        restored.bank().map(|b| b.0.to_vec())
+        original.bank_probabilities().map(<[f64]>::to_vec),
+        restored.bank_probabilities().map(<[f64]>::to_vec)
     );
     // A state of the bank is refused by a configuration without one, and the other way round.
     let mut plain = original.to_state();

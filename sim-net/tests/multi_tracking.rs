@@ -234,13 +234,13 @@ fn full_jpda_coalesces_in_close_formation_and_jpda_star_does_not() {
 
 /// README (multi-target tracker): with `[multi] imm_per_track` every track runs the
 /// shared-camera IMM bank; on `formation-3` and `crossing-3m` the tilt GOSPA falls from 0.594
-/// to 0.561 m and from 0.332 to 0.318 m, with no ID switch.
+/// to 0.563 m and from 0.332 to 0.318 m, with no ID switch.
 #[test]
 // 0.318 m is a measured GOSPA, not 1/π.
 #[allow(clippy::approx_constant)]
 fn an_imm_bank_per_track_follows_the_formation_and_the_crossing_closer() {
     for (name, single, banked) in [
-        ("formation-3.toml", 0.594, 0.561),
+        ("formation-3.toml", 0.594, 0.563),
         ("crossing-3m.toml", 0.332, 0.318),
     ] {
         let mut by = Vec::new();

@@ -29,13 +29,13 @@
 use crate::config::ProcessNoiseConfig;
 use crate::layout::{ACC, TARGET_DIM};
 use crate::motion::{apply_f, transition, Matrix9};
-use crate::ukf::cholesky_lower;
+use crate::ukf::{cholesky_in_place, cholesky_lower};
 use crate::update::{Applied, BlockStats, Masked};
-use nalgebra::{DMatrix, DVector, Matrix5, SMatrix, SVector, Vector5};
+use nalgebra::{DMatrix, DVector, Matrix5, SVector, Vector5};
 use serde::{Deserialize, Serialize};
 
 mod algebra;
-use algebra::{cholesky_dyn, log_normal, merged_cov, regression, rejoin, Linearised, Shared, Step};
+use algebra::{log_normal, merge_cov, regression, rejoin, Linearised, Shared, Step};
 
 /// Q(Δt) of the target with a white-jerk PSD per axis ([`transition`]'s).
 fn axis_q(dt: f64, psd: [f64; 3]) -> Matrix9 {
@@ -46,7 +46,7 @@ const T: usize = TARGET_DIM;
 type Vector9 = SVector<f64, T>;
 type Matrix9xX = nalgebra::OMatrix<f64, nalgebra::U9, nalgebra::Dyn>;
 
-/// One model's target part ([`BankState`]).
+/// One model's target part as plain data ([`BankState`]).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct TargetModel {
     /// Target mean `[p, v, a]`.
@@ -57,6 +57,16 @@ pub struct TargetModel {
     /// every model (one regression on the shared states); a restored bank whose models'
     /// differ starts its models again from the combined track.
     pub b: Matrix9xX,
+}
+
+/// One model's own part of a running bank: its target mean and covariance (the
+/// cross-covariance is the bank's, every model's).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub(crate) struct ModelPart {
+    /// Target mean `[p, v, a]`.
+    pub t: Vector9,
+    /// Target covariance.
+    pub a: Matrix9,
 }
 
 /// A bank as plain data (part of [`super::TrackerState`]).
@@ -77,7 +87,10 @@ pub(crate) struct TargetBank {
     /// [`crate::config::ImmConfig::tilt_outlier_probability`].
     tilt_outlier: f64,
     mu: Vec<f64>,
-    models: Vec<TargetModel>,
+    models: Vec<ModelPart>,
+    /// `B̄`, the cross-covariance of the target with the shared states that every model
+    /// holds (`9 × (n − 9)`; empty before the first track).
+    cross: Matrix9xX,
 }
 
 impl TargetBank {
@@ -99,6 +112,7 @@ impl TargetBank {
             tilt_outlier: process.imm.tilt_outlier_probability,
             mu: vec![1.0 / m.max(1) as f64; m],
             models: Vec::new(),
+            cross: Matrix9xX::zeros(0),
         }
     }
 
@@ -107,16 +121,24 @@ impl TargetBank {
         &self.mu
     }
 
-    /// The models' target parts.
-    pub fn models(&self) -> &[TargetModel] {
-        &self.models
+    /// Whether the bank holds models (it has none before the first track).
+    pub fn has_models(&self) -> bool {
+        !self.models.is_empty()
     }
 
-    /// The bank as plain data.
+    /// The bank as plain data: each model's target part with the cross-covariance they share.
     pub fn to_state(&self) -> BankState {
         BankState {
             mu: self.mu.clone(),
-            models: self.models.clone(),
+            models: self
+                .models
+                .iter()
+                .map(|md| TargetModel {
+                    t: md.t,
+                    a: md.a,
+                    b: self.cross.clone(),
+                })
+                .collect(),
         }
     }
 
@@ -152,8 +174,37 @@ impl TargetBank {
                 .all(|md| md.b.as_slice() == first.b.as_slice())
         });
         self.mu = state.mu;
-        self.models = if shared { state.models } else { Vec::new() };
+        self.cross = match state.models.first() {
+            Some(first) if shared => first.b.clone(),
+            _ => Matrix9xX::zeros(0),
+        };
+        self.models = if shared {
+            state
+                .models
+                .iter()
+                .map(|md| ModelPart { t: md.t, a: md.a })
+                .collect()
+        } else {
+            Vec::new()
+        };
         Some(())
+    }
+
+    /// The models' joints as plain data (each with the shared cross-covariance).
+    #[cfg(test)]
+    fn joints(&self) -> Vec<TargetModel> {
+        self.to_state().models
+    }
+
+    /// Sets the models from joints that share one cross-covariance.
+    #[cfg(test)]
+    fn set_joints(&mut self, models: Vec<TargetModel>) {
+        assert!(models.windows(2).all(|w| w[0].b == w[1].b));
+        self.cross = models[0].b.clone();
+        self.models = models
+            .into_iter()
+            .map(|md| ModelPart { t: md.t, a: md.a })
+            .collect();
     }
 
     /// The probability-weighted PSD per axis: the τ-ahead prediction of the mixture adds
@@ -172,11 +223,11 @@ impl TargetBank {
     /// probabilities (a new track, or a state replaced from outside the bank).
     pub fn reset(&mut self, x: &DVector<f64>, p: &DMatrix<f64>) {
         let n = x.len();
-        let model = TargetModel {
+        let model = ModelPart {
             t: Vector9::from_fn(|i, _| x[i]),
             a: Matrix9::from_fn(|i, j| p[(i, j)]),
-            b: Matrix9xX::from_fn(n - T, |i, j| p[(i, T + j)]),
         };
+        self.cross = Matrix9xX::from_fn(n - T, |i, j| p[(i, T + j)]);
         let m = self.psd.len();
         self.models = vec![model; m];
         self.mu = vec![1.0 / m as f64; m];
@@ -185,9 +236,9 @@ impl TargetBank {
     /// A camera block was appended: the new states have no cross-covariance with any
     /// model's target yet.
     pub fn grow(&mut self, n: usize) {
-        for md in &mut self.models {
-            md.b =
-                std::mem::replace(&mut md.b, Matrix9xX::zeros(0)).resize_horizontally(n - T, 0.0);
+        if !self.models.is_empty() {
+            self.cross = std::mem::replace(&mut self.cross, Matrix9xX::zeros(0))
+                .resize_horizontally(n - T, 0.0);
         }
     }
 
@@ -206,7 +257,7 @@ impl TargetBank {
     }
 
     fn fits(&self, n: usize) -> bool {
-        self.models.len() == self.psd.len() && self.models.iter().all(|md| md.b.ncols() + T == n)
+        self.models.len() == self.psd.len() && self.cross.ncols() + T == n
     }
 
     /// The IMM cycle's interaction and prediction over `dt > 0`: each model restarts from
@@ -225,75 +276,57 @@ impl TargetBank {
         }
         let m = self.models.len();
         let (stay, switch) = self.transition(dt);
+        let pi = |i: usize, j: usize| if i == j { stay } else { switch };
         let c: Vec<f64> = (0..m)
+            .map(|j| (0..m).map(|i| pi(i, j) * self.mu[i]).sum())
+            .collect();
+        // The models' one cross-covariance with the shared states, propagated once.
+        for col in self.cross.as_mut_slice().as_chunks_mut::<T>().0 {
+            apply_f(col, dt);
+        }
+        let mixed: Vec<ModelPart> = (0..m)
             .map(|j| {
-                (0..m)
-                    .map(|i| if i == j { stay } else { switch } * self.mu[i])
-                    .sum()
+                if c[j] > 0.0 {
+                    mixed_target(&self.models, |i| pi(i, j) * self.mu[i] / c[j])
+                } else {
+                    self.models[j]
+                }
             })
             .collect();
-        // The models' one cross-covariance with the shared states (their μ-weighted mean
-        // where a restored bank's differ), propagated once.
-        let mut b = mixed_cross(&self.models, &self.mu);
-        for col in b.as_mut_slice().chunks_exact_mut(T) {
-            let mut v: [f64; T] = std::array::from_fn(|i| col[i]);
-            apply_f(&mut v, dt);
-            col.copy_from_slice(&v);
-        }
-        let mut next = Vec::with_capacity(m);
-        for j in 0..m {
-            let (t, a) = if c[j] > 0.0 {
-                let w: Vec<f64> = (0..m)
-                    .map(|i| if i == j { stay } else { switch } * self.mu[i] / c[j])
-                    .collect();
-                mixed_target(&self.models, &w)
-            } else {
-                (self.models[j].t, self.models[j].a)
-            };
-            let q = axis_q(dt, self.psd[j]);
-            let mut t: [f64; T] = t.into();
+        for ((md, mix), psd) in self.models.iter_mut().zip(mixed).zip(&self.psd) {
+            let mut t: [f64; T] = mix.t.into();
             apply_f(&mut t, dt);
-            // F A Fᵀ: F applied to every column, then to every row (F's block structure).
-            let mut a = a;
-            for c in 0..T {
-                let mut v: [f64; T] = a.column(c).into_owned().into();
-                apply_f(&mut v, dt);
-                a.set_column(c, &Vector9::from(v));
+            // F A Fᵀ: F applied to every column of A, then to every column of (F A)ᵀ = A Fᵀ
+            // (F's block structure).
+            let mut a = mix.a;
+            for col in a.as_mut_slice().as_chunks_mut::<T>().0 {
+                apply_f(col, dt);
             }
-            for r in 0..T {
-                let mut v: [f64; T] = a.row(r).transpose().into();
-                apply_f(&mut v, dt);
-                a.set_row(r, &Vector9::from(v).transpose());
+            let mut a = a.transpose();
+            for col in a.as_mut_slice().as_chunks_mut::<T>().0 {
+                apply_f(col, dt);
             }
-            let a = a + q;
-            next.push(TargetModel {
-                t: Vector9::from(t),
-                // Exactly symmetric, as the update needs (`F A Fᵀ` is not, by rounding).
-                a: (a + a.transpose()) * 0.5,
-                b: b.clone(),
-            });
+            let a = a + axis_q(dt, *psd);
+            md.t = Vector9::from(t);
+            // Exactly symmetric, as the update needs (`F A Fᵀ` is not, by rounding).
+            md.a = (a + a.transpose()) * 0.5;
         }
-        self.models = next;
         let total: f64 = c.iter().sum();
         if total.is_finite() && total > 0.0 {
-            self.mu = c.iter().map(|v| v / total).collect();
+            for (mu, v) in self.mu.iter_mut().zip(&c) {
+                *mu = v / total;
+            }
         }
         for j in T..n {
             p[(j, j)] += rw_rate[j] * dt;
         }
-        self.write_combined_with(x, p, &b);
+        self.write_combined(x, p);
     }
 
-    /// Writes the mixture of the models into the target rows and columns of `(x, P)`.
-    #[cfg(test)]
-    fn write_combined(&self, x: &mut DVector<f64>, p: &mut DMatrix<f64>) {
-        self.write_combined_with(x, p, &mixed_cross(&self.models, &self.mu));
-    }
-
-    /// Writes the mixture of the models, whose common cross-covariance is `b`, into the target
+    /// Writes the mixture of the models and their common cross-covariance into the target
     /// rows and columns of `(x, P)`.
-    fn write_combined_with(&self, x: &mut DVector<f64>, p: &mut DMatrix<f64>, b: &Matrix9xX) {
-        let (t, a) = mixed_target(&self.models, &self.mu);
+    fn write_combined(&self, x: &mut DVector<f64>, p: &mut DMatrix<f64>) {
+        let ModelPart { t, a } = mixed_target(&self.models, |i| self.mu[i]);
         let n = x.len();
         x.as_mut_slice()[..T].copy_from_slice(t.as_slice());
         let p_data = p.as_mut_slice();
@@ -301,7 +334,7 @@ impl TargetBank {
             p_data[k * n..k * n + T].copy_from_slice(a_col);
         }
         // The cross-covariance: the target rows (strided) and the target columns.
-        for (j, b_col) in b.as_slice().chunks_exact(T).enumerate() {
+        for (j, b_col) in self.cross.as_slice().chunks_exact(T).enumerate() {
             let col = T + j;
             for (i, v) in b_col.iter().enumerate() {
                 p_data[i * n + col] = *v;
@@ -326,8 +359,9 @@ impl TargetBank {
     /// `P_cz = C̄ Gᵀ` is every model's; the models take the mean regression and keep their
     /// spread about it ([`rejoin`]), so every model's joint stays positive definite and the
     /// mixture's mean, target covariance and cross-covariance are those of the models' exact
-    /// conditional posteriors, each re-joined with its own regression. Nothing but the factor of `C̄` and the regression `K` is quadratic or
-    /// worse in the shared states. (Keeping each model's own exact regression costs
+    /// conditional posteriors, each re-joined with its own regression. Nothing but the factor
+    /// of `C̄` and one forward substitution with it ([`regression`]) is quadratic or worse in
+    /// the shared states. (Keeping each model's own exact regression costs
     /// `O(9·m²)` per model and changed no suite flight by more than 0.4 %. Keeping each
     /// model's joint cross-covariance against a merged `C̄` loses positivity: the tilt
     /// biases, which the models explain differently, did within seconds.)
@@ -369,26 +403,32 @@ impl TargetBank {
         let tbar = Vector9::from_fn(|i, _| x[i]);
         let ptt = Matrix9::from_fn(|i, k| p[(i, k)]);
         let p_data = p.as_slice();
-        // C̄ (column-major, mc × mc) and its lower Cholesky factor.
-        let mut c_cov = Vec::with_capacity(mc * mc);
+        // The lower Cholesky factor of C̄ (column-major, mc × mc), over a copy of it.
+        let mut l_c = Vec::with_capacity(mc * mc);
         for j in 0..mc {
-            c_cov.extend_from_slice(&p_data[(T + j) * n + T..(T + j + 1) * n]);
+            l_c.extend_from_slice(&p_data[(T + j) * n + T..(T + j + 1) * n]);
         }
-        let l_c = cholesky_dyn(&c_cov, mc)?;
-        // The models' one regression on the shared states: their cross-covariance B̄ (the
-        // combined track's, equal to every model's) and K = B̄ C̄⁻¹, with K B̄ᵀ, so that
-        // model j's conditional covariance is Ã_j = A_j − K B̄ᵀ.
-        let b_bar = Matrix9xX::from_fn(mc, |i, j| p_data[(T + j) * n + i]);
-        let (k, kb) = regression(&b_bar, &l_c, mc);
-        // G = H_t K + H_c and P_cz = C̄ Gᵀ = B̄ᵀ H_tᵀ + C̄[:, b] H_bᵀ, per shared state, and
-        // G C̄ Gᵀ: the part of every model's innovation covariance the shared states make.
-        let mut g: Vec<Vector5<f64>> = k.iter().map(|kr| upd.h_t * Vector9::from(*kr)).collect();
-        for (col, hq) in &upd.h_c {
-            g[*col] += hq;
+        if !cholesky_in_place(&mut l_c, mc) {
+            return None;
         }
-        let p_cz: Vec<Vector5<f64>> = b_bar
+        // B̄, the models' one cross-covariance with the shared states: the combined track's.
+        for (j, col) in self
+            .cross
+            .as_mut_slice()
+            .as_chunks_mut::<T>()
+            .0
+            .iter_mut()
+            .enumerate()
+        {
+            col.copy_from_slice(&p_data[(T + j) * n..(T + j) * n + T]);
+        }
+        // P_cz = C̄ Gᵀ = B̄ᵀ H_tᵀ + C̄[:, b] H_bᵀ per shared state (G = H_t K + H_c, K = B̄ C̄⁻¹).
+        let p_cz: Vec<Vector5<f64>> = self
+            .cross
             .as_slice()
-            .chunks_exact(T)
+            .as_chunks::<T>()
+            .0
+            .iter()
             .enumerate()
             .map(|(r, b_r)| {
                 let mut v = upd.h_t * Vector9::from_column_slice(b_r);
@@ -398,37 +438,31 @@ impl TargetBank {
                 v
             })
             .collect();
-        // G C̄ Gᵀ = Σ_r G[:, r] P_cz[r, :] and B̄ Gᵀ = K C̄ Gᵀ = Σ_r B̄[:, r] G[:, r]ᵀ.
-        let mut gcg = Matrix5::zeros();
-        let mut bg = SMatrix::<f64, T, 5>::zeros();
-        for ((gr, pr), b_r) in g.iter().zip(&p_cz).zip(b_bar.as_slice().chunks_exact(T)) {
-            gcg += gr * pr.transpose();
-            bg += Vector9::from_column_slice(b_r) * gr.transpose();
-        }
-        let gcg = (gcg + gcg.transpose()) * 0.5;
+        // K B̄ᵀ, so that model j's conditional covariance is Ã_j = A_j − K B̄ᵀ; B̄ Gᵀ; and
+        // G C̄ Gᵀ, the part of every model's innovation covariance the shared states make.
+        let (kb, bg, gcg) = regression(&self.cross, &p_cz, &l_c, mc);
         let mut steps = Vec::with_capacity(self.models.len());
         for md in &self.models {
+            // A_j, K B̄ᵀ and G C̄ Gᵀ are exactly symmetric, and so are Ã_j and S_j.
             let a_cond = md.a - kb;
-            let a_cond = (a_cond + a_cond.transpose()) * 0.5;
             // T_j = H_t Ã_j H_tᵀ + R_eff (the target given c) and S_j = T_j + G C̄ Gᵀ.
             let ht_a = upd.h_t * a_cond;
             let t_cov = ht_a * upd.h_t.transpose() + upd.r_eff;
             let t_cov = (t_cov + t_cov.transpose()) * 0.5;
             let s = t_cov + gcg;
-            let s = (s + s.transpose()) * 0.5;
             let ls = cholesky_lower(&s)?;
             let ls_inv = ls.solve_lower_triangular(&Matrix5::identity())?;
             let nu = fused.innovation(&(stats.zbar + upd.h_t * (md.t - tbar)));
             let ll = match &lik {
                 None => log_normal(&ls, &nu, fused)?,
                 Some(l) => {
-                    let l_s = cholesky_lower(&l.innovation_cov(md, &ptt, p))?;
+                    let l_s = cholesky_lower(&l.innovation_cov(md, &ptt))?;
                     let nu_s = scored.innovation(&(stats.zbar + l.h_t * (md.t - tbar)));
                     let ll = log_normal(&l_s, &nu_s, scored)?;
                     match &outlier {
                         None => ll,
                         Some((kept, ln_weight, ln_inlier)) => {
-                            let l_k = cholesky_lower(&kept.innovation_cov(md, &ptt, p))?;
+                            let l_k = cholesky_lower(&kept.innovation_cov(md, &ptt))?;
                             let ll_kept = log_normal(&l_k, &nu, fused)?;
                             log_sum_exp(ln_inlier + ll, ln_weight + ll_kept)
                         }
@@ -436,7 +470,7 @@ impl TargetBank {
                 }
             };
             // The shared states under this model: c̄ + P_cz y_j and C̄ − P_cz S_j⁻¹ P_czᵀ,
-            // y_j = S_j⁻¹ ν_j (P_cz is every model's).
+            // y_j = S_j⁻¹ ν_j (P_cz is every model's). S_j⁻¹ = L⁻ᵀ L⁻¹ is exactly symmetric.
             let s_inv = ls_inv.transpose() * ls_inv;
             let y = ls_inv.transpose() * (ls_inv * nu);
             // The target given c: ε measured with R_eff alone, gain Γ_j = Ã_j H_tᵀ T_j⁻¹;
@@ -459,7 +493,7 @@ impl TargetBank {
             steps.push(Step {
                 ll,
                 y,
-                s_inv: (s_inv + s_inv.transpose()) * 0.5,
+                s_inv,
                 t_post,
                 a_post,
                 gain,
@@ -467,17 +501,19 @@ impl TargetBank {
         }
         // Model probabilities: μ_j ∝ c_j · N(ν_j; 0, S_j).
         let top = steps.iter().map(|s| s.ll).fold(f64::NEG_INFINITY, f64::max);
-        let weights: Vec<f64> = self
+        let mut mu: Vec<f64> = self
             .mu
             .iter()
             .zip(&steps)
             .map(|(mu, s)| mu * (s.ll - top).exp())
             .collect();
-        let total: f64 = weights.iter().sum();
+        let total: f64 = mu.iter().sum();
         if !(total.is_finite() && total > 0.0) {
             return None;
         }
-        let mu: Vec<f64> = weights.iter().map(|w| w / total).collect();
+        for w in &mut mu {
+            *w /= total;
+        }
         // The shared states: the mixture of the models' posteriors, mean c̄ + ē, ē = P_cz ȳ,
         // and covariance C̄ − P_cz (Σ μ_j S_j⁻¹ − Σ μ_j (y_j − ȳ)(y_j − ȳ)ᵀ) P_czᵀ: one
         // rank-5 update, as P_cz is every model's.
@@ -488,27 +524,9 @@ impl TargetBank {
         let mut spread = Matrix5::zeros();
         for (st, m) in steps.iter().zip(&mu) {
             let d = st.y - ybar;
+            // Every S_j⁻¹ and d dᵀ is exactly symmetric, so the sum is too.
             spread += (st.s_inv - d * d.transpose()) * *m;
         }
-        let spread = (spread + spread.transpose()) * 0.5;
-        let ebar: Vec<f64> = p_cz.iter().map(|pr| pr.dot(&ybar)).collect();
-        let c_post = merged_cov(c_cov, &p_cz, &spread, mc);
-        if (0..mc).any(|i| c_post[i * mc + i].is_nan() || c_post[i * mc + i] <= 0.0) {
-            return None;
-        }
-        let (next, b_post) = rejoin(
-            &steps,
-            &mu,
-            &Shared {
-                b: &b_bar,
-                kb,
-                bg,
-                gcg,
-                p_cz: &p_cz,
-                spread,
-                ybar,
-            },
-        );
         let before: [f64; 6] = std::array::from_fn(|k| {
             if k < 3 {
                 x[ACC + k]
@@ -516,18 +534,28 @@ impl TargetBank {
                 p[(ACC + k - 3, ACC + k - 3)]
             }
         });
-        {
-            let p_data = p.as_mut_slice();
-            for (j, col) in c_post.chunks_exact(mc).enumerate() {
-                p_data[(T + j) * n + T..(T + j + 1) * n].copy_from_slice(col);
-            }
+        if !merge_cov(p, T, &p_cz, &spread) {
+            return None;
         }
-        for (xj, e) in x.as_mut_slice()[T..].iter_mut().zip(&ebar) {
-            *xj += e;
+        for (xj, pr) in x.as_mut_slice()[T..].iter_mut().zip(&p_cz) {
+            *xj += pr.dot(&ybar);
         }
-        self.models = next;
+        rejoin(
+            &steps,
+            &mu,
+            &Shared {
+                kb,
+                bg,
+                gcg,
+                p_cz: &p_cz,
+                spread,
+                ybar,
+            },
+            &mut self.models,
+            &mut self.cross,
+        );
         self.mu = mu;
-        self.write_combined_with(x, p, &b_post);
+        self.write_combined(x, p);
         Some(Applied {
             nu: fused.innovation(&stats.zbar),
             acc_correction: std::array::from_fn(|k| x[ACC + k] - before[k]),
@@ -549,39 +577,31 @@ fn log_sum_exp(a: f64, b: f64) -> f64 {
 /// and the cross-covariance is the weighted mean.
 #[cfg(test)]
 fn mixture(models: &[TargetModel], w: &[f64]) -> TargetModel {
-    let (t, a) = mixed_target(models, w);
-    TargetModel {
-        t,
-        a,
-        b: mixed_cross(models, w),
-    }
-}
-
-/// The target mean and covariance of the models' mixture with weights `w`.
-fn mixed_target(models: &[TargetModel], w: &[f64]) -> (Vector9, Matrix9) {
-    let mut t = Vector9::zeros();
-    for (md, wi) in models.iter().zip(w) {
-        t += md.t * *wi;
-    }
-    let mut a = Matrix9::zeros();
-    for (md, wi) in models.iter().zip(w) {
-        let d = md.t - t;
-        // d dᵀ and every Aᵢ are exactly symmetric, so the sum is too.
-        a += (md.a + d * d.transpose()) * *wi;
-    }
-    (t, a)
-}
-
-/// The weighted mean of the models' cross-covariances: the one they share, as the update and
-/// the prediction leave them, to rounding (a restored bank's may differ).
-fn mixed_cross(models: &[TargetModel], w: &[f64]) -> Matrix9xX {
+    let parts: Vec<ModelPart> = models
+        .iter()
+        .map(|md| ModelPart { t: md.t, a: md.a })
+        .collect();
+    let ModelPart { t, a } = mixed_target(&parts, |i| w[i]);
     let mut b = Matrix9xX::zeros(models.first().map_or(0, |md| md.b.ncols()));
     for (md, wi) in models.iter().zip(w) {
-        for (o, v) in b.as_mut_slice().iter_mut().zip(md.b.as_slice()) {
-            *o += v * wi;
-        }
+        b += &md.b * *wi;
     }
-    b
+    TargetModel { t, a, b }
+}
+
+/// The target mean and covariance of the models' mixture with weights `w(i)` (summing to 1).
+fn mixed_target(models: &[ModelPart], w: impl Fn(usize) -> f64) -> ModelPart {
+    let mut t = Vector9::zeros();
+    for (i, md) in models.iter().enumerate() {
+        t += md.t * w(i);
+    }
+    let mut a = Matrix9::zeros();
+    for (i, md) in models.iter().enumerate() {
+        let d = md.t - t;
+        // d dᵀ and every Aᵢ are exactly symmetric, so the sum is too.
+        a += (md.a + d * d.transpose()) * w(i);
+    }
+    ModelPart { t, a }
 }
 
 #[cfg(test)]

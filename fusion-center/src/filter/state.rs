@@ -151,7 +151,7 @@ impl Tracker {
             (Some(bank), Some(b)) => {
                 bank.restore(b, n).ok_or(StateError::Imm)?;
                 // A track without models (a state written before any) starts them from it.
-                if tracker.target_valid && bank.models().is_empty() {
+                if tracker.target_valid && !bank.has_models() {
                     bank.reset(&tracker.x, &tracker.p);
                 }
             }

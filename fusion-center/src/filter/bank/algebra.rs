@@ -2,72 +2,100 @@
 //! statistical linearisation of the combined sigma points, the merged camera covariance and
 //! each model's joint re-built from its conditional, with the small dense kernels they use.
 
-use super::{Matrix9xX, TargetModel, Vector9, T};
+use super::{Matrix9xX, ModelPart, Vector9, T};
 use crate::motion::Matrix9;
 use crate::update::{BlockStats, Masked};
 use nalgebra::{DMatrix, Matrix5, SMatrix, Vector5};
 
-/// The models' one regression on the shared states: the columns of `K = B̄ C̄⁻¹`
-/// (`Kᵀ = C̄⁻¹ B̄ᵀ`, `l_c` the factor of `C̄`) and `K B̄ᵀ`, so that a model's conditional
-/// covariance is `Ã_j = A_j − K B̄ᵀ`.
-pub(super) fn regression(b: &Matrix9xX, l_c: &[f64], mc: usize) -> (Vec<[f64; T]>, Matrix9) {
-    let b = b.as_slice();
-    let mut k: Vec<[f64; T]> = b
-        .chunks_exact(T)
-        .map(|c| std::array::from_fn(|i| c[i]))
-        .collect();
-    solve_rows(l_c, mc, &mut k);
-    // K B̄ᵀ = Σ_r K[:, r] B̄[:, r]ᵀ, column by column over contiguous columns (each
-    // accumulated in a local, which stays in registers).
-    let mut kb = Matrix9::zeros();
-    let (b_cols, _) = b.as_chunks::<T>();
-    for (c, col) in kb
-        .as_mut_slice()
-        .as_chunks_mut::<T>()
+/// The products of the models' one regression on the shared states that their update
+/// needs, from one forward substitution with the factor `L` of `C̄` (`l_c`): with
+/// `V = L⁻¹ B̄ᵀ` and `W = L⁻¹ P_cz`, `K B̄ᵀ = B̄ C̄⁻¹ B̄ᵀ = VᵀV`, `B̄ Gᵀ = B̄ C̄⁻¹ P_cz = VᵀW`
+/// and `G C̄ Gᵀ = P_czᵀ C̄⁻¹ P_cz = WᵀW` (`K = B̄ C̄⁻¹`, and `Gᵀ = C̄⁻¹ P_cz` as
+/// `P_cz = C̄ Gᵀ`): neither `K` nor `G` is formed. Each product is exactly symmetric.
+pub(super) fn regression(
+    b: &Matrix9xX,
+    p_cz: &[Vector5<f64>],
+    l_c: &[f64],
+    mc: usize,
+) -> (Matrix9, SMatrix<f64, T, 5>, Matrix5<f64>) {
+    const W: usize = T + 5;
+    let mut y: Vec<[f64; W]> = b
+        .as_slice()
+        .as_chunks::<T>()
         .0
-        .iter_mut()
-        .enumerate()
-    {
-        let mut acc = *col;
-        for (b_r, k_r) in b_cols.iter().zip(&k) {
-            let kc = k_r[c];
-            for i in 0..T {
-                acc[i] += b_r[i] * kc;
+        .iter()
+        .zip(p_cz)
+        .map(|(b_r, pr)| std::array::from_fn(|i| if i < T { b_r[i] } else { pr[i - T] }))
+        .collect();
+    forward_rows(l_c, mc, &mut y);
+    // The Gram matrix [V W]ᵀ [V W] column by column, each column accumulated in a local
+    // (it stays in registers): the first nine columns whole (VᵀV over WᵀV), the last five
+    // from row nine on (WᵀW).
+    let mut kb = Matrix9::zeros();
+    let mut bg = SMatrix::<f64, T, 5>::zeros();
+    for c in 0..T {
+        let mut acc = [0.0; W];
+        for y_r in &y {
+            let yc = y_r[c];
+            for i in 0..W {
+                acc[i] += y_r[i] * yc;
             }
         }
-        *col = acc;
+        kb.as_mut_slice()[c * T..(c + 1) * T].copy_from_slice(&acc[..T]);
+        for k in 0..5 {
+            bg[(c, k)] = acc[T + k];
+        }
     }
-    (k, (kb + kb.transpose()) * 0.5)
+    let mut gcg = Matrix5::zeros();
+    for k in 0..5 {
+        let mut acc = [0.0; 5];
+        for y_r in &y {
+            let yk = y_r[T + k];
+            for i in 0..5 {
+                acc[i] += y_r[T + i] * yk;
+            }
+        }
+        gcg.as_mut_slice()[k * 5..(k + 1) * 5].copy_from_slice(&acc);
+    }
+    (kb, bg, gcg)
 }
 
 /// The shared states' covariance after the update, `C̄ − P_cz M P_czᵀ` for the symmetric
-/// `M` (5 × 5), its lower triangle computed and mirrored (exactly symmetric).
-pub(super) fn merged_cov(
-    mut c: Vec<f64>,
+/// `M` (5 × 5), in place over the rows and columns from `first` on of `p`: its lower
+/// triangle computed and mirrored (exactly symmetric). `false`, with `p` unchanged, where a
+/// variance would not stay positive.
+pub(super) fn merge_cov(
+    p: &mut DMatrix<f64>,
+    first: usize,
     p_cz: &[Vector5<f64>],
     m: &Matrix5<f64>,
-    mc: usize,
-) -> Vec<f64> {
+) -> bool {
+    let n = p.nrows();
     let q: Vec<Vector5<f64>> = p_cz.iter().map(|pr| m * pr).collect();
-    for (j, col) in c.chunks_exact_mut(mc).enumerate() {
-        let pj = p_cz[j];
-        for (o, qi) in col[j..].iter_mut().zip(&q[j..]) {
-            *o -= qi.dot(&pj);
+    let data = p.as_mut_slice();
+    let at = |i: usize, j: usize| (first + j) * n + first + i;
+    if p_cz.iter().zip(&q).enumerate().any(|(i, (pr, qi))| {
+        let v = data[at(i, i)] - qi.dot(pr);
+        v.is_nan() || v <= 0.0
+    }) {
+        return false;
+    }
+    for (j, pj) in p_cz.iter().enumerate() {
+        for (i, qi) in q.iter().enumerate().skip(j) {
+            data[at(i, j)] -= qi.dot(pj);
         }
     }
-    for j in 0..mc {
-        for i in j + 1..mc {
-            c[i * mc + j] = c[j * mc + i];
+    for j in 0..p_cz.len() {
+        for i in j + 1..p_cz.len() {
+            data[at(j, i)] = data[at(i, j)];
         }
     }
-    c
+    true
 }
 
 /// What the models of [`rejoin`] have in common: the shared states' statistics of the
 /// prediction and of the update.
 pub(super) struct Shared<'a> {
-    /// `B̄`, every model's cross-covariance of the target with the shared states.
-    pub(super) b: &'a Matrix9xX,
     /// `K B̄ᵀ = B̄ C̄⁻¹ B̄ᵀ`.
     pub(super) kb: Matrix9,
     /// `B̄ Gᵀ = K C̄ Gᵀ`.
@@ -90,14 +118,20 @@ pub(super) struct Shared<'a> {
 /// new mean of the shared states, `t_j⁺ + (K − Γ_j G) ē`. The mixture of the models (mean,
 /// target covariance, cross-covariance) is that of the models' exact conditional posteriors,
 /// each re-joined with its own regression and `C̄⁺`: `Σ μ_j (Γ_j − Γ̄) = 0` cancels the
-/// cross terms. Returns the models and their common `B̄⁺`.
+/// cross terms. The models and their common `B̄` are updated in place.
 ///
 /// `C̄⁺ = C̄ − P_cz M P_czᵀ` is a rank-5 change of `C̄` and `G C̄ = P_czᵀ`, so nothing here
 /// is quadratic in the shared states: with `W = K̄⁺ P_cz = B̄ Gᵀ − Γ̄ G C̄ Gᵀ`,
 /// `B̄⁺ = B̄ − (Γ̄ + W M) P_czᵀ`, `G C̄⁺ Gᵀ = G C̄ Gᵀ − (G C̄ Gᵀ) M (G C̄ Gᵀ)`,
 /// `K̄⁺ C̄⁺ K̄⁺ᵀ = K B̄ᵀ − Γ̄ (B̄ Gᵀ)ᵀ − (B̄ Gᵀ) Γ̄ᵀ + Γ̄ G C̄ Gᵀ Γ̄ᵀ − W M Wᵀ`, `K ē = B̄ Gᵀ ȳ` and
 /// `G ē = G C̄ Gᵀ ȳ`.
-pub(super) fn rejoin(steps: &[Step], mu: &[f64], sh: &Shared) -> (Vec<TargetModel>, Matrix9xX) {
+pub(super) fn rejoin(
+    steps: &[Step],
+    mu: &[f64],
+    sh: &Shared,
+    models: &mut [ModelPart],
+    b: &mut Matrix9xX,
+) {
     let mut gamma = SMatrix::<f64, T, 5>::zeros();
     for (s, m) in steps.iter().zip(mu) {
         gamma += s.gain * *m;
@@ -105,7 +139,6 @@ pub(super) fn rejoin(steps: &[Step], mu: &[f64], sh: &Shared) -> (Vec<TargetMode
     let (m, gcg) = (&sh.spread, &sh.gcg);
     let w = sh.bg - gamma * gcg;
     let z = gamma + w * m;
-    let mut b = sh.b.clone();
     for (b_r, pr) in b.as_mut_slice().chunks_exact_mut(T).zip(sh.p_cz) {
         let d = z * pr;
         for (o, v) in b_r.iter_mut().zip(d.iter()) {
@@ -119,52 +152,26 @@ pub(super) fn rejoin(steps: &[Step], mu: &[f64], sh: &Shared) -> (Vec<TargetMode
         sh.kb - cross - cross.transpose() + gamma * gcg * gamma.transpose() - w * m * w.transpose();
     let k_e = sh.bg * sh.ybar;
     let g_e = gcg * sh.ybar;
-    let models = steps
-        .iter()
-        .map(|s| {
-            let d = s.gain - gamma;
-            let a = s.a_post + kck + d * gcg_post * d.transpose();
-            TargetModel {
-                t: s.t_post + k_e - s.gain * g_e,
-                a: (a + a.transpose()) * 0.5,
-                b: b.clone(),
-            }
-        })
-        .collect();
-    (models, b)
+    for (md, s) in models.iter_mut().zip(steps) {
+        let d = s.gain - gamma;
+        let a = s.a_post + kck + d * gcg_post * d.transpose();
+        md.t = s.t_post + k_e - s.gain * g_e;
+        md.a = (a + a.transpose()) * 0.5;
+    }
 }
 
-/// Lower Cholesky factor (column-major, `m × m`) of a symmetric matrix (its lower triangle
-/// is read), or `None` unless it is positive definite with finite entries: the dynamic-size
-/// sibling of [`crate::ukf::cholesky_lower`].
-pub(super) fn cholesky_dyn(a: &[f64], m: usize) -> Option<Vec<f64>> {
-    let mut l = a.to_vec();
-    crate::ukf::cholesky_in_place(&mut l, m).then_some(l)
-}
-
-/// Solves `L Lᵀ X = Y` in place for `Y` given as `m` rows of nine (`L` from
-/// [`cholesky_dyn`]): forward substitution by columns of `L`, back substitution by rows of
-/// `Lᵀ` (both over contiguous columns of the column-major factor).
-pub(super) fn solve_rows(l: &[f64], m: usize, y: &mut [[f64; T]]) {
+/// Solves `L X = Y` in place for `Y` given as `m` rows of `W` (`L` the column-major lower
+/// factor of `m × m`): forward substitution by the contiguous columns of `L`.
+pub(super) fn forward_rows<const W: usize>(l: &[f64], m: usize, y: &mut [[f64; W]]) {
     for k in 0..m {
         let inv = 1.0 / l[k * m + k];
-        let zk: [f64; T] = std::array::from_fn(|i| y[k][i] * inv);
+        let zk: [f64; W] = std::array::from_fn(|i| y[k][i] * inv);
         y[k] = zk;
         for (yi, lik) in y[k + 1..].iter_mut().zip(&l[k * m + k + 1..(k + 1) * m]) {
             for (o, z) in yi.iter_mut().zip(&zk) {
                 *o -= z * lik;
             }
         }
-    }
-    for i in (0..m).rev() {
-        let mut acc = y[i];
-        for (yk, lki) in y[i + 1..].iter().zip(&l[i * m + i + 1..(i + 1) * m]) {
-            for (o, v) in acc.iter_mut().zip(yk) {
-                *o -= v * lki;
-            }
-        }
-        let inv = 1.0 / l[i * m + i];
-        y[i] = std::array::from_fn(|k| acc[k] * inv);
     }
 }
 
@@ -211,21 +218,10 @@ impl Linearised {
     }
 
     /// A model's innovation covariance `S_j = S̄ + H (P_j,ss − P̄_ss) Hᵀ`: only the target
-    /// rows and columns differ, so with `ΔA = A_j − P̄_tt` and `ΔB_b = B_j[:, b] − P̄_tb`,
-    /// `H ΔP Hᵀ = H_t ΔA H_tᵀ + Y + Yᵀ`, `Y = H_t ΔB_b H_bᵀ`.
-    pub(super) fn innovation_cov(
-        &self,
-        md: &TargetModel,
-        ptt: &Matrix9,
-        p: &DMatrix<f64>,
-    ) -> Matrix5<f64> {
-        let mut x_b = SMatrix::<f64, T, 5>::zeros();
-        for (col, hq) in &self.h_c {
-            let db = md.b.column(*col) - p.fixed_view::<T, 1>(0, col + T);
-            x_b += db * hq.transpose();
-        }
-        let y = self.h_t * x_b;
-        let s = self.s_bar + self.h_t * (md.a - ptt) * self.h_t.transpose() + y + y.transpose();
+    /// covariance differs (every model holds the combined track's cross-covariance), so
+    /// `H ΔP Hᵀ = H_t (A_j − P̄_tt) H_tᵀ`.
+    pub(super) fn innovation_cov(&self, md: &ModelPart, ptt: &Matrix9) -> Matrix5<f64> {
+        let s = self.s_bar + self.h_t * (md.a - ptt) * self.h_t.transpose();
         (s + s.transpose()) * 0.5
     }
 }

@@ -31,7 +31,7 @@ fn bank_and_state(seed: u64) -> (TargetBank, DVector<f64>, DMatrix<f64>) {
     let c_cov = random_pd(&mut rng, MC, 0.05);
     let c_mean = DVector::from_fn(MC, |_, _| rng.random_range(-0.1..0.1));
     let k = Matrix9xX::from_fn(MC, |_, _| rng.random_range(-2.0..2.0));
-    bank.models = (0..3)
+    let models = (0..3)
         .map(|_| {
             let a_cond = random_pd(&mut rng, T, 1.0);
             let b: Matrix9xX = &k * &c_cov;
@@ -44,6 +44,7 @@ fn bank_and_state(seed: u64) -> (TargetBank, DVector<f64>, DMatrix<f64>) {
             }
         })
         .collect();
+    bank.set_joints(models);
     bank.mu = vec![0.5, 0.3, 0.2];
     let mut x = DVector::zeros(N);
     let mut p = DMatrix::zeros(N, N);
@@ -75,7 +76,7 @@ fn close(a: f64, b: f64, tol: f64) -> bool {
 }
 
 fn assert_matches(bank: &TargetBank, want: &[(DVector<f64>, DMatrix<f64>)], tol: f64) {
-    for (md, (xj, pj)) in bank.models.iter().zip(want) {
+    for (md, (xj, pj)) in bank.joints().iter().zip(want) {
         for i in 0..T {
             assert!(
                 close(md.t[i], xj[i], tol),
@@ -107,7 +108,7 @@ fn the_prediction_is_the_textbook_imm_interaction_and_propagation() {
     let dt = 0.07;
     let (stay, switch) = bank.transition(dt);
     let mu = bank.mu.clone();
-    let joints: Vec<_> = bank.models.iter().map(|m| joint(m, &x, &p)).collect();
+    let joints: Vec<_> = bank.joints().iter().map(|m| joint(m, &x, &p)).collect();
     let rw = DVector::from_fn(N, |i, _| {
         if i >= T {
             1e-3 * (i - T + 1) as f64
@@ -336,7 +337,7 @@ fn the_update_is_the_textbook_update_of_each_joint_projected_on_the_shared_mixtu
             }
         }
         let posts: Vec<Posterior> = bank
-            .models
+            .joints()
             .iter()
             .map(|md| {
                 let (xj, pj) = joint(md, &x, &p);
@@ -414,7 +415,7 @@ fn the_update_is_the_textbook_update_of_each_joint_projected_on_the_shared_mixtu
         }
         assert_matches(&bank, &want, 1e-8);
         // The tracker's (x, P) is the mixture of the new joints.
-        let mix = mixture(&bank.models, &bank.mu);
+        let mix = mixture(&bank.joints(), &bank.mu);
         for i in 0..T {
             assert!(close(x[i], mix.t[i], 1e-12));
             for c in 0..MC {
@@ -517,10 +518,10 @@ fn a_restored_bank_with_a_regression_per_model_starts_again() {
     let (bank, _, _) = bank_and_state(9);
     let mut fresh = TargetBank::new(&crate::config::ProcessNoiseConfig::default());
     assert!(fresh.restore(bank.to_state(), N).is_some());
-    assert_eq!(fresh.models(), bank.models());
+    assert_eq!(fresh.to_state(), bank.to_state());
     let mut own = bank.to_state();
     own.models[1].b[(0, 0)] += 1e-3;
     assert!(fresh.restore(own, N).is_some());
-    assert!(fresh.models().is_empty());
+    assert!(!fresh.has_models());
     assert_eq!(fresh.probabilities(), bank.probabilities());
 }
