@@ -258,7 +258,8 @@ pub struct ImmConfig {
     /// outlier (a near-square box's wrong roll) rather than a maneuver one of the models did
     /// not expect. The shared-camera bank (`imm_shared`) weighs each model with the
     /// likelihood of all the detection's components, as a mixture: with this probability
-    /// such a tilt is uniform over its period (π) and only the fused components count, so a
+    /// such a tilt is uniform over its range (π; a magnitude-only pitch π/2) and only the
+    /// fused components count, so a
     /// gross outlier cannot move the model probabilities while a maneuver's tilt still
     /// does. 0 weighs every component as Gaussian. (The joint bank, `imm`, weighs all
     /// components as Gaussian.)

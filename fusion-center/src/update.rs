@@ -48,6 +48,8 @@ pub(crate) struct BlockStats<const NS: usize> {
     pub mean: BlockState,
     /// Whether the factorisation needed repair.
     pub repaired: bool,
+    /// Whether the pitch slot holds a magnitude `|pitch|` (the folded prediction).
+    pub pitch_abs: bool,
 }
 
 /// What the block observation depends on besides the state.
@@ -180,6 +182,7 @@ pub(crate) fn block_stats<const NS: usize>(
         m,
         mean: BlockState::from_slice(mean.as_slice(), ctx.has_drag, ctx.has_bias),
         repaired,
+        pitch_abs: ctx.pitch_abs,
     })
 }
 

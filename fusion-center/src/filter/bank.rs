@@ -347,7 +347,8 @@ impl TargetBank {
     /// the sigma-point statistics of the combined prediction; the model probabilities from
     /// the likelihood of all its `scored` components (plain R; a tilt the gate left out
     /// weighed as the mixture of a Gaussian and, with probability `tilt_outlier`, an outlier
-    /// uniform over its period); then the merge of the shared
+    /// uniform over its range, [`outlier_ln_density`]);
+    /// then the merge of the shared
     /// states and the combined target in `(x, P)`. `None` (nothing changed) when a model's
     /// numbers are not finite or a factorisation fails.
     ///
@@ -389,13 +390,13 @@ impl TargetBank {
         };
         // The tilts the tilt gate left out: each model's likelihood is the mixture of all
         // components' (probability 1 − ε) and the fused ones' with those tilts uniform over
-        // their period (ε), so a gross outlier cannot decide between the models.
-        let left_out = (0..5)
+        // their range (ε), so a gross outlier cannot decide between the models.
+        let left_out: Vec<usize> = (0..5)
             .filter(|&k| scored.present[k] && !fused.present[k])
-            .count();
-        let outlier = if left_out > 0 && self.tilt_outlier > 0.0 {
+            .collect();
+        let outlier = if !left_out.is_empty() && self.tilt_outlier > 0.0 {
             let kept = Linearised::new(stats, fused, 1.0)?;
-            let ln_weight = self.tilt_outlier.ln() - left_out as f64 * std::f64::consts::PI.ln();
+            let ln_weight = self.tilt_outlier.ln() + outlier_ln_density(&left_out, stats.pitch_abs);
             Some((kept, ln_weight, (1.0 - self.tilt_outlier).ln()))
         } else {
             None
@@ -564,6 +565,21 @@ impl TargetBank {
             }),
         })
     }
+}
+
+/// `ln` of the joint density of the tilt components `left_out` (slots 3 roll, 4 pitch) as
+/// outliers, each uniform over the range a measurement can take: the roll over its period π
+/// (a box's roll is known modulo π), a signed pitch over (−π/2, π/2], a magnitude-only pitch
+/// (`pitch_abs`) over [0, π/2].
+fn outlier_ln_density(left_out: &[usize], pitch_abs: bool) -> f64 {
+    use std::f64::consts::{FRAC_PI_2, PI};
+    left_out
+        .iter()
+        .map(|&k| {
+            let range = if k == 4 && pitch_abs { FRAC_PI_2 } else { PI };
+            -range.ln()
+        })
+        .sum()
 }
 
 /// `ln(eᵃ + eᵇ)` without overflow.

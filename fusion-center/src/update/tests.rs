@@ -141,6 +141,7 @@ pub(super) fn random_case(
             bias: [0.0; 2],
         },
         repaired: false,
+        pitch_abs: false,
     };
     (x, p, stats, p_sz)
 }

@@ -201,6 +201,7 @@ fn linear_stats_scaled(
         m,
         mean: BlockState::from_slice(&mean, true, true),
         repaired: false,
+        pitch_abs: false,
     };
     Linear {
         xbar: x.clone(),
@@ -524,4 +525,19 @@ fn a_restored_bank_with_a_regression_per_model_starts_again() {
     assert!(fresh.restore(own, N).is_some());
     assert!(!fresh.has_models());
     assert_eq!(fresh.probabilities(), bank.probabilities());
+}
+
+/// The outlier density of a left-out tilt integrates to one over the range the measurement
+/// can take: 1/π for a roll or a signed pitch, 2/π for a magnitude-only pitch, the product
+/// for both.
+#[test]
+fn a_left_out_tilt_is_uniform_over_the_range_it_can_take() {
+    use std::f64::consts::PI;
+    let density = |left: &[usize], abs: bool| super::outlier_ln_density(left, abs).exp();
+    assert!(close(density(&[3], false), 1.0 / PI, 1e-15));
+    assert!(close(density(&[3], true), 1.0 / PI, 1e-15));
+    assert!(close(density(&[4], false), 1.0 / PI, 1e-15));
+    assert!(close(density(&[4], true), 2.0 / PI, 1e-15));
+    assert!(close(density(&[3, 4], true), 2.0 / (PI * PI), 1e-15));
+    assert_eq!(density(&[], false), 1.0);
 }
