@@ -233,15 +233,17 @@ fn full_jpda_coalesces_in_close_formation_and_jpda_star_does_not() {
 }
 
 /// README (multi-target tracker): with `[multi] imm_per_track` every track runs the
-/// shared-camera IMM bank; on `formation-3` and `crossing-3m` the tilt GOSPA falls from 0.594
-/// to 0.563 m and from 0.332 to 0.318 m, with no ID switch.
+/// shared-camera IMM bank; on `formation-3`, `crossing-3m` and `eight-with-birds` the tilt
+/// GOSPA falls from 0.594 to 0.563 m, from 0.332 to 0.318 m and from 0.673 to 0.656 m, with
+/// no ID switch and no false track lasting longer.
 #[test]
 // 0.318 m is a measured GOSPA, not 1/π.
 #[allow(clippy::approx_constant)]
-fn an_imm_bank_per_track_follows_the_formation_and_the_crossing_closer() {
+fn an_imm_bank_per_track_follows_the_formation_the_crossing_and_the_eight_closer() {
     for (name, single, banked) in [
         ("formation-3.toml", 0.594, 0.563),
         ("crossing-3m.toml", 0.332, 0.318),
+        ("eight-with-birds.toml", 0.673, 0.656),
     ] {
         let mut by = Vec::new();
         for imm_per_track in [false, true] {
@@ -249,13 +251,18 @@ fn an_imm_bank_per_track_follows_the_formation_and_the_crossing_closer() {
             sc.multi.imm_per_track = imm_per_track;
             let report = run_scenario(&sc, None, false).unwrap();
             let t = multi(&report, "tilt");
-            by.push((t.score.gospa.mean_d().unwrap(), t.score.id_switches));
+            by.push((
+                t.score.gospa.mean_d().unwrap(),
+                t.score.id_switches,
+                t.longest_false_s(),
+            ));
         }
         println!(
             "{name}: single filter {:?}, IMM per track {:?}",
             by[0], by[1]
         );
         assert!(by.iter().all(|b| b.1 == 0), "{name}: {by:?}");
+        assert!(by[1].2 <= by[0].2 + 1e-9, "{name}: {by:?}");
         assert!((by[0].0 - single).abs() < 0.0005, "{name}: {by:?}");
         assert!((by[1].0 - banked).abs() < 0.0005, "{name}: {by:?}");
     }
