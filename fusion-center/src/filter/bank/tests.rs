@@ -541,3 +541,43 @@ fn a_left_out_tilt_is_uniform_over_the_range_it_can_take() {
     assert!(close(density(&[3, 4], true), 2.0 / (PI * PI), 1e-15));
     assert_eq!(density(&[], false), 1.0);
 }
+
+/// The camera covariance's merge is `C̄ − P_cz M P_czᵀ` on the shared block, exactly
+/// symmetric, the target rows untouched; a merge that would leave a variance non-positive
+/// changes nothing.
+#[test]
+fn the_camera_covariance_merge_is_the_dense_product_or_nothing() {
+    let (_, _, p) = bank_and_state(21);
+    let mut rng = ChaCha8Rng::seed_from_u64(121);
+    let p_cz: Vec<Vector5<f64>> = (0..MC)
+        .map(|_| Vector5::from_fn(|_, _| rng.random_range(-0.05..0.05)))
+        .collect();
+    let b = Matrix5::<f64>::from_fn(|_, _| rng.random_range(-1.0..1.0));
+    let m = b * b.transpose() * 0.1;
+    let p_mat = DMatrix::from_fn(MC, 5, |i, k| p_cz[i][k]);
+    let mdyn = DMatrix::from_fn(5, 5, |i, k| m[(i, k)]);
+    let want = p.view((T, T), (MC, MC)) - &p_mat * mdyn * p_mat.transpose();
+    let mut got = p.clone();
+    assert!(super::algebra::merge_cov(&mut got, T, &p_cz, &m));
+    for i in 0..N {
+        for k in 0..N {
+            if i < T || k < T {
+                assert_eq!(got[(i, k)], p[(i, k)]);
+            } else {
+                assert!(
+                    close(got[(i, k)], want[(i - T, k - T)], 1e-12),
+                    "C⁺[{i},{k}]"
+                );
+                assert_eq!(got[(i, k)], got[(k, i)]);
+            }
+        }
+    }
+    let mut refused = p.clone();
+    assert!(!super::algebra::merge_cov(
+        &mut refused,
+        T,
+        &p_cz,
+        &(m * 1e6)
+    ));
+    assert_eq!(refused, p);
+}
